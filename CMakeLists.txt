@@ -1,0 +1,50 @@
+cmake_minimum_required(VERSION 3.18)
+project(fleetcal LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+# RelWithDebInfo with -O2 and light debug info: tests run fast and stack traces stay readable.
+set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-O2 -g1 -DNDEBUG")
+
+option(FLEETCAL_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+if(FLEETCAL_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(Threads REQUIRED)
+find_package(PkgConfig REQUIRED)
+find_package(OpenSSL REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(cppzmq REQUIRED)
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(GTest REQUIRED)
+# Torch is found by FLEETCAL_TORCH_DIR / Torch_DIR on GPU hosts (CUDA libtorch 2.x), else Debian's.
+find_package(Torch REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(Ceres REQUIRED)
+
+include(CTest)
+include(cmake/fleetcal.cmake)
+
+include_directories(${CMAKE_SOURCE_DIR})
+
+add_subdirectory(common)
+add_subdirectory(storage)
+add_subdirectory(jobs)
+add_subdirectory(scheduler)
+add_subdirectory(worker)
+add_subdirectory(tools)
+add_subdirectory(tests)

@@ -1,0 +1,16 @@
+# jobs/: the science, no sockets. One library per stage of the method, in the
+# order of the paper's pipeline; fleetcal_jobs is all of them plus the handlers.
+add_subdirectory(data)
+add_subdirectory(model)
+add_subdirectory(align)
+add_subdirectory(train)
+add_subdirectory(eval)
+
+add_library(fleetcal_jobs INTERFACE)
+foreach(stage fleetcal_jobs_data fleetcal_jobs_model fleetcal_jobs_align fleetcal_jobs_train
+              fleetcal_jobs_eval fleetcal_jobs_handlers)
+  if(TARGET ${stage})
+    target_link_libraries(fleetcal_jobs INTERFACE ${stage})
+  endif()
+endforeach()
+target_link_libraries(fleetcal_jobs INTERFACE fleetcal_common)

@@ -1,0 +1,1 @@
+# fleetcal_jobs_align: filled in by its issue.

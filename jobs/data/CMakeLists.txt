@@ -1,0 +1,1 @@
+# fleetcal_jobs_data: filled in by its issue.

@@ -1,0 +1,1 @@
+# fleetcal_jobs_eval: filled in by its issue.

@@ -1,0 +1,1 @@
+# fleetcal_jobs_model: filled in by its issue.

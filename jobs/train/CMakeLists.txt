@@ -1,0 +1,1 @@
+# fleetcal_jobs_train: filled in by its issue.

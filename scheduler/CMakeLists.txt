@@ -1,0 +1,1 @@
+# fleetcal_scheduler: filled in by its issue.

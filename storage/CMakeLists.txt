@@ -1,0 +1,1 @@
+# fleetcal_storage: filled in by its issue.

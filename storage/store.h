@@ -1,0 +1,198 @@
+// The SQLite artifact store (WAL, one writer connection, busy timeout): runs,
+// scenes, jobs, artifacts, adapter_scenes, metrics, events, logs, evolving by
+// numbered migrations. Artifact bytes are content-addressed files beside the
+// database (`<db>.blobs/ab/abcdef...`), written to a temporary name, fsynced
+// and renamed before their row commits: an artifact is visible only once its
+// bytes and checksum are durable.
+//
+// The store knows nothing of sockets or scheduling policy; the scheduler owns
+// the state machine and calls these in its event loop. Not thread-safe: one
+// Store per thread (the scheduler has one writer; readers may open their own).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "common/status.h"
+
+namespace fleetcal::storage {
+
+enum class JobState { kPending, kQueued, kRunning, kSucceeded, kFailed, kCancelled };
+const char* JobStateName(JobState state);  // "pending", "queued", ...
+StatusOr<JobState> ParseJobState(const std::string& name);
+bool IsTerminal(JobState state);  // succeeded, failed, cancelled
+
+struct RunRecord {
+  std::string id;
+  int64_t created_ms = 0;
+  std::string tag;
+  std::string status = "active";  // active, succeeded, failed, cancelled
+  nlohmann::json config = nlohmann::json::object();
+};
+
+struct SceneRecord {
+  std::string id;
+  std::string path;
+  nlohmann::json meta = nlohmann::json::object();
+};
+
+struct JobRecord {
+  std::string id;
+  std::string run;
+  std::string kind;                 // "calibrate", "evaluate", or a test kind
+  std::vector<std::string> scenes;  // one scene, or a group for multi-scene calibration
+  JobState state = JobState::kQueued;
+  int priority = 0;                 // higher first; FIFO (seq) within a priority
+  int attempt = 0;                  // attempts started so far; a result carries it
+  int max_attempts = 3;
+  std::string lease_owner;          // worker id while running
+  int64_t lease_expires_ms = 0;
+  std::vector<std::string> depends_on;  // job ids that must succeed first
+  int64_t not_before_ms = 0;        // retry backoff: not dispatched before this time
+  nlohmann::json timings = nlohmann::json::object();  // {"created","queued","started","finished"} ms
+  std::string error;                // last error message
+  bool error_retryable = false;
+  nlohmann::json spec = nlohmann::json::object();  // what the handler needs
+  int64_t seq = 0;                  // insertion order, set by the store
+};
+
+// A result's artifact before it is stored.
+struct ArtifactInput {
+  std::string kind;    // "adapter", "trajectory", "ply", "diagnostics", ...
+  std::string name;    // file name, e.g. "adapter.safetensors"
+  std::string sha256;  // as claimed by the worker; checked against the bytes
+  std::string bytes;   // content (a file path variant: see PutBlobFile)
+  std::vector<std::string> scenes;  // for adapters: the scenes it was trained on
+};
+
+struct ArtifactRecord {
+  int64_t id = 0;
+  std::string job;
+  int attempt = 0;
+  std::string kind;
+  std::string name;
+  std::string sha256;
+  int64_t bytes = 0;
+  int64_t created_ms = 0;
+};
+
+struct MetricRecord {
+  std::string run;
+  std::string job;
+  std::string scene;
+  std::string variant;  // "pretrained", "calibrated", ...
+  std::string name;     // "ate_m", "afe_pct", ...
+  double value = 0;
+};
+
+struct EventRecord {
+  int64_t time_ms = 0;
+  std::string job;
+  std::string what;
+};
+
+struct LogLine {
+  std::string job;
+  int attempt = 0;
+  int64_t seq = 0;
+  std::string line;
+};
+
+struct StoreOptions {
+  std::string path;              // the database file; blobs go to path + ".blobs/"
+  int busy_timeout_ms = 5000;
+  bool read_only = false;
+  // synchronous=NORMAL in WAL mode is durable against process crashes (the
+  // failure the scheduler is built for); FULL adds power-loss durability.
+  bool synchronous_full = false;
+  Status Check() const;
+};
+
+struct CheckReport {
+  bool integrity_ok = false;
+  std::string integrity_message;    // "ok" or what PRAGMA integrity_check said
+  int64_t blobs_checked = 0;
+  std::vector<std::string> problems;  // missing or corrupt blobs, rows without bytes
+  bool ok() const { return integrity_ok && problems.empty(); }
+};
+
+class Store {
+ public:
+  static StatusOr<std::unique_ptr<Store>> Open(const StoreOptions& options);
+  ~Store();
+
+  static int LatestSchemaVersion();
+  int SchemaVersion() const;
+
+  // --- runs, scenes, jobs -------------------------------------------------
+  // A run with all its scenes and jobs in one transaction: all or nothing.
+  Status CreateRun(const RunRecord& run, const std::vector<SceneRecord>& scenes,
+                   const std::vector<JobRecord>& jobs);
+  StatusOr<RunRecord> GetRun(const std::string& id);
+  // Newest first; tag filter when not empty; limit <= 0 means all.
+  StatusOr<std::vector<RunRecord>> ListRuns(const std::string& tag = "", int limit = 0);
+  Status SetRunStatus(const std::string& id, const std::string& status);
+  StatusOr<SceneRecord> GetScene(const std::string& id);
+
+  StatusOr<JobRecord> GetJob(const std::string& id);
+  StatusOr<std::vector<JobRecord>> ListJobs(const std::string& run);
+  // Every job in one of `states`, in (priority desc, seq asc) order.
+  StatusOr<std::vector<JobRecord>> ListJobsInStates(const std::vector<JobState>& states);
+
+  // Writes the mutable fields of each job (state, attempt, lease, not_before,
+  // timings, error) and appends one event per job, all in one transaction.
+  // The scheduler batches the transitions of one loop iteration here.
+  Status UpdateJobs(const std::vector<std::pair<JobRecord, std::string>>& jobs_and_events);
+  Status UpdateJob(const JobRecord& job, const std::string& event) {
+    return UpdateJobs({{job, event}});
+  }
+
+  // Stores a successful result: every artifact's bytes are made durable and
+  // checksum-verified first, then one transaction inserts the artifact rows,
+  // adapter_scenes, metrics, the job row as given (succeeded) and an event.
+  // Refused with FailedPrecondition (and nothing changed) unless the stored job
+  // is running with the same attempt: a stale or duplicate result stores nothing.
+  Status CommitResult(const JobRecord& job, std::vector<ArtifactInput> artifacts,
+                      const std::vector<MetricRecord>& metrics);
+
+  // --- artifacts and blobs -------------------------------------------------
+  // Content-addressed put: returns the sha256; idempotent.
+  StatusOr<std::string> PutBlob(const std::string& bytes);
+  // Moves a finished file into the blob folder (for chunked uploads that were
+  // spooled to disk); verifies it has `sha256`.
+  Status PutBlobFile(const std::string& file, const std::string& sha256);
+  // Reads and verifies: DataLoss when the bytes do not match their name.
+  StatusOr<std::string> ReadBlob(const std::string& sha256);
+  std::string BlobPath(const std::string& sha256) const;
+  StatusOr<std::vector<ArtifactRecord>> ListArtifacts(const std::string& job);
+  StatusOr<ArtifactRecord> GetArtifact(int64_t id);
+  // Newest adapter of a succeeded job trained on `scene` (in `run` when given).
+  StatusOr<ArtifactRecord> LatestAdapterForScene(const std::string& scene,
+                                                 const std::string& run = "");
+  // Total bytes of all stored artifacts.
+  StatusOr<int64_t> ArtifactBytes();
+
+  // --- metrics, events, logs ------------------------------------------------
+  StatusOr<std::vector<MetricRecord>> ListMetrics(const std::string& run);
+  StatusOr<std::vector<MetricRecord>> ListMetricsForScene(const std::string& scene);
+  StatusOr<std::vector<EventRecord>> ListEvents(const std::string& job);
+  Status AppendLogs(const std::string& job, int attempt, const std::vector<std::string>& lines);
+  // attempt < 0: all attempts.
+  StatusOr<std::vector<LogLine>> GetLogs(const std::string& job, int attempt = -1,
+                                         int64_t after_seq = 0);
+
+  // PRAGMA integrity_check and every blob's checksum.
+  StatusOr<CheckReport> Check();
+
+ private:
+  struct Impl;
+  explicit Store(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fleetcal::storage

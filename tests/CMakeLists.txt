@@ -1,0 +1,1 @@
+# integration tests and end-to-end scripts.

@@ -1,0 +1,11 @@
+# The fleetcal executable: main.cc plus every cmd_*.cc (each registers itself).
+file(GLOB FLEETCAL_CMD_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cc)
+add_executable(fleetcal main.cc ${FLEETCAL_CMD_SOURCES})
+set_target_properties(fleetcal PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+target_link_libraries(fleetcal PRIVATE fleetcal_common CLI11::CLI11 fleetcal_jobs)
+foreach(lib fleetcal_storage fleetcal_scheduler fleetcal_worker)
+  if(TARGET ${lib})
+    target_link_libraries(fleetcal PRIVATE ${lib})
+  endif()
+endforeach()
+fleetcal_use_torch(fleetcal)

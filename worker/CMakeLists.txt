@@ -1,0 +1,1 @@
+# fleetcal_worker: filled in by its issue.
