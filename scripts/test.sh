@@ -6,7 +6,7 @@ start=$(date +%s)
 bash scripts/setup.sh
 built=$(date +%s)
 cd build
-ctest --output-on-failure -j "${FLEETCAL_TEST_JOBS:-2}" --timeout 900 -LE gpu "$@"
-rc=$?
+rc=0
+ctest --output-on-failure -j "${FLEETCAL_TEST_JOBS:-2}" --timeout 900 -LE gpu "$@" || rc=$?
 echo "test.sh: build $((built - start)) s, tests $(( $(date +%s) - built )) s"
 exit $rc
