@@ -1,0 +1,218 @@
+#include "jobs/run_config.h"
+
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+
+#include "common/fs.h"
+#include "common/sha256.h"
+
+namespace fleetcal::jobs {
+
+namespace {
+
+using nlohmann::json;
+
+// Reads the fields of one JSON object into a struct, strictly: each key must be
+// known and of the right type, so a typo like "iteratons" is an error, not a
+// silently ignored setting.
+class ObjectReader {
+ public:
+  ObjectReader(const json& j, std::string where) : j_(j), where_(std::move(where)) {}
+
+  template <typename T>
+  void Field(const std::string& key, T* out) {
+    known_.insert(key);
+    if (!status_.ok() || !j_.contains(key)) return;
+    const json& v = j_.at(key);
+    if constexpr (std::is_same_v<T, bool>) {
+      if (!v.is_boolean()) return Fail(key, "a boolean");
+      *out = v.get<bool>();
+    } else if constexpr (std::is_integral_v<T>) {
+      if (!v.is_number_integer()) return Fail(key, "an integer");
+      *out = v.get<T>();
+    } else if constexpr (std::is_floating_point_v<T>) {
+      if (!v.is_number()) return Fail(key, "a number");
+      *out = v.get<T>();
+    } else {
+      if (!v.is_string()) return Fail(key, "a string");
+      *out = v.get<std::string>();
+    }
+  }
+
+  void Object(const std::string& key, const std::function<Status(const json&, const std::string&)>& read) {
+    known_.insert(key);
+    if (!status_.ok() || !j_.contains(key)) return;
+    if (!j_.at(key).is_object()) return Fail(key, "an object");
+    status_ = read(j_.at(key), Path(key));
+  }
+
+  Status Finish() {
+    if (!status_.ok()) return status_;
+    for (auto it = j_.begin(); it != j_.end(); ++it) {
+      if (!known_.count(it.key())) {
+        std::string names;
+        for (const auto& k : known_) names += (names.empty() ? "" : ", ") + k;
+        return InvalidArgument("run config: unknown key '" + Path(it.key()) + "' (known here: " + names + ")");
+      }
+    }
+    return Status::Ok();
+  }
+
+ private:
+  std::string Path(const std::string& key) const { return where_.empty() ? key : where_ + "." + key; }
+  void Fail(const std::string& key, const std::string& type) {
+    status_ = InvalidArgument("run config: '" + Path(key) + "' must be " + type + ", got " + j_.at(key).dump());
+  }
+
+  const json& j_;
+  std::string where_;
+  std::set<std::string> known_;
+  Status status_;
+};
+
+Status Require(bool ok, const std::string& what) {
+  return ok ? Status::Ok() : InvalidArgument("run config: " + what);
+}
+
+}  // namespace
+
+StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
+  if (!j.is_object()) return InvalidArgument("run config must be a JSON object, got " + j.dump());
+  RunConfig c;
+  ObjectReader r(j, "");
+  r.Field("model", &c.model);
+  r.Field("model_config", &c.model_config);
+  r.Field("calib_split", &c.calib_split);
+  r.Field("calib_images", &c.calib_images);
+  r.Field("sample_seed", &c.sample_seed);
+  r.Field("image_size", &c.image_size);
+  r.Field("pair_graph", &c.pair_graph);
+  r.Field("device", &c.device);
+  r.Field("threads", &c.threads);
+  r.Object("align", [&](const json& o, const std::string& w) {
+    ObjectReader a(o, w);
+    a.Field("iterations", &c.align.iterations);
+    a.Field("lr", &c.align.lr);
+    a.Field("reweight_every", &c.align.reweight_every);
+    a.Field("mu", &c.align.mu);
+    a.Field("exclude_below", &c.align.exclude_below);
+    a.Field("conf_transform", &c.align.conf_transform);
+    a.Field("robust", &c.align.robust);
+    return a.Finish();
+  });
+  r.Object("pseudo", [&](const json& o, const std::string& w) {
+    ObjectReader a(o, w);
+    a.Field("cutoff", &c.pseudo.cutoff);
+    a.Field("select", &c.pseudo.select);
+    return a.Finish();
+  });
+  r.Object("lora", [&](const json& o, const std::string& w) {
+    ObjectReader a(o, w);
+    a.Field("rank", &c.lora.rank);
+    a.Field("alpha", &c.lora.alpha);
+    a.Field("targets", &c.lora.targets);
+    a.Field("dtype", &c.lora.dtype);
+    return a.Finish();
+  });
+  r.Object("train", [&](const json& o, const std::string& w) {
+    ObjectReader a(o, w);
+    a.Field("epochs", &c.train.epochs);
+    a.Field("batch", &c.train.batch);
+    a.Field("lr", &c.train.lr);
+    a.Field("lr_min", &c.train.lr_min);
+    a.Field("weight_decay", &c.train.weight_decay);
+    a.Field("loss_alpha", &c.train.loss_alpha);
+    a.Field("seed", &c.train.seed);
+    return a.Finish();
+  });
+  r.Object("eval", [&](const json& o, const std::string& w) {
+    ObjectReader a(o, w);
+    a.Field("every", &c.eval.every);
+    a.Field("max_frames", &c.eval.max_frames);
+    return a.Finish();
+  });
+  RETURN_IF_ERROR(r.Finish());
+  RETURN_IF_ERROR(c.Check());
+  return c;
+}
+
+StatusOr<RunConfig> RunConfig::FromFile(const std::string& path) {
+  ASSIGN_OR_RETURN(std::string text, ReadFile(path));
+  auto j = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded()) return InvalidArgument("run config " + path + " is not valid JSON");
+  auto c = FromJson(j);
+  if (!c.ok()) return c.status().WithContext(path);
+  return c;
+}
+
+Status RunConfig::Check() const {
+  RETURN_IF_ERROR(Require(calib_split >= 2, "calib_split must be >= 2"));
+  RETURN_IF_ERROR(Require(calib_images >= 2 && calib_images <= 64, "calib_images must be in [2, 64]"));
+  RETURN_IF_ERROR(Require(image_size == 0 || (image_size >= 32 && image_size <= 2048 && image_size % 16 == 0),
+                          "image_size must be 0 (the model's size) or a multiple of 16 in [32, 2048]"));
+  bool graph_ok = pair_graph == "complete";
+  if (pair_graph.rfind("swin-", 0) == 0) {
+    try {
+      graph_ok = std::stoi(pair_graph.substr(5)) >= 1;
+    } catch (...) {
+      graph_ok = false;
+    }
+  }
+  RETURN_IF_ERROR(Require(graph_ok, "pair_graph must be \"complete\" or \"swin-K\" (K >= 1), got \"" + pair_graph + "\""));
+  RETURN_IF_ERROR(Require(device == "auto" || device == "cpu" || device.rfind("cuda", 0) == 0,
+                          "device must be auto, cpu or cuda[:N], got \"" + device + "\""));
+  RETURN_IF_ERROR(Require(threads >= 0 && threads <= 256, "threads must be in [0, 256]"));
+  RETURN_IF_ERROR(Require(align.iterations >= 0 && align.iterations <= 100000, "align.iterations must be in [0, 100000]"));
+  RETURN_IF_ERROR(Require(align.lr > 0 && align.lr < 10, "align.lr must be in (0, 10)"));
+  RETURN_IF_ERROR(Require(align.reweight_every >= 1, "align.reweight_every must be >= 1"));
+  RETURN_IF_ERROR(Require(align.mu > 0, "align.mu must be > 0"));
+  RETURN_IF_ERROR(Require(align.exclude_below >= 0, "align.exclude_below must be >= 0"));
+  RETURN_IF_ERROR(Require(align.conf_transform == "log" || align.conf_transform == "none",
+                          "align.conf_transform must be \"log\" or \"none\""));
+  RETURN_IF_ERROR(Require(pseudo.cutoff >= 0, "pseudo.cutoff must be >= 0"));
+  RETURN_IF_ERROR(Require(pseudo.select == "calibrated" || pseudo.select == "raw",
+                          "pseudo.select must be \"calibrated\" or \"raw\""));
+  RETURN_IF_ERROR(Require(lora.rank >= 1 && lora.rank <= 1024, "lora.rank must be in [1, 1024]"));
+  RETURN_IF_ERROR(Require(lora.alpha > 0, "lora.alpha must be > 0"));
+  RETURN_IF_ERROR(Require(lora.targets == "attn", "lora.targets must be \"attn\" (every attention linear)"));
+  RETURN_IF_ERROR(Require(lora.dtype == "f16" || lora.dtype == "f32", "lora.dtype must be \"f16\" or \"f32\""));
+  RETURN_IF_ERROR(Require(train.epochs >= 0 && train.epochs <= 1000, "train.epochs must be in [0, 1000]"));
+  RETURN_IF_ERROR(Require(train.batch >= 1 && train.batch <= 256, "train.batch must be in [1, 256]"));
+  RETURN_IF_ERROR(Require(train.lr > 0 && train.lr_min >= 0 && train.lr_min <= train.lr,
+                          "train.lr must be > 0 and 0 <= train.lr_min <= train.lr"));
+  RETURN_IF_ERROR(Require(train.weight_decay >= 0, "train.weight_decay must be >= 0"));
+  RETURN_IF_ERROR(Require(train.loss_alpha >= 0, "train.loss_alpha must be >= 0"));
+  RETURN_IF_ERROR(Require(eval.every >= 1, "eval.every must be >= 1"));
+  RETURN_IF_ERROR(Require(eval.max_frames >= 0 && eval.max_frames != 1, "eval.max_frames must be 0 or >= 2"));
+  return Status::Ok();
+}
+
+nlohmann::json RunConfig::ToJson() const {
+  json j;  // nlohmann's json keeps keys sorted: the dump is canonical
+  j["model"] = model;
+  j["model_config"] = model_config;
+  j["calib_split"] = calib_split;
+  j["calib_images"] = calib_images;
+  j["sample_seed"] = sample_seed;
+  j["image_size"] = image_size;
+  j["pair_graph"] = pair_graph;
+  j["device"] = device;
+  j["threads"] = threads;
+  j["align"] = {{"iterations", align.iterations}, {"lr", align.lr},
+                {"reweight_every", align.reweight_every}, {"mu", align.mu},
+                {"exclude_below", align.exclude_below}, {"conf_transform", align.conf_transform},
+                {"robust", align.robust}};
+  j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}};
+  j["lora"] = {{"rank", lora.rank}, {"alpha", lora.alpha}, {"targets", lora.targets}, {"dtype", lora.dtype}};
+  j["train"] = {{"epochs", train.epochs}, {"batch", train.batch}, {"lr", train.lr},
+                {"lr_min", train.lr_min}, {"weight_decay", train.weight_decay},
+                {"loss_alpha", train.loss_alpha}, {"seed", train.seed}};
+  j["eval"] = {{"every", eval.every}, {"max_frames", eval.max_frames}};
+  return j;
+}
+
+std::string RunConfig::Hash() const { return Sha256Hex(ToJson().dump()); }
+
+}  // namespace fleetcal::jobs

@@ -1,0 +1,82 @@
+// The run config: every default of the LoRA3D method (DESIGN.md "The method"),
+// so a user can change image size, pair graph, iterations or rank per run with
+// `fleetcal submit --config run.json`. Parsed strictly: an unknown key, a wrong
+// type or a value out of range is an error naming the key, before anything is
+// queued. The canonical JSON (every field, defaults filled) is stored with the
+// run and its SHA-256 goes into the lineage of every artifact.
+//
+// Torch-free on purpose: the submit client validates configs without libtorch.
+#pragma once
+
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "common/status.h"
+
+namespace fleetcal::jobs {
+
+struct AlignConfig {
+  int iterations = 300;        // Adam steps of the official schedule (or solver iterations)
+  double lr = 0.01;
+  int reweight_every = 10;     // Eq. 9 weights replaced every k-th step
+  double mu = 0.01;            // Eq. 9 robustness scale, relative to the scene scale
+  double exclude_below = 0.5;  // weight 0 below this (transformed) confidence
+  std::string conf_transform = "log";  // "log" (official conf_trf) or "none"
+  bool robust = true;          // false: the plain aligner (weights = confidence)
+};
+
+struct PseudoLabelConfig {
+  double cutoff = 1.5;                // keep pixels whose weight exceeds this (Eq. 10)
+  std::string select = "calibrated";  // "calibrated" or "raw" (the Fig. 7 ablation)
+};
+
+struct LoraConfig {
+  int rank = 16;
+  double alpha = 16;
+  std::string targets = "attn";  // every attention linear weight
+  std::string dtype = "f16";     // adapter storage: "f16" or "f32"
+};
+
+struct TrainConfig {
+  int epochs = 10;
+  int batch = 2;
+  double lr = 1e-3;
+  double lr_min = 1e-5;  // cosine schedule end, no warm-up
+  double weight_decay = 0.01;
+  double loss_alpha = 0.2;  // Eq. 13: C * l_regr - alpha * log C
+  int seed = 0;
+};
+
+struct EvalConfig {
+  int every = 10;        // every k-th frame of the test split
+  int max_frames = 10;   // at most this many test frames (0 = all)
+};
+
+struct RunConfig {
+  std::string model;           // base weights (.safetensors); empty = the shipped tiny model
+  std::string model_config;    // its config JSON; empty = beside the weights
+  int calib_split = 100;       // first N frames are the calibration split
+  int calib_images = 10;       // sampled from the calibration split
+  int sample_seed = 0;
+  int image_size = 0;          // long side in pixels; 0 = the model's own size
+  std::string pair_graph = "complete";  // "complete" (all ordered pairs) or "swin-K"
+  std::string device = "auto";
+  int threads = 0;             // torch/solver threads; 0 = all cores
+  AlignConfig align;
+  PseudoLabelConfig pseudo;
+  LoraConfig lora;
+  TrainConfig train;
+  EvalConfig eval;
+
+  // Parses and validates a JSON object; missing fields keep their defaults.
+  static StatusOr<RunConfig> FromJson(const nlohmann::json& j);
+  static StatusOr<RunConfig> FromFile(const std::string& path);
+  Status Check() const;
+  // Every field, defaults filled, keys sorted.
+  nlohmann::json ToJson() const;
+  // SHA-256 of ToJson().dump(): the config part of an artifact's lineage.
+  std::string Hash() const;
+};
+
+}  // namespace fleetcal::jobs

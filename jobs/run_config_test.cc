@@ -1,0 +1,60 @@
+#include "jobs/run_config.h"
+
+#include <gtest/gtest.h>
+
+namespace fleetcal::jobs {
+namespace {
+
+using nlohmann::json;
+
+TEST(RunConfigTest, DefaultsAreThePapers) {
+  auto c = RunConfig::FromJson(json::object());
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->calib_images, 10);
+  EXPECT_EQ(c->align.iterations, 300);
+  EXPECT_DOUBLE_EQ(c->align.mu, 0.01);
+  EXPECT_DOUBLE_EQ(c->pseudo.cutoff, 1.5);
+  EXPECT_EQ(c->lora.rank, 16);
+  EXPECT_EQ(c->train.epochs, 10);
+  EXPECT_EQ(c->train.batch, 2);
+}
+
+TEST(RunConfigTest, OverridesAndRoundTrips) {
+  auto c = RunConfig::FromJson(json::parse(R"({"lora":{"rank":4},"align":{"robust":false},"image_size":128})"));
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->lora.rank, 4);
+  EXPECT_FALSE(c->align.robust);
+  auto again = RunConfig::FromJson(c->ToJson());
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_EQ(again->Hash(), c->Hash());
+  auto def = RunConfig::FromJson(json::object());
+  EXPECT_NE(def->Hash(), c->Hash());
+}
+
+TEST(RunConfigTest, BadValuesNameTheKey) {
+  struct Case {
+    const char* text;
+    const char* key;
+  } cases[] = {
+      {R"({"align":{"iteratons":3}})", "align.iteratons"},
+      {R"({"lora":{"rank":"16"}})", "lora.rank"},
+      {R"({"lora":{"rank":0}})", "lora.rank"},
+      {R"({"train":{"lr":-1}})", "train.lr"},
+      {R"({"pair_graph":"star"})", "pair_graph"},
+      {R"({"pseudo":{"select":"best"}})", "pseudo.select"},
+      {R"({"image_size":100})", "image_size"},
+      {R"({"align":3})", "align"},
+      {R"({"bogus":1})", "bogus"},
+  };
+  for (const auto& c : cases) {
+    auto r = RunConfig::FromJson(json::parse(c.text));
+    ASSERT_FALSE(r.ok()) << c.text;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find(c.key), std::string::npos) << r.status();
+  }
+  EXPECT_FALSE(RunConfig::FromJson(json::array()).ok());
+  EXPECT_EQ(RunConfig::FromFile("no/such/run.json").status().code(), StatusCode::kNotFound);
+}
+
+}  // namespace
+}  // namespace fleetcal::jobs
