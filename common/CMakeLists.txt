@@ -5,11 +5,21 @@ add_library(fleetcal_common STATIC
   fs.cc
   logging.cc
   ids.cc
+  geometry.cc
+  protocol.cc
+  segment_list.cc
 )
 target_link_libraries(fleetcal_common
-  PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Eigen3::Eigen Threads::Threads
+  PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Eigen3::Eigen Threads::Threads cppzmq
   PRIVATE OpenSSL::Crypto)
 
 fleetcal_add_test(common_test
   SOURCES status_test.cc safetensors_test.cc sha256_test.cc
   LIBS fleetcal_common)
+
+# The wire codec and the segment list (issue 2).
+fleetcal_add_test(common_protocol_test
+  SOURCES protocol_test.cc segment_list_test.cc
+  LIBS fleetcal_common)
+
+fleetcal_add_test(geometry_test SOURCES geometry_test.cc LIBS fleetcal_common)

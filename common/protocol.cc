@@ -1,0 +1,466 @@
+#include "common/protocol.h"
+
+#include <array>
+#include <utility>
+
+#include <zmq.hpp>
+
+namespace fleetcal::protocol {
+namespace {
+
+using nlohmann::json;
+
+constexpr std::array<std::pair<Type, const char*>, 17> kTypeNames = {{
+    {Type::kHello, "HELLO"},     {Type::kWelcome, "WELCOME"}, {Type::kHeartbeat, "HEARTBEAT"},
+    {Type::kAssign, "ASSIGN"},   {Type::kCancel, "CANCEL"},   {Type::kResult, "RESULT"},
+    {Type::kAck, "ACK"},         {Type::kCredit, "CREDIT"},   {Type::kChunk, "CHUNK"},
+    {Type::kLog, "LOG"},         {Type::kBye, "BYE"},         {Type::kSubmit, "SUBMIT"},
+    {Type::kStatus, "STATUS"},   {Type::kPull, "PULL"},       {Type::kRetry, "RETRY"},
+    {Type::kLogs, "LOGS"},       {Type::kError, "ERROR"},
+}};
+
+enum class Kind { kString, kInt, kNumber, kBool, kObject, kArray };
+
+const char* KindName(Kind k) {
+  switch (k) {
+    case Kind::kString: return "a string";
+    case Kind::kInt: return "an integer";
+    case Kind::kNumber: return "a number";
+    case Kind::kBool: return "a boolean";
+    case Kind::kObject: return "an object";
+    case Kind::kArray: return "an array";
+  }
+  return "?";
+}
+
+bool IsKind(const json& v, Kind k) {
+  switch (k) {
+    case Kind::kString: return v.is_string();
+    case Kind::kInt: return v.is_number_integer();
+    case Kind::kNumber: return v.is_number();
+    case Kind::kBool: return v.is_boolean();
+    case Kind::kObject: return v.is_object();
+    case Kind::kArray: return v.is_array();
+  }
+  return false;
+}
+
+// Field checks on one JSON object; `where` names it in the message.
+class Fields {
+ public:
+  Fields(const json& obj, std::string where) : obj_(obj), where_(std::move(where)) {}
+  Status Need(const char* name, Kind kind) const { return Check(name, kind, true); }
+  Status May(const char* name, Kind kind) const { return Check(name, kind, false); }
+  Status NonNegative(const char* name) const {
+    auto it = obj_.find(name);
+    if (it != obj_.end() && it->is_number() && it->get<double>() < 0) {
+      return InvalidArgument(where_ + ": field '" + name + "' must not be negative");
+    }
+    return Status::Ok();
+  }
+  Status Strings(const char* name, bool required) const {
+    RETURN_IF_ERROR(Check(name, Kind::kArray, required));
+    auto it = obj_.find(name);
+    if (it == obj_.end()) return Status::Ok();
+    for (const auto& s : *it) {
+      if (!s.is_string()) {
+        return InvalidArgument(where_ + ": field '" + name + "' must hold only strings");
+      }
+    }
+    return Status::Ok();
+  }
+
+ private:
+  Status Check(const char* name, Kind kind, bool required) const {
+    auto it = obj_.find(name);
+    if (it == obj_.end()) {
+      if (!required) return Status::Ok();
+      return InvalidArgument(where_ + ": missing field '" + name + "'");
+    }
+    if (!IsKind(*it, kind)) {
+      return InvalidArgument(where_ + ": field '" + name + "' must be " + KindName(kind));
+    }
+    return Status::Ok();
+  }
+  const json& obj_;
+  std::string where_;
+};
+
+bool IsHex64(const std::string& s) {
+  if (s.size() != 64) return false;
+  for (char c : s) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
+// Each element of body[name] must be an object passing `check`.
+template <typename F>
+Status EachObject(const json& body, const char* name, const std::string& where, F check) {
+  auto it = body.find(name);
+  if (it == body.end()) return Status::Ok();
+  for (size_t i = 0; i < it->size(); ++i) {
+    const json& e = (*it)[i];
+    std::string w = where + "." + name + "[" + std::to_string(i) + "]";
+    if (!e.is_object()) return InvalidArgument(w + ": must be an object");
+    RETURN_IF_ERROR(check(Fields(e, w), e, w));
+  }
+  return Status::Ok();
+}
+
+Status ValidateRunning(const json& body, const std::string& where, bool required) {
+  auto it = body.find("running");
+  if (it == body.end()) {
+    return required ? InvalidArgument(where + ": missing field 'running'") : Status::Ok();
+  }
+  if (!it->is_array()) return InvalidArgument(where + ": field 'running' must be an array");
+  return EachObject(body, "running", where, [](const Fields& f, const json&, const std::string&) {
+    RETURN_IF_ERROR(f.Need("job", Kind::kString));
+    RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+    RETURN_IF_ERROR(f.May("stage", Kind::kString));
+    return f.May("progress", Kind::kNumber);
+  });
+}
+
+Status ValidateResult(const Message& m, const std::string& where) {
+  const json& b = m.body;
+  Fields f(b, where);
+  RETURN_IF_ERROR(f.Need("job", Kind::kString));
+  RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+  RETURN_IF_ERROR(f.Need("ok", Kind::kBool));
+  RETURN_IF_ERROR(f.May("error", Kind::kString));
+  RETURN_IF_ERROR(f.May("retryable", Kind::kBool));
+  RETURN_IF_ERROR(f.May("metrics", Kind::kArray));
+  RETURN_IF_ERROR(f.May("artifacts", Kind::kArray));
+  RETURN_IF_ERROR(EachObject(b, "metrics", where, [](const Fields& g, const json&, const std::string&) {
+    RETURN_IF_ERROR(g.Need("name", Kind::kString));
+    RETURN_IF_ERROR(g.Need("value", Kind::kNumber));
+    RETURN_IF_ERROR(g.May("scene", Kind::kString));
+    return g.May("variant", Kind::kString);
+  }));
+  size_t inline_count = 0;
+  std::vector<int64_t> inline_sizes;
+  RETURN_IF_ERROR(EachObject(b, "artifacts", where,
+                             [&](const Fields& g, const json& e, const std::string& w) -> Status {
+    RETURN_IF_ERROR(g.Need("name", Kind::kString));
+    RETURN_IF_ERROR(g.Need("kind", Kind::kString));
+    RETURN_IF_ERROR(g.Need("sha256", Kind::kString));
+    RETURN_IF_ERROR(g.Need("bytes", Kind::kInt));
+    RETURN_IF_ERROR(g.NonNegative("bytes"));
+    RETURN_IF_ERROR(g.May("inline", Kind::kBool));
+    RETURN_IF_ERROR(g.Strings("scenes", false));
+    if (!IsHex64(e["sha256"].get<std::string>())) {
+      return InvalidArgument(w + ": sha256 must be 64 lowercase hex characters");
+    }
+    const std::string& name = e["name"].get_ref<const std::string&>();
+    if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") {
+      return InvalidArgument(w + ": artifact name must be a plain file name");
+    }
+    if (e.value("inline", true)) {
+      ++inline_count;
+      inline_sizes.push_back(e["bytes"].get<int64_t>());
+    }
+    return Status::Ok();
+  }));
+  if (m.frames.size() != inline_count) {
+    return InvalidArgument(where + ": " + std::to_string(inline_count) +
+                           " inline artifacts but " + std::to_string(m.frames.size()) +
+                           " binary frames");
+  }
+  for (size_t i = 0; i < inline_count; ++i) {
+    if (static_cast<int64_t>(m.frames[i].size()) != inline_sizes[i]) {
+      return InvalidArgument(where + ": binary frame " + std::to_string(i) + " has " +
+                             std::to_string(m.frames[i].size()) + " bytes, artifact says " +
+                             std::to_string(inline_sizes[i]));
+    }
+  }
+  return Status::Ok();
+}
+
+Status ExpectFrames(const Message& m, size_t lo, size_t hi, const std::string& where) {
+  if (m.frames.size() < lo || m.frames.size() > hi) {
+    return InvalidArgument(where + ": unexpected number of binary frames (" +
+                           std::to_string(m.frames.size()) + ")");
+  }
+  return Status::Ok();
+}
+
+Status ValidateToScheduler(const Message& m, const std::string& where) {
+  const json& b = m.body;
+  Fields f(b, where);
+  switch (m.type) {
+    case Type::kHello:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("worker", Kind::kString));
+      RETURN_IF_ERROR(f.Need("slots", Kind::kInt));
+      RETURN_IF_ERROR(f.NonNegative("slots"));
+      if (b["slots"].get<int64_t>() > 1024) return InvalidArgument(where + ": slots > 1024");
+      RETURN_IF_ERROR(f.May("host", Kind::kString));
+      RETURN_IF_ERROR(f.May("device", Kind::kString));
+      RETURN_IF_ERROR(f.May("gpu_mem_mb", Kind::kNumber));
+      RETURN_IF_ERROR(f.May("build", Kind::kString));
+      RETURN_IF_ERROR(f.Strings("kinds", false));
+      return ValidateRunning(b, where, false);
+    case Type::kHeartbeat:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.May("draining", Kind::kBool));
+      return ValidateRunning(b, where, true);
+    case Type::kResult:
+      return ValidateResult(m, where);
+    case Type::kChunk:
+      RETURN_IF_ERROR(ExpectFrames(m, 1, 1, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+      RETURN_IF_ERROR(f.Need("name", Kind::kString));
+      RETURN_IF_ERROR(f.Need("offset", Kind::kInt));
+      return f.NonNegative("offset");
+    case Type::kLog:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+      return f.Strings("lines", true);
+    case Type::kBye:
+      return ExpectFrames(m, 0, 0, where);
+    case Type::kSubmit:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("segments", Kind::kArray));
+      if (b["segments"].empty()) return InvalidArgument(where + ": no segments");
+      RETURN_IF_ERROR(EachObject(b, "segments", where,
+                                 [](const Fields& g, const json&, const std::string&) {
+        RETURN_IF_ERROR(g.Need("scene", Kind::kString));
+        return g.Need("path", Kind::kString);
+      }));
+      RETURN_IF_ERROR(f.May("tag", Kind::kString));
+      RETURN_IF_ERROR(f.May("priority", Kind::kInt));
+      RETURN_IF_ERROR(f.May("config", Kind::kObject));
+      RETURN_IF_ERROR(f.May("group_size", Kind::kInt));
+      if (b.contains("group_size") && b["group_size"].get<int64_t>() < 1) {
+        return InvalidArgument(where + ": group_size must be at least 1");
+      }
+      RETURN_IF_ERROR(f.May("max_attempts", Kind::kInt));
+      if (b.contains("max_attempts") && b["max_attempts"].get<int64_t>() < 1) {
+        return InvalidArgument(where + ": max_attempts must be at least 1");
+      }
+      RETURN_IF_ERROR(f.May("kinds", Kind::kObject));
+      if (b.contains("kinds")) {
+        Fields k(b["kinds"], where + ".kinds");
+        RETURN_IF_ERROR(k.May("calibrate", Kind::kString));
+        RETURN_IF_ERROR(k.May("evaluate", Kind::kString));
+      }
+      return Status::Ok();
+    case Type::kStatus:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.May("run", Kind::kString));
+      return f.May("limit", Kind::kInt);
+    case Type::kPull:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.May("scene", Kind::kString));
+      RETURN_IF_ERROR(f.May("job", Kind::kString));
+      RETURN_IF_ERROR(f.May("artifact", Kind::kInt));
+      RETURN_IF_ERROR(f.May("run", Kind::kString));
+      RETURN_IF_ERROR(f.May("offset", Kind::kInt));
+      RETURN_IF_ERROR(f.NonNegative("offset"));
+      if (!b.contains("scene") && !b.contains("artifact") && !b.contains("job")) {
+        return InvalidArgument(where + ": needs 'scene', 'job' or 'artifact'");
+      }
+      return Status::Ok();
+    case Type::kCancel:
+    case Type::kRetry:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      return f.Need("id", Kind::kString);
+    case Type::kLogs:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
+      return f.May("after", Kind::kInt);
+    case Type::kError:
+      RETURN_IF_ERROR(f.Need("code", Kind::kString));
+      return f.Need("message", Kind::kString);
+    default:
+      return InvalidArgument(where + ": " + TypeName(m.type) +
+                             " is not a message the scheduler accepts");
+  }
+}
+
+Status ValidateFromScheduler(const Message& m, const std::string& where) {
+  const json& b = m.body;
+  Fields f(b, where);
+  switch (m.type) {
+    case Type::kWelcome:
+      RETURN_IF_ERROR(f.May("heartbeat_ms", Kind::kInt));
+      return f.May("lease_ms", Kind::kInt);
+    case Type::kHeartbeat:
+    case Type::kSubmit:
+    case Type::kStatus:
+    case Type::kRetry:
+    case Type::kLogs:
+      return ExpectFrames(m, 0, 0, where);
+    case Type::kPull:
+      return ExpectFrames(m, 0, 1, where);
+    case Type::kAssign:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+      RETURN_IF_ERROR(f.Need("kind", Kind::kString));
+      RETURN_IF_ERROR(f.Need("spec", Kind::kObject));
+      return f.Strings("scenes", false);
+    case Type::kCancel:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      return f.May("job", Kind::kString);
+    case Type::kAck:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      return f.Need("attempt", Kind::kInt);
+    case Type::kCredit:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("job", Kind::kString));
+      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
+      RETURN_IF_ERROR(f.Need("name", Kind::kString));
+      RETURN_IF_ERROR(f.Need("offset", Kind::kInt));
+      RETURN_IF_ERROR(f.NonNegative("offset"));
+      RETURN_IF_ERROR(f.Need("chunks", Kind::kInt));
+      return f.NonNegative("chunks");
+    case Type::kError:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("code", Kind::kString));
+      return f.Need("message", Kind::kString);
+    default:
+      return InvalidArgument(where + ": " + TypeName(m.type) +
+                             " is not a message the scheduler sends");
+  }
+}
+
+}  // namespace
+
+const char* TypeName(Type type) {
+  for (const auto& [t, n] : kTypeNames) {
+    if (t == type) return n;
+  }
+  return "UNKNOWN";
+}
+
+StatusOr<Type> ParseType(const std::string& name) {
+  for (const auto& [t, n] : kTypeNames) {
+    if (name == n) return t;
+  }
+  std::string shown = name.size() > 32 ? name.substr(0, 32) + "..." : name;
+  return InvalidArgument("unknown message type '" + shown + "'");
+}
+
+Status Validate(const Message& message, Direction direction) {
+  std::string where = TypeName(message.type);
+  if (!message.body.is_object()) return InvalidArgument(where + ": body must be a JSON object");
+  if (message.frames.size() > kMaxFrames) return InvalidArgument(where + ": too many frames");
+  for (const auto& fr : message.frames) {
+    if (fr.size() > kMaxFrameBytes) return InvalidArgument(where + ": binary frame too large");
+  }
+  return direction == Direction::kToScheduler ? ValidateToScheduler(message, where)
+                                              : ValidateFromScheduler(message, where);
+}
+
+StatusOr<Message> Decode(const std::vector<std::string>& frames, bool with_identity,
+                         Direction direction) {
+  size_t i = 0;
+  Message m;
+  if (with_identity) {
+    if (frames.empty() || frames[0].empty()) return InvalidArgument("message without identity");
+    m.identity = frames[0];
+    i = 1;
+  }
+  if (frames.size() < i + 3) {
+    return InvalidArgument("message has " + std::to_string(frames.size() - i) +
+                           " frames; needs protocol, type and body");
+  }
+  if (frames[i] != kProtocol) {
+    std::string shown = frames[i].size() > 32 ? frames[i].substr(0, 32) + "..." : frames[i];
+    return InvalidArgument("wrong protocol version '" + shown + "', this build speaks " +
+                           kProtocol);
+  }
+  ASSIGN_OR_RETURN(m.type, ParseType(frames[i + 1]));
+  const std::string& body = frames[i + 2];
+  if (body.size() > kMaxBodyBytes) {
+    return InvalidArgument(std::string(TypeName(m.type)) + ": JSON body over " +
+                           std::to_string(kMaxBodyBytes) + " bytes");
+  }
+  if (frames.size() - (i + 3) > kMaxFrames) {
+    return InvalidArgument(std::string(TypeName(m.type)) + ": too many binary frames");
+  }
+  // Parse without exceptions: a malformed body yields a discarded value.
+  m.body = nlohmann::json::parse(body, nullptr, /*allow_exceptions=*/false);
+  if (m.body.is_discarded()) {
+    return InvalidArgument(std::string(TypeName(m.type)) + ": body is not valid JSON");
+  }
+  m.frames.assign(frames.begin() + static_cast<std::ptrdiff_t>(i + 3), frames.end());
+  RETURN_IF_ERROR(Validate(m, direction));
+  return m;
+}
+
+std::vector<std::string> Encode(const Message& message, bool with_identity) {
+  std::vector<std::string> out;
+  out.reserve(message.frames.size() + 4);
+  if (with_identity) out.push_back(message.identity);
+  out.emplace_back(kProtocol);
+  out.emplace_back(TypeName(message.type));
+  // Invalid UTF-8 in strings is replaced rather than thrown about.
+  out.push_back(message.body.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+  for (const auto& f : message.frames) out.push_back(f);
+  return out;
+}
+
+Message Make(Type type, nlohmann::json body, std::vector<std::string> frames) {
+  Message m;
+  m.type = type;
+  m.body = std::move(body);
+  m.frames = std::move(frames);
+  return m;
+}
+
+Message MakeError(const std::string& code, const std::string& message) {
+  return Make(Type::kError, {{"code", code}, {"message", message}});
+}
+
+Status SendMessage(zmq::socket_t& socket, const Message& message, bool with_identity) {
+  std::vector<std::string> frames = Encode(message, with_identity);
+  try {
+    for (size_t i = 0; i < frames.size(); ++i) {
+      zmq::send_flags flags = zmq::send_flags::dontwait;
+      if (i + 1 < frames.size()) flags = flags | zmq::send_flags::sndmore;
+      auto sent = socket.send(zmq::buffer(frames[i]), flags);
+      if (!sent) {
+        // Only the first frame can fail with EAGAIN; later frames of a started
+        // message are queued atomically by libzmq.
+        return Unavailable(std::string("send ") + TypeName(message.type) +
+                           ": peer queue full (high-water mark)");
+      }
+    }
+  } catch (const zmq::error_t& e) {
+    return Unavailable(std::string("send ") + TypeName(message.type) + ": " + e.what());
+  }
+  return Status::Ok();
+}
+
+StatusOr<Message> RecvMessage(zmq::socket_t& socket, bool with_identity, Direction direction,
+                              std::string* identity_out) {
+  std::vector<std::string> frames;
+  try {
+    while (true) {
+      zmq::message_t part;
+      auto got = socket.recv(part, frames.empty() ? zmq::recv_flags::dontwait
+                                                  : zmq::recv_flags::none);
+      if (!got) {
+        if (frames.empty()) return NotFound("no message waiting");
+        return Unavailable("message ended early");
+      }
+      // Keep reading to the end of an oversized message so the next one starts
+      // at a frame boundary, but do not keep its bytes.
+      if (frames.size() <= kMaxFrames + 4) frames.emplace_back(part.data<char>(), part.size());
+      if (!part.more()) break;
+    }
+  } catch (const zmq::error_t& e) {
+    return Unavailable(std::string("recv: ") + e.what());
+  }
+  if (identity_out && with_identity && !frames.empty()) *identity_out = frames[0];
+  return Decode(frames, with_identity, direction);
+}
+
+}  // namespace fleetcal::protocol

@@ -1,0 +1,182 @@
+#include "common/protocol.h"
+
+#include <random>
+
+#include <gtest/gtest.h>
+
+namespace fleetcal::protocol {
+namespace {
+
+using nlohmann::json;
+
+std::vector<std::string> Frames(const std::string& type, const std::string& body,
+                                std::vector<std::string> extra = {}) {
+  std::vector<std::string> f = {"peer-1", kProtocol, type, body};
+  for (auto& e : extra) f.push_back(e);
+  return f;
+}
+
+std::string Sha(char c) { return std::string(64, c); }
+
+json GoodResult() {
+  return {{"job", "j1"}, {"attempt", 2}, {"ok", true},
+          {"metrics", json::array({{{"name", "ate_m"}, {"value", 0.5}, {"scene", "s"}}})},
+          {"artifacts", json::array({{{"name", "a.bin"}, {"kind", "adapter"},
+                                      {"sha256", Sha('a')}, {"bytes", 3}}})}};
+}
+
+TEST(ProtocolTest, RoundTripsEveryFieldWithIdentity) {
+  Message m = Make(Type::kResult, GoodResult(), {"xyz"});
+  m.identity = "w-7";
+  auto frames = Encode(m, true);
+  ASSERT_EQ(frames.size(), 5u);
+  EXPECT_EQ(frames[1], kProtocol);
+  auto back = Decode(frames, true, Direction::kToScheduler);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->identity, "w-7");
+  EXPECT_EQ(back->type, Type::kResult);
+  EXPECT_EQ(back->body, GoodResult());
+  EXPECT_EQ(back->frames, std::vector<std::string>{"xyz"});
+}
+
+TEST(ProtocolTest, DealerSideHasNoIdentity) {
+  Message m = Make(Type::kAck, {{"job", "j"}, {"attempt", 1}});
+  auto frames = Encode(m, false);
+  ASSERT_EQ(frames.size(), 3u);
+  auto back = Decode(frames, false, Direction::kFromScheduler);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->body["job"], "j");
+}
+
+TEST(ProtocolTest, MissingFramesAreErrors) {
+  for (size_t n = 0; n < 4; ++n) {
+    std::vector<std::string> f = Frames("HELLO", R"({"worker":"w","slots":1})");
+    f.resize(n);
+    auto r = Decode(f, true, Direction::kToScheduler);
+    EXPECT_FALSE(r.ok()) << n;
+  }
+  EXPECT_FALSE(Decode({"", kProtocol, "BYE", "{}"}, true, Direction::kToScheduler).ok());
+}
+
+TEST(ProtocolTest, WrongProtocolVersionIsAnError) {
+  auto f = Frames("BYE", "{}");
+  f[1] = "fleetcal/2";
+  auto r = Decode(f, true, Direction::kToScheduler);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("protocol"), std::string::npos);
+}
+
+TEST(ProtocolTest, UnknownTypeIsAnError) {
+  EXPECT_FALSE(Decode(Frames("EXPLODE", "{}"), true, Direction::kToScheduler).ok());
+  // A type the scheduler sends but never receives.
+  EXPECT_FALSE(Decode(Frames("ASSIGN", R"({"job":"j","attempt":1,"kind":"k","spec":{}})"),
+                      true, Direction::kToScheduler).ok());
+}
+
+TEST(ProtocolTest, BadJsonIsAnError) {
+  for (const char* body : {"", "{", "not json", "[1,2]", "3", "null", "\"s\"", "{\"a\":}"}) {
+    EXPECT_FALSE(Decode(Frames("BYE", body), true, Direction::kToScheduler).ok()) << body;
+  }
+}
+
+TEST(ProtocolTest, WrongTypesAreErrors) {
+  const char* bad[] = {
+      R"({"worker":1,"slots":1})",
+      R"({"worker":"w","slots":"1"})",
+      R"({"worker":"w","slots":1.5})",
+      R"({"worker":"w","slots":-1})",
+      R"({"worker":"w","slots":100000})",
+      R"({"worker":"w"})",
+      R"({"worker":"w","slots":1,"running":{}})",
+      R"({"worker":"w","slots":1,"running":[{"job":"j"}]})",
+      R"({"worker":"w","slots":1,"running":[3]})",
+  };
+  for (const char* body : bad) {
+    EXPECT_FALSE(Decode(Frames("HELLO", body), true, Direction::kToScheduler).ok()) << body;
+  }
+  EXPECT_TRUE(Decode(Frames("HELLO", R"({"worker":"w","slots":2,"device":"cpu"})"), true,
+                     Direction::kToScheduler).ok());
+}
+
+TEST(ProtocolTest, ResultFramesMustMatchArtifacts) {
+  std::string body = GoodResult().dump();
+  EXPECT_TRUE(Decode(Frames("RESULT", body, {"abc"}), true, Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("RESULT", body), true, Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("RESULT", body, {"abc", "d"}), true, Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("RESULT", body, {"abcd"}), true, Direction::kToScheduler).ok());
+  json chunked = GoodResult();
+  chunked["artifacts"][0]["inline"] = false;
+  EXPECT_TRUE(Decode(Frames("RESULT", chunked.dump()), true, Direction::kToScheduler).ok());
+  json bad_sha = GoodResult();
+  bad_sha["artifacts"][0]["sha256"] = "XYZ";
+  EXPECT_FALSE(Decode(Frames("RESULT", bad_sha.dump(), {"abc"}), true,
+                      Direction::kToScheduler).ok());
+  json bad_name = GoodResult();
+  bad_name["artifacts"][0]["name"] = "../../etc/passwd";
+  EXPECT_FALSE(Decode(Frames("RESULT", bad_name.dump(), {"abc"}), true,
+                      Direction::kToScheduler).ok());
+  json bad_metric = GoodResult();
+  bad_metric["metrics"][0]["value"] = "high";
+  EXPECT_FALSE(Decode(Frames("RESULT", bad_metric.dump(), {"abc"}), true,
+                      Direction::kToScheduler).ok());
+}
+
+TEST(ProtocolTest, OversizeIsAnError) {
+  std::string big_body = "{\"pad\":\"" + std::string(kMaxBodyBytes, 'x') + "\"}";
+  EXPECT_FALSE(Decode(Frames("BYE", big_body), true, Direction::kToScheduler).ok());
+  std::string big_frame(kMaxFrameBytes + 1, 'z');
+  EXPECT_FALSE(Decode(Frames("CHUNK", R"({"job":"j","attempt":1,"name":"a","offset":0})",
+                             {big_frame}),
+                      true, Direction::kToScheduler).ok());
+  std::vector<std::string> many(kMaxFrames + 1, "x");
+  EXPECT_FALSE(Decode(Frames("BYE", "{}", many), true, Direction::kToScheduler).ok());
+}
+
+TEST(ProtocolTest, ClientRequestsAreChecked) {
+  EXPECT_TRUE(Decode(Frames("SUBMIT", R"({"segments":[{"scene":"a","path":"/a"}]})"), true,
+                     Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("SUBMIT", R"({"segments":[]})"), true,
+                      Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("SUBMIT", R"({"segments":[{"scene":"a"}]})"), true,
+                      Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("SUBMIT", R"({"segments":[{"scene":"a","path":"/a"}],
+                                          "group_size":0})"),
+                      true, Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("CANCEL", R"({})"), true, Direction::kToScheduler).ok());
+  EXPECT_FALSE(Decode(Frames("PULL", R"({"run":"r"})"), true, Direction::kToScheduler).ok());
+  EXPECT_TRUE(Decode(Frames("PULL", R"({"scene":"s"})"), true, Direction::kToScheduler).ok());
+}
+
+// Fuzz: random frame sequences built from plausible pieces never crash and
+// never decode unless they are well formed.
+TEST(ProtocolTest, RandomFrameSequencesNeverCrash) {
+  std::mt19937 rng(7);
+  const std::vector<std::string> pieces = {
+      "", kProtocol, "fleetcal/0", "HELLO", "RESULT", "CHUNK", "HEARTBEAT", "{}", "[]",
+      R"({"worker":"w","slots":1})", R"({"running":[]})", R"({"job":"j","attempt":1,"ok":false})",
+      "\xff\xfe", "{\"a\":\"\xc3\x28\"}", GoodResult().dump(), "abc", std::string(300, '{')};
+  int decoded = 0;
+  for (int iter = 0; iter < 20000; ++iter) {
+    std::vector<std::string> f;
+    int n = static_cast<int>(rng() % 7);
+    for (int i = 0; i < n; ++i) f.push_back(pieces[rng() % pieces.size()]);
+    auto r = Decode(f, rng() % 2 == 0, rng() % 2 == 0 ? Direction::kToScheduler
+                                                        : Direction::kFromScheduler);
+    if (r.ok()) {
+      ++decoded;
+      EXPECT_TRUE(r->body.is_object());
+    }
+  }
+  EXPECT_GT(decoded, 0);  // the generator does produce valid messages too
+}
+
+TEST(ProtocolTest, EncodeReplacesInvalidUtf8InsteadOfThrowing) {
+  Message m = MakeError("bad", std::string("bytes \xff\xfe here"));
+  auto frames = Encode(m, false);
+  auto back = Decode(frames, false, Direction::kFromScheduler);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->type, Type::kError);
+}
+
+}  // namespace
+}  // namespace fleetcal::protocol
