@@ -16,6 +16,14 @@ if(FLEETCAL_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Real libFuzzer harnesses (clang only; scripts/fuzz.sh). Everything is built
+# with coverage instrumentation and ASan/UBSan so a fuzzer sees the bugs.
+option(FLEETCAL_FUZZ "Build fuzz/ as libFuzzer binaries (clang)" OFF)
+if(FLEETCAL_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
@@ -48,3 +56,4 @@ add_subdirectory(scheduler)
 add_subdirectory(worker)
 add_subdirectory(tools)
 add_subdirectory(tests)
+add_subdirectory(fuzz)

@@ -1,0 +1,22 @@
+# libFuzzer harnesses. With -DFLEETCAL_FUZZ=ON (clang) they are real fuzzers
+# (scripts/fuzz.sh runs them); in the normal build each is a replay program that
+# ctest runs over the kept corpus, so what a fuzzer once found stays fixed.
+function(fleetcal_add_fuzzer name)
+  cmake_parse_arguments(F "" "" "SOURCES;LIBS" ${ARGN})
+  if(FLEETCAL_FUZZ)
+    add_executable(${name} ${F_SOURCES})
+    target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+  else()
+    add_executable(${name} ${F_SOURCES} replay_main.cc)
+    add_test(NAME ${name}_corpus COMMAND ${name} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
+    set_tests_properties(${name}_corpus PROPERTIES TIMEOUT 300 LABELS fuzz)
+  endif()
+  target_link_libraries(${name} PRIVATE ${F_LIBS})
+  list(APPEND FLEETCAL_FUZZERS ${name})
+  set(FLEETCAL_FUZZERS ${FLEETCAL_FUZZERS} PARENT_SCOPE)
+endfunction()
+
+fleetcal_add_fuzzer(safetensors_fuzz SOURCES safetensors_fuzz.cc LIBS fleetcal_common)
+fleetcal_add_fuzzer(run_config_fuzz SOURCES run_config_fuzz.cc LIBS fleetcal_jobs_config)
+
+add_custom_target(fuzzers DEPENDS ${FLEETCAL_FUZZERS})
