@@ -18,5 +18,14 @@ endfunction()
 
 fleetcal_add_fuzzer(safetensors_fuzz SOURCES safetensors_fuzz.cc LIBS fleetcal_common)
 fleetcal_add_fuzzer(run_config_fuzz SOURCES run_config_fuzz.cc LIBS fleetcal_jobs_config)
+fleetcal_add_fuzzer(protocol_fuzz SOURCES protocol_fuzz.cc LIBS fleetcal_common)
+fleetcal_add_fuzzer(segment_list_fuzz SOURCES segment_list_fuzz.cc LIBS fleetcal_common)
 
 add_custom_target(fuzzers DEPENDS ${FLEETCAL_FUZZERS})
+
+# A short real fuzzing pass in the test suite (clang builds its own tree in build-fuzz/).
+find_program(CLANGXX14 clang++-14)
+if(NOT FLEETCAL_FUZZ AND CLANGXX14)
+  add_test(NAME fuzz_short COMMAND bash scripts/fuzz.sh 20000 WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  set_tests_properties(fuzz_short PROPERTIES TIMEOUT 900 LABELS fuzz RUN_SERIAL TRUE)
+endif()

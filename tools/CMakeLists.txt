@@ -9,3 +9,9 @@ foreach(lib fleetcal_storage fleetcal_scheduler fleetcal_worker)
   endif()
 endforeach()
 fleetcal_use_torch(fleetcal)
+
+# Pieces of subcommands that are tested on their own.
+add_library(fleetcal_tools_report STATIC nightly_report.cc)
+target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
+target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
+fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)

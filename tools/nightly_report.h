@@ -1,0 +1,67 @@
+// Nightly regression runs: comparing a run's per-scene metrics with the last
+// successful nightly and with the pretrained model, and the HTML report (inline
+// SVG plots, no external assets) plus a JSON summary.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace fleetcal::tools {
+
+struct ScenePoint {
+  double x = 0, y = 0;  // a camera centre projected to the ground plane (x, z)
+};
+
+struct SceneResult {
+  std::string scene;
+  // metric name ("ate_m", "afe_pct", ...) -> value, per variant.
+  std::map<std::string, double> pretrained;
+  std::map<std::string, double> calibrated;
+  std::vector<ScenePoint> trajectory_est;  // calibrated estimate, aligned to ground truth
+  std::vector<ScenePoint> trajectory_gt;
+};
+
+struct NightlySnapshot {
+  std::string run;
+  int64_t created_ms = 0;
+  std::vector<SceneResult> scenes;
+  const SceneResult* Find(const std::string& scene) const;
+};
+
+// A metric regresses when it is worse than before by more than BOTH the
+// relative and the absolute threshold: small absolute noise on an already tiny
+// error is not a regression, nor is a large relative change of a tiny value.
+struct RegressionThresholds {
+  double relative = 0.10;   // 10 %
+  double abs_ate_m = 0.01;  // 1 cm
+  double abs_afe_pct = 0.5; // half a percentage point of focal error
+  // Whether to also flag a calibrated result worse than the pretrained model
+  // by the same thresholds (self-calibration that hurts).
+  bool versus_pretrained = true;
+};
+
+struct Finding {
+  std::string scene;
+  std::string metric;     // "ate_m" or "afe_pct"
+  std::string versus;     // "last_nightly" or "pretrained"
+  double before = 0;      // the reference value
+  double now = 0;         // this run's calibrated value
+  std::string ToString() const;
+};
+
+std::vector<Finding> FindRegressions(const NightlySnapshot& current, const NightlySnapshot* previous,
+                                     const RegressionThresholds& thresholds);
+
+// history: earlier nightlies, oldest first (the trend plots); may be empty.
+std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnapshot* previous,
+                              const std::vector<NightlySnapshot>& history,
+                              const std::vector<Finding>& findings);
+
+nlohmann::json NightlySummaryJson(const NightlySnapshot& current, const NightlySnapshot* previous,
+                                  const std::vector<Finding>& findings);
+
+}  // namespace fleetcal::tools
