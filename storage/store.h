@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -110,14 +111,23 @@ struct StoreOptions {
   // synchronous=NORMAL in WAL mode is durable against process crashes (the
   // failure the scheduler is built for); FULL adds power-loss durability.
   bool synchronous_full = false;
+  // Tests only: called at named points inside writes (see kFaultResultBlobsDurable);
+  // a non-ok Status aborts the write there, as a crash at that point would.
+  std::function<Status(const std::string& point)> fault_hook;
   Status Check() const;
 };
+
+// CommitResult: every blob is durable, the row transaction is not committed.
+inline constexpr const char* kFaultResultBlobsDurable = "result.blobs_durable";
 
 struct CheckReport {
   bool integrity_ok = false;
   std::string integrity_message;    // "ok" or what PRAGMA integrity_check said
   int64_t blobs_checked = 0;
   std::vector<std::string> problems;  // missing or corrupt blobs, rows without bytes
+  // Blob files no row refers to (e.g. left by a crash before the row commit)
+  // and leftover temporaries: harmless, so not problems.
+  int64_t orphan_blobs = 0;
   bool ok() const { return integrity_ok && problems.empty(); }
 };
 

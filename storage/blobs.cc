@@ -1,0 +1,164 @@
+#include "storage/blobs.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <system_error>
+
+#include "common/fs.h"
+#include "common/sha256.h"
+
+namespace fleetcal::storage {
+namespace {
+
+namespace fs = std::filesystem;
+
+Status FsyncPath(const std::string& path, bool directory) {
+  int fd = ::open(path.c_str(), (directory ? O_RDONLY | O_DIRECTORY : O_RDONLY) | O_CLOEXEC);
+  if (fd < 0) return IoError("cannot open " + path + " to fsync it: " + std::strerror(errno));
+  int rc = ::fsync(fd);
+  int err = errno;
+  ::close(fd);
+  if (rc != 0) return IoError("cannot fsync " + path + ": " + std::strerror(err));
+  return Status::Ok();
+}
+
+Status InvalidName(const std::string& sha256) {
+  return InvalidArgument("'" + sha256 + "' is not a SHA-256 (64 lowercase hex characters)");
+}
+
+}  // namespace
+
+bool IsSha256Hex(const std::string& text) {
+  if (text.size() != 64) return false;
+  for (char c : text) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
+std::string BlobStore::PathFor(const std::string& sha256) const {
+  return root_ + "/" + sha256.substr(0, 2) + "/" + sha256;
+}
+
+Status BlobStore::EnsureFolder(const std::string& folder) {
+  std::error_code ec;
+  if (fs::is_directory(folder, ec)) return Status::Ok();
+  RETURN_IF_ERROR(MakeDirs(folder));
+  // A new folder's entry lives in its parent: fsync the parent, or a crash
+  // could lose the folder together with the blob renamed into it.
+  RETURN_IF_ERROR(FsyncPath(fs::path(folder).parent_path().string(), true));
+  return Status::Ok();
+}
+
+StatusOr<std::string> BlobStore::Put(const std::string& bytes) {
+  std::string sha = Sha256Hex(bytes);
+  RETURN_IF_ERROR(PutHashed(bytes, sha));
+  return sha;
+}
+
+Status BlobStore::PutHashed(const std::string& bytes, const std::string& sha) {
+  if (!IsSha256Hex(sha)) return InvalidName(sha);
+  std::string path = PathFor(sha);
+  std::error_code ec;
+  if (fs::exists(path, ec)) {
+    // Same name means same content; a file of the wrong size is damaged (a
+    // truncating crash of something else) and is rewritten. Hashing it here
+    // would double the cost of every repeated put.
+    auto size = fs::file_size(path, ec);
+    if (!ec && size == bytes.size()) return Status::Ok();
+  }
+  RETURN_IF_ERROR(EnsureFolder(root_));
+  RETURN_IF_ERROR(EnsureFolder(root_ + "/" + sha.substr(0, 2)));
+  return WriteFileAtomic(path, bytes).WithContext("storing blob " + sha);
+}
+
+Status BlobStore::PutFile(const std::string& file, const std::string& sha256) {
+  if (!IsSha256Hex(sha256)) return InvalidName(sha256);
+  ASSIGN_OR_RETURN(std::string actual, Sha256File(file));
+  if (actual != sha256) {
+    return DataLoss("file " + file + " has sha256 " + actual + ", not the claimed " + sha256 +
+                    ": the upload is corrupt, send it again");
+  }
+  std::string path = PathFor(sha256);
+  std::error_code ec;
+  if (fs::exists(path, ec) && Verify(sha256).ok()) {
+    fs::remove(file, ec);
+    return Status::Ok();
+  }
+  RETURN_IF_ERROR(EnsureFolder(root_));
+  RETURN_IF_ERROR(EnsureFolder(root_ + "/" + sha256.substr(0, 2)));
+  RETURN_IF_ERROR(FsyncPath(file, false));
+  if (::rename(file.c_str(), path.c_str()) != 0) {
+    if (errno != EXDEV) {
+      return IoError("cannot move " + file + " to " + path + ": " + std::strerror(errno));
+    }
+    // Another file system: copy through a durable temporary instead.
+    ASSIGN_OR_RETURN(std::string bytes, ReadFile(file));
+    RETURN_IF_ERROR(WriteFileAtomic(path, bytes).WithContext("storing blob " + sha256));
+    fs::remove(file, ec);
+    return Status::Ok();
+  }
+  return FsyncPath(root_ + "/" + sha256.substr(0, 2), true);
+}
+
+StatusOr<std::string> BlobStore::Read(const std::string& sha256) const {
+  if (!IsSha256Hex(sha256)) return InvalidName(sha256);
+  std::string path = PathFor(sha256);
+  if (!FileExists(path)) {
+    return NotFound("blob " + sha256 + " is missing (" + path + ")");
+  }
+  ASSIGN_OR_RETURN(std::string bytes, ReadFile(path));
+  std::string actual = Sha256Hex(bytes);
+  if (actual != sha256) {
+    return DataLoss("blob " + path + " is corrupt: its bytes hash to " + actual +
+                    "; restore it from a backup or re-run the job that made it");
+  }
+  return bytes;
+}
+
+Status BlobStore::Verify(const std::string& sha256, int64_t expected_bytes) const {
+  if (!IsSha256Hex(sha256)) return InvalidName(sha256);
+  std::string path = PathFor(sha256);
+  std::error_code ec;
+  auto size = fs::file_size(path, ec);
+  if (ec) return NotFound("blob " + sha256 + " is missing (" + path + ")");
+  if (expected_bytes >= 0 && static_cast<int64_t>(size) != expected_bytes) {
+    return DataLoss("blob " + path + " has " + std::to_string(size) + " bytes, its row says " +
+                    std::to_string(expected_bytes));
+  }
+  ASSIGN_OR_RETURN(std::string actual, Sha256File(path));
+  if (actual != sha256) {
+    return DataLoss("blob " + path + " is corrupt: its bytes hash to " + actual);
+  }
+  return Status::Ok();
+}
+
+StatusOr<int64_t> BlobStore::Size(const std::string& sha256) const {
+  if (!IsSha256Hex(sha256)) return InvalidName(sha256);
+  std::error_code ec;
+  auto size = fs::file_size(PathFor(sha256), ec);
+  if (ec) return NotFound("blob " + sha256 + " is missing");
+  return static_cast<int64_t>(size);
+}
+
+StatusOr<std::vector<std::string>> BlobStore::ListFiles() const {
+  std::vector<std::string> files;
+  std::error_code ec;
+  if (!fs::exists(root_, ec)) return files;
+  fs::recursive_directory_iterator it(root_, ec), end;
+  if (ec) return IoError("cannot list " + root_ + ": " + ec.message());
+  for (; it != end; it.increment(ec)) {
+    if (ec) return IoError("cannot list " + root_ + ": " + ec.message());
+    if (it->is_regular_file(ec)) {
+      files.push_back(fs::relative(it->path(), root_, ec).string());
+    }
+  }
+  return files;
+}
+
+}  // namespace fleetcal::storage

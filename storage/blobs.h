@@ -1,0 +1,45 @@
+// Content-addressed blob files beside the database: `<root>/ab/abcdef...`
+// (the full lowercase SHA-256 as the name, its first two characters as the
+// folder, so no folder holds more than 1/256 of the blobs). A blob is written
+// to a temporary name, fsynced, renamed and its folder fsynced: once Put
+// returns, the bytes survive a crash, and a reader never sees a partial file.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "common/status.h"
+
+namespace fleetcal::storage {
+
+bool IsSha256Hex(const std::string& text);  // 64 lowercase hex characters
+
+class BlobStore {
+ public:
+  explicit BlobStore(std::string root) : root_(std::move(root)) {}
+  const std::string& root() const { return root_; }
+  std::string PathFor(const std::string& sha256) const;
+
+  // Idempotent: a blob that exists already is not rewritten.
+  StatusOr<std::string> Put(const std::string& bytes);
+  // Put when the caller has hashed the bytes already (saves a second pass).
+  Status PutHashed(const std::string& bytes, const std::string& sha256);
+  // Moves `file` in after checking it hashes to `sha256` (DataLoss if not).
+  Status PutFile(const std::string& file, const std::string& sha256);
+  // DataLoss when the bytes on disk do not hash to their name.
+  StatusOr<std::string> Read(const std::string& sha256) const;
+  // Streams the file through SHA-256 and checks its size when expected >= 0.
+  Status Verify(const std::string& sha256, int64_t expected_bytes = -1) const;
+  // Size of an existing blob; NotFound when absent.
+  StatusOr<int64_t> Size(const std::string& sha256) const;
+  // Every file under the root (blob names and leftover temporaries), relative
+  // to the root, e.g. "ab/abcdef...".
+  StatusOr<std::vector<std::string>> ListFiles() const;
+
+ private:
+  Status EnsureFolder(const std::string& folder);
+  std::string root_;
+};
+
+}  // namespace fleetcal::storage

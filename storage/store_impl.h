@@ -1,0 +1,55 @@
+// Private to storage/: the state behind Store and the row <-> record helpers
+// that store.cc (runs, scenes, jobs) and store_results.cc (results,
+// artifacts, metrics, events, logs, check) share.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "storage/blobs.h"
+#include "storage/sqlite_db.h"
+#include "storage/store.h"
+
+namespace fleetcal::storage {
+
+struct Store::Impl {
+  explicit Impl(const StoreOptions& o) : options(o), blobs(o.path + ".blobs") {}
+  StoreOptions options;
+  Db db;
+  BlobStore blobs;
+  int schema_version = 0;
+
+  Status CheckWritable() const {
+    if (options.read_only) {
+      return FailedPrecondition("store " + options.path + " is open read-only; this needs a "
+                                "read-write store (open it without read_only)");
+    }
+    return Status::Ok();
+  }
+  Status Fault(const char* point) const {
+    return options.fault_hook ? options.fault_hook(point) : Status::Ok();
+  }
+};
+
+int64_t NowMs();
+
+// JSON columns: dumped with invalid UTF-8 replaced (worker error text may
+// hold any bytes), parsed without exceptions.
+std::string JsonText(const nlohmann::json& value);
+StatusOr<nlohmann::json> ParseJsonColumn(const std::string& text, const std::string& what);
+nlohmann::json StringArray(const std::vector<std::string>& items);
+StatusOr<std::vector<std::string>> ParseStringArray(const std::string& text,
+                                                    const std::string& what);
+
+// The column list that ReadJobRow expects, in order.
+extern const char* const kJobColumns;
+StatusOr<JobRecord> ReadJobRow(const Stmt& stmt);
+
+// Writes the mutable fields (see Store::UpdateJobs) of `job` and one event.
+// NotFound when no such job. REQUIRES: a transaction is open.
+Status WriteJobUpdate(Db& db, const JobRecord& job, const std::string& event, int64_t now_ms);
+Status InsertEvent(Db& db, const std::string& job, const std::string& what, int64_t now_ms);
+
+}  // namespace fleetcal::storage

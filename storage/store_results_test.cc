@@ -1,0 +1,258 @@
+// Results, blobs and Check: the blob-then-row commit, stale attempts, crashes
+// between the two, and corrupt bytes.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <fstream>
+
+#include "common/sha256.h"
+#include "storage/store.h"
+#include "storage/store_test_util.h"
+
+namespace fleetcal::storage {
+namespace {
+
+ArtifactInput Adapter(const std::string& bytes) {
+  ArtifactInput a;
+  a.kind = "adapter";
+  a.name = "adapter.safetensors";
+  a.bytes = bytes;
+  a.sha256 = Sha256Hex(bytes);
+  return a;
+}
+
+std::vector<MetricRecord> Metrics(const std::string& scene) {
+  return {{"", "", scene, "calibrated", "ate_m", 0.25}, {"", "", scene, "pretrained", "ate_m", 1.5}};
+}
+
+class ResultTest : public StoreTest {
+ protected:
+  void SetUp() override {
+    StoreTest::SetUp();
+    store_ = OpenStore();
+    MakeRun(*store_, "r", 2);
+    StartJob(*store_, "r-j0", 1);
+  }
+  JobRecord Succeeded(const std::string& id, int attempt) {
+    JobRecord job = *store_->GetJob(id);
+    job.state = JobState::kSucceeded;
+    job.attempt = attempt;
+    job.lease_owner = "";
+    job.timings["finished"] = 5;
+    return job;
+  }
+  std::unique_ptr<Store> store_;
+};
+
+TEST_F(ResultTest, CommitMakesArtifactsMetricsAndJobVisibleTogether) {
+  std::string bytes = "adapter weights " + std::string(1000, 'w');
+  ArtifactInput traj;
+  traj.kind = "trajectory";
+  traj.name = "traj.txt";
+  traj.bytes = "0 0 0";
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {Adapter(bytes), traj},
+                                   Metrics("scene-r-j0")).ok());
+  EXPECT_EQ(store_->GetJob("r-j0")->state, JobState::kSucceeded);
+  auto artifacts = store_->ListArtifacts("r-j0");
+  ASSERT_EQ(artifacts->size(), 2u);
+  const ArtifactRecord& a = (*artifacts)[0];
+  EXPECT_EQ(a.sha256, Sha256Hex(bytes));
+  EXPECT_EQ(a.bytes, static_cast<int64_t>(bytes.size()));
+  EXPECT_EQ(a.attempt, 1);
+  EXPECT_EQ((*artifacts)[1].sha256, Sha256Hex("0 0 0"));  // computed when not claimed
+  // Layout: <db>.blobs/ab/abcdef...
+  std::string sha = a.sha256;
+  EXPECT_EQ(store_->BlobPath(sha), db_path_ + ".blobs/" + sha.substr(0, 2) + "/" + sha);
+  EXPECT_TRUE(std::filesystem::exists(store_->BlobPath(sha)));
+  EXPECT_EQ(*store_->ReadBlob(sha), bytes);
+  EXPECT_EQ(store_->GetArtifact(a.id)->name, "adapter.safetensors");
+  EXPECT_EQ(*store_->ArtifactBytes(), static_cast<int64_t>(bytes.size() + 5));
+
+  // The adapter is found by the scene of its job, in its run or any run.
+  auto latest = store_->LatestAdapterForScene("scene-r-j0");
+  ASSERT_TRUE(latest.ok()) << latest.status();
+  EXPECT_EQ(latest->id, a.id);
+  EXPECT_TRUE(store_->LatestAdapterForScene("scene-r-j0", "r").ok());
+  EXPECT_EQ(store_->LatestAdapterForScene("scene-r-j0", "other").status().code(),
+            StatusCode::kNotFound);
+  EXPECT_EQ(store_->LatestAdapterForScene("scene-r-j1").status().code(), StatusCode::kNotFound);
+
+  auto metrics = store_->ListMetrics("r");
+  ASSERT_EQ(metrics->size(), 2u);
+  EXPECT_EQ((*metrics)[0].job, "r-j0");
+  EXPECT_DOUBLE_EQ((*metrics)[0].value, 0.25);
+  EXPECT_EQ(store_->ListMetricsForScene("scene-r-j0")->size(), 2u);
+
+  auto report = store_->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->integrity_message;
+  EXPECT_EQ(report->blobs_checked, 2);
+  EXPECT_EQ(report->orphan_blobs, 0);
+}
+
+TEST_F(ResultTest, NewerAdapterForASceneWins) {
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {Adapter("old")}, {}).ok());
+  StartJob(*store_, "r-j1", 1);
+  ArtifactInput newer = Adapter("new");
+  newer.scenes = {"scene-r-j0", "scene-r-j1"};  // a multi-scene adapter
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j1", 1), {newer}, {}).ok());
+  EXPECT_EQ(store_->LatestAdapterForScene("scene-r-j0")->sha256, Sha256Hex("new"));
+}
+
+TEST_F(ResultTest, StaleOrDuplicateAttemptChangesNothing) {
+  // The job was requeued and is running attempt 2 elsewhere.
+  StartJob(*store_, "r-j0", 2);
+  JobRecord before = *store_->GetJob("r-j0");
+  size_t events_before = store_->ListEvents("r-j0")->size();
+  std::string bytes = "late bytes of attempt 1";
+  Status status = store_->CommitResult(Succeeded("r-j0", 1), {Adapter(bytes)}, Metrics("s"));
+  EXPECT_EQ(status.code(), StatusCode::kFailedPrecondition) << status;
+  JobRecord after = *store_->GetJob("r-j0");
+  EXPECT_EQ(after.state, JobState::kRunning);
+  EXPECT_EQ(after.attempt, 2);
+  EXPECT_EQ(after.timings, before.timings);
+  EXPECT_TRUE(store_->ListArtifacts("r-j0")->empty());
+  EXPECT_TRUE(store_->ListMetrics("r")->empty());
+  EXPECT_EQ(store_->ListEvents("r-j0")->size(), events_before);
+  EXPECT_FALSE(std::filesystem::exists(store_->BlobPath(Sha256Hex(bytes))));
+
+  // The current attempt commits; a duplicate of it afterwards stores nothing.
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 2), {Adapter("a2")}, Metrics("s")).ok());
+  EXPECT_EQ(store_->CommitResult(Succeeded("r-j0", 2), {Adapter("a2")}, Metrics("s")).code(),
+            StatusCode::kFailedPrecondition);
+  EXPECT_EQ(store_->ListArtifacts("r-j0")->size(), 1u);
+  EXPECT_EQ(store_->ListMetrics("r")->size(), 2u);
+
+  // A job that is not running (queued, cancelled, ...) takes no result either.
+  EXPECT_EQ(store_->CommitResult(Succeeded("r-j1", 0), {}, {}).code(),
+            StatusCode::kFailedPrecondition);
+  JobRecord ghost = MakeJob("ghost", "r", JobState::kSucceeded);
+  EXPECT_EQ(store_->CommitResult(ghost, {}, {}).code(), StatusCode::kNotFound);
+}
+
+TEST_F(ResultTest, WrongClaimedChecksumStoresNothing) {
+  ArtifactInput a = Adapter("real bytes");
+  a.sha256 = Sha256Hex("other bytes");
+  EXPECT_EQ(store_->CommitResult(Succeeded("r-j0", 1), {a}, {}).code(), StatusCode::kDataLoss);
+  EXPECT_EQ(store_->GetJob("r-j0")->state, JobState::kRunning);
+  EXPECT_TRUE(store_->ListArtifacts("r-j0")->empty());
+}
+
+TEST_F(ResultTest, FaultAfterBlobsAreDurableLeavesNoVisibleArtifact) {
+  StoreOptions options;
+  options.path = db_path_;
+  std::vector<std::string> points;
+  options.fault_hook = [&points](const std::string& point) {
+    points.push_back(point);
+    return IoError("injected crash at " + point);
+  };
+  auto faulty = OpenStore(options);
+  std::string bytes = "adapter that never commits";
+  Status status = faulty->CommitResult(Succeeded("r-j0", 1), {Adapter(bytes)}, Metrics("s"));
+  EXPECT_FALSE(status.ok());
+  EXPECT_EQ(points, std::vector<std::string>{kFaultResultBlobsDurable});
+  faulty.reset();
+
+  // The bytes reached disk (durable before the row), yet nothing shows them.
+  EXPECT_TRUE(std::filesystem::exists(store_->BlobPath(Sha256Hex(bytes))));
+  EXPECT_TRUE(store_->ListArtifacts("r-j0")->empty());
+  EXPECT_TRUE(store_->ListMetrics("r")->empty());
+  EXPECT_EQ(store_->LatestAdapterForScene("scene-r-j0").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(store_->GetJob("r-j0")->state, JobState::kRunning);
+  auto report = store_->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok());
+  EXPECT_EQ(report->orphan_blobs, 1);
+
+  // The retried result commits normally and adopts the orphan.
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {Adapter(bytes)}, {}).ok());
+  EXPECT_EQ(store_->Check()->orphan_blobs, 0);
+}
+
+TEST_F(ResultTest, ProcessKilledBeforeRowCommitLeavesNoVisibleArtifact) {
+  std::string bytes = "adapter of a process that dies";
+  store_.reset();
+  pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // The child dies the hard way, with the transaction open, as kill -9 would.
+    StoreOptions options;
+    options.path = db_path_;
+    options.fault_hook = [](const std::string&) -> Status { _exit(42); };
+    auto store = Store::Open(options);
+    if (!store.ok()) _exit(1);
+    JobRecord job = *(*store)->GetJob("r-j0");
+    job.state = JobState::kSucceeded;
+    (void)(*store)->CommitResult(job, {Adapter(bytes)}, Metrics("s"));
+    _exit(2);
+  }
+  int wstatus = 0;
+  ASSERT_EQ(waitpid(child, &wstatus, 0), child);
+  ASSERT_TRUE(WIFEXITED(wstatus));
+  ASSERT_EQ(WEXITSTATUS(wstatus), 42);
+
+  auto store = OpenStore();
+  EXPECT_TRUE(std::filesystem::exists(store->BlobPath(Sha256Hex(bytes))));
+  EXPECT_TRUE(store->ListArtifacts("r-j0")->empty());
+  EXPECT_TRUE(store->ListMetrics("r")->empty());
+  EXPECT_EQ(store->GetJob("r-j0")->state, JobState::kRunning);
+  auto report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->integrity_message;
+}
+
+TEST_F(ResultTest, CorruptBlobIsDataLossOnReadAndInCheck) {
+  std::string bytes = "sixteen bytes!!!";
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {Adapter(bytes)}, {}).ok());
+  std::string sha = Sha256Hex(bytes);
+  { std::ofstream(store_->BlobPath(sha), std::ios::binary | std::ios::trunc) << "sixteen bytes!!?"; }
+  auto read = store_->ReadBlob(sha);
+  EXPECT_EQ(read.status().code(), StatusCode::kDataLoss) << read.status();
+  auto report = store_->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_FALSE(report->ok());
+  ASSERT_EQ(report->problems.size(), 1u);
+  EXPECT_NE(report->problems[0].find("corrupt"), std::string::npos) << report->problems[0];
+
+  std::filesystem::remove(store_->BlobPath(sha));
+  EXPECT_EQ(store_->ReadBlob(sha).status().code(), StatusCode::kNotFound);
+  report = store_->Check();
+  ASSERT_EQ(report->problems.size(), 1u);
+  EXPECT_NE(report->problems[0].find("missing"), std::string::npos) << report->problems[0];
+  EXPECT_EQ(store_->ReadBlob("../../etc/passwd").status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST_F(ResultTest, SpooledFileBecomesAnArtifact) {
+  std::string bytes(100000, 'z');
+  std::string file = (dir_ / "upload.part").string();
+  { std::ofstream(file, std::ios::binary) << bytes; }
+  EXPECT_EQ(store_->PutBlobFile(file, Sha256Hex("not it")).code(), StatusCode::kDataLoss);
+  ASSERT_TRUE(store_->PutBlobFile(file, Sha256Hex(bytes)).ok());
+  EXPECT_FALSE(std::filesystem::exists(file));  // moved, not copied
+  ArtifactInput a;
+  a.kind = "ply";
+  a.name = "scene.ply";
+  a.sha256 = Sha256Hex(bytes);  // no bytes: they are in the blob folder already
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {a}, {}).ok());
+  EXPECT_EQ(store_->ListArtifacts("r-j0")->at(0).bytes, 100000);
+  EXPECT_EQ(store_->ReadBlob(a.sha256)->size(), bytes.size());
+}
+
+TEST_F(ResultTest, PutBlobIsIdempotentAndLeavesNoTemporaries) {
+  auto a = store_->PutBlob("same");
+  auto b = store_->PutBlob("same");
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(*a, *b);
+  EXPECT_EQ(*a, Sha256Hex("same"));
+  size_t files = 0;
+  for (auto& e : std::filesystem::recursive_directory_iterator(db_path_ + ".blobs")) {
+    if (e.is_regular_file()) {
+      ++files;
+      EXPECT_EQ(e.path().filename().string(), *a);
+    }
+  }
+  EXPECT_EQ(files, 1u);
+}
+
+}  // namespace
+}  // namespace fleetcal::storage
