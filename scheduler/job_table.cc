@@ -1,0 +1,587 @@
+#include "scheduler/job_table.h"
+
+#include <algorithm>
+#include <limits>
+
+namespace fleetcal::scheduler {
+namespace {
+
+bool Terminal(JobState s) {
+  return s == JobState::kSucceeded || s == JobState::kFailed || s == JobState::kCancelled;
+}
+
+}  // namespace
+
+Status Policy::Check() const {
+  if (lease_ms <= 0) return InvalidArgument("lease timeout must be positive");
+  if (backoff_base_ms < 0 || backoff_max_ms < backoff_base_ms) {
+    return InvalidArgument("backoff: need 0 <= base <= max");
+  }
+  if (retry_attempts < 1) return InvalidArgument("retry attempts must be at least 1");
+  return Status::Ok();
+}
+
+JobTable::JobTable(const Clock* clock, Policy policy)
+    : clock_(clock), policy_(policy), rng_(policy.seed ? policy.seed : std::random_device{}()) {}
+
+const JobRecord* JobTable::Find(const std::string& job) const {
+  auto it = jobs_.find(job);
+  return it == jobs_.end() ? nullptr : &it->second.rec;
+}
+
+void JobTable::Insert(const JobRecord& rec) {
+  if (jobs_.count(rec.id)) return;
+  Entry e;
+  e.rec = rec;
+  e.order = next_order_++;
+  e.persisted_lease_ms = rec.lease_expires_ms;
+  for (const auto& d : rec.depends_on) dependents_[d].push_back(rec.id);
+  RunInfo& run = runs_[rec.run];
+  run.jobs.push_back(rec.id);
+  if (!Terminal(rec.state)) ++run.unfinished;
+  jobs_.emplace(rec.id, std::move(e));
+}
+
+void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool write) {
+  JobState before = e.rec.state;
+  int64_t now = clock_->NowMs();
+  e.rec.state = s;
+  if (!e.rec.timings.is_object()) e.rec.timings = nlohmann::json::object();
+  switch (s) {
+    case JobState::kQueued: e.rec.timings["queued"] = now; break;
+    case JobState::kRunning: e.rec.timings["started"] = now; break;
+    case JobState::kSucceeded:
+    case JobState::kFailed:
+    case JobState::kCancelled: e.rec.timings["finished"] = now; break;
+    default: break;
+  }
+  if (write) writes_.emplace_back(e.rec, event);
+  if (Terminal(before) == Terminal(s)) return;
+  RunInfo& run = runs_[e.rec.run];
+  if (Terminal(s)) {
+    progress_.erase(e.rec.id);
+    if (--run.unfinished == 0) finished_runs_.emplace_back(e.rec.run, FinalRunState(run));
+  } else {
+    ++run.unfinished;
+  }
+}
+
+std::string JobTable::FinalRunState(const RunInfo& run) const {
+  bool failed = false, cancelled = false;
+  for (const auto& id : run.jobs) {
+    JobState s = jobs_.at(id).rec.state;
+    failed |= s == JobState::kFailed;
+    cancelled |= s == JobState::kCancelled;
+  }
+  return failed ? "failed" : cancelled ? "cancelled" : "succeeded";
+}
+
+std::string JobTable::RunState(const std::string& run) const {
+  auto it = runs_.find(run);
+  if (it == runs_.end()) return "unknown";
+  return it->second.unfinished > 0 ? "active" : FinalRunState(it->second);
+}
+
+std::vector<std::string> JobTable::JobsOfRun(const std::string& run) const {
+  auto it = runs_.find(run);
+  return it == runs_.end() ? std::vector<std::string>{} : it->second.jobs;
+}
+
+void JobTable::MakeReady(Entry& e) {
+  if (e.rec.not_before_ms > clock_->NowMs()) {
+    delayed_.emplace(e.rec.not_before_ms, e.rec.id);
+  } else {
+    ready_.emplace(-e.rec.priority, e.order, e.rec.id);
+  }
+}
+
+void JobTable::Unready(const Entry& e) {
+  ready_.erase({-e.rec.priority, e.order, e.rec.id});
+  delayed_.erase({e.rec.not_before_ms, e.rec.id});
+}
+
+void JobTable::Release(Entry& e) {
+  running_.erase(e.rec.id);
+  auto w = workers_.find(e.rec.lease_owner);
+  if (w != workers_.end()) w->second.jobs.erase(e.rec.id);
+  progress_.erase(e.rec.id);
+  e.rec.lease_owner.clear();
+  e.rec.lease_expires_ms = 0;
+}
+
+bool JobTable::DepsSucceeded(const JobRecord& rec) const {
+  for (const auto& d : rec.depends_on) {
+    auto it = jobs_.find(d);
+    if (it == jobs_.end() || it->second.rec.state != JobState::kSucceeded) return false;
+  }
+  return true;
+}
+
+bool JobTable::DepFailed(const JobRecord& rec, std::string* which) const {
+  for (const auto& d : rec.depends_on) {
+    auto it = jobs_.find(d);
+    if (it != jobs_.end() && (it->second.rec.state == JobState::kFailed ||
+                              it->second.rec.state == JobState::kCancelled)) {
+      *which = d;
+      return true;
+    }
+  }
+  return false;
+}
+
+void JobTable::AddJobs(const std::vector<JobRecord>& jobs) {
+  for (const auto& j : jobs) Insert(j);
+  for (const auto& j : jobs) {
+    Entry& e = jobs_.at(j.id);
+    if (e.rec.state != JobState::kPending && e.rec.state != JobState::kQueued) continue;
+    std::string dep;
+    if (DepFailed(e.rec, &dep)) {
+      e.rec.error = "dependency " + dep + " did not succeed";
+      SetState(e, JobState::kFailed, e.rec.error);
+    } else if (DepsSucceeded(e.rec)) {
+      if (e.rec.state == JobState::kPending) SetState(e, JobState::kQueued, "dependencies done");
+      MakeReady(e);
+    } else if (e.rec.state == JobState::kQueued) {
+      SetState(e, JobState::kPending, "waiting on dependencies");
+    }
+  }
+}
+
+void JobTable::Recover(const std::vector<JobRecord>& jobs) {
+  std::set<std::string> runs;
+  for (const auto& j : jobs) {
+    Insert(j);
+    runs.insert(j.run);
+  }
+  int64_t now = clock_->NowMs();
+  for (const auto& j : jobs) {
+    Entry& e = jobs_.at(j.id);
+    switch (e.rec.state) {
+      case JobState::kRunning:
+        if (e.rec.lease_expires_ms < now || e.rec.lease_owner.empty()) {
+          running_.insert(e.rec.id);  // Requeue releases it
+          Requeue(e, "lease of " + e.rec.lease_owner + " expired while the scheduler was down");
+        } else {
+          running_.insert(e.rec.id);
+          WorkerInfo& w = workers_[e.rec.lease_owner];
+          w.id = e.rec.lease_owner;
+          w.last_seen_ms = now;
+          w.jobs.insert(e.rec.id);
+        }
+        break;
+      case JobState::kQueued:
+        MakeReady(e);
+        break;
+      case JobState::kPending: {
+        std::string dep;
+        if (DepFailed(e.rec, &dep)) {
+          e.rec.error = "dependency " + dep + " did not succeed";
+          SetState(e, JobState::kFailed, e.rec.error);
+        } else if (DepsSucceeded(e.rec)) {
+          SetState(e, JobState::kQueued, "dependencies done (recovered)");
+          MakeReady(e);
+        }
+        break;
+      }
+      default:
+        break;
+    }
+  }
+  // Runs that ended just before a crash, before their status was written.
+  for (const auto& r : runs) {
+    const RunInfo& info = runs_[r];
+    if (info.unfinished == 0) finished_runs_.emplace_back(r, FinalRunState(info));
+  }
+}
+
+bool JobTable::IsWorkerKnown(const std::string& worker) const {
+  auto it = workers_.find(worker);
+  return it != workers_.end() && it->second.registered;
+}
+
+void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& running) {
+  WorkerInfo& w = workers_[info.id];
+  std::set<std::string> held = w.jobs;
+  w.id = info.id;
+  w.host = info.host;
+  w.device = info.device;
+  w.slots = info.slots;
+  w.kinds = info.kinds;
+  w.draining = info.draining;
+  w.registered = true;
+  w.last_seen_ms = clock_->NowMs();
+  std::set<std::string> listed;
+  for (const auto& r : running) {
+    if (IsCurrent(info.id, r.job, r.attempt)) listed.insert(r.job);
+  }
+  for (const auto& id : held) {
+    if (listed.count(id)) continue;
+    auto it = jobs_.find(id);
+    if (it != jobs_.end()) Requeue(it->second, "worker " + info.id + " reconnected without it");
+  }
+  std::vector<std::string> ignored;
+  Heartbeat(info.id, running, info.draining, &ignored);
+}
+
+JobTable::HeartbeatVerdict JobTable::Heartbeat(const std::string& worker,
+                                               const std::vector<HeartbeatEntry>& running,
+                                               bool draining,
+                                               std::vector<std::string>* cancel_out) {
+  auto wit = workers_.find(worker);
+  if (wit == workers_.end() || !wit->second.registered) return HeartbeatVerdict::kUnknownWorker;
+  WorkerInfo& w = wit->second;
+  int64_t now = clock_->NowMs();
+  w.last_seen_ms = now;
+  w.draining = w.draining || draining;
+  for (const auto& r : running) {
+    auto it = jobs_.find(r.job);
+    if (!IsCurrent(worker, r.job, r.attempt)) {
+      cancel_out->push_back(r.job);
+      continue;
+    }
+    Entry& e = it->second;
+    e.rec.lease_expires_ms = now + policy_.lease_ms;
+    // Persist the lease now and then, not at every beat, so a restarted
+    // scheduler knows which leases are still alive without a write per beat.
+    if (e.rec.lease_expires_ms - e.persisted_lease_ms >= policy_.lease_ms / 2) {
+      e.persisted_lease_ms = e.rec.lease_expires_ms;
+      writes_.emplace_back(e.rec, "");
+    }
+    Progress& p = progress_[r.job];
+    p.stage = r.stage;
+    p.fraction = r.progress;
+    p.updated_ms = now;
+  }
+  return HeartbeatVerdict::kOk;
+}
+
+void JobTable::RemoveWorker(const std::string& worker, const std::string& why) {
+  auto it = workers_.find(worker);
+  if (it == workers_.end()) return;
+  std::set<std::string> held = it->second.jobs;
+  for (const auto& id : held) {
+    auto j = jobs_.find(id);
+    if (j != jobs_.end()) Requeue(j->second, why);
+  }
+  workers_.erase(worker);
+}
+
+bool JobTable::WorkerTakes(const WorkerInfo& w, const std::string& kind) const {
+  return w.kinds.empty() || std::find(w.kinds.begin(), w.kinds.end(), kind) != w.kinds.end();
+}
+
+std::vector<Assignment> JobTable::Dispatch() {
+  std::vector<Assignment> out;
+  std::vector<WorkerInfo*> free;
+  int total_free = 0;
+  for (auto& [id, w] : workers_) {
+    int f = w.slots - static_cast<int>(w.jobs.size());
+    if (w.registered && !w.draining && f > 0) {
+      free.push_back(&w);
+      total_free += f;
+    }
+  }
+  if (free.empty() || ready_.empty()) return out;
+  int64_t now = clock_->NowMs();
+  std::vector<std::string> chosen_jobs;
+  std::vector<WorkerInfo*> chosen_workers;
+  for (const auto& key : ready_) {
+    if (total_free == 0) break;
+    const std::string& id = std::get<2>(key);
+    const Entry& e = jobs_.at(id);
+    // The worker with most free slots, then the one assigned to longest ago:
+    // spreads work evenly over single-slot workers.
+    WorkerInfo* best = nullptr;
+    int best_free = 0;
+    for (WorkerInfo* w : free) {
+      int f = w->slots - static_cast<int>(w->jobs.size());
+      if (f <= 0 || !WorkerTakes(*w, e.rec.kind)) continue;
+      if (!best || f > best_free || (f == best_free && w->assigned_seq < best->assigned_seq)) {
+        best = w;
+        best_free = f;
+      }
+    }
+    if (!best) continue;
+    best->jobs.insert(id);  // reserve the slot now; the loop below fills in the rest
+    best->assigned_seq = ++next_assign_seq_;
+    --total_free;
+    chosen_jobs.push_back(id);
+    chosen_workers.push_back(best);
+  }
+  for (size_t i = 0; i < chosen_jobs.size(); ++i) {
+    Entry& e = jobs_.at(chosen_jobs[i]);
+    Unready(e);
+    e.rec.attempt += 1;
+    e.rec.lease_owner = chosen_workers[i]->id;
+    e.rec.lease_expires_ms = now + policy_.lease_ms;
+    e.persisted_lease_ms = e.rec.lease_expires_ms;
+    running_.insert(e.rec.id);
+    SetState(e, JobState::kRunning,
+             "assigned to " + e.rec.lease_owner + " (attempt " + std::to_string(e.rec.attempt) + ")");
+    out.push_back({e.rec.lease_owner, e.rec});
+  }
+  return out;
+}
+
+bool JobTable::IsCurrent(const std::string& worker, const std::string& job, int attempt) const {
+  auto it = jobs_.find(job);
+  if (it == jobs_.end()) return false;
+  const JobRecord& r = it->second.rec;
+  return r.state == JobState::kRunning && r.attempt == attempt && r.lease_owner == worker;
+}
+
+JobRecord JobTable::SucceededRecord(const std::string& job) const {
+  JobRecord r = jobs_.at(job).rec;
+  r.state = JobState::kSucceeded;
+  r.lease_owner.clear();
+  r.lease_expires_ms = 0;
+  r.error.clear();
+  r.error_retryable = false;
+  if (!r.timings.is_object()) r.timings = nlohmann::json::object();
+  r.timings["finished"] = clock_->NowMs();
+  return r;
+}
+
+void JobTable::ApplySucceeded(const JobRecord& record) {
+  auto it = jobs_.find(record.id);
+  if (it == jobs_.end()) return;
+  Entry& e = it->second;
+  Release(e);
+  JobState before = e.rec.state;
+  e.rec = record;
+  e.rec.state = before;
+  SetState(e, JobState::kSucceeded, "succeeded", /*write=*/false);
+  e.rec.timings = record.timings;
+  ReleaseDependents(record.id);
+}
+
+int64_t JobTable::BackoffMs(int attempt) {
+  // Exponential backoff with "equal jitter": the delay after attempt n lies in
+  // [d/2, d] with d = base * 2^(n-1), so retries of many jobs that failed
+  // together spread out, yet each delay still exceeds the previous one.
+  int shift = std::clamp(attempt - 1, 0, 30);
+  double d = static_cast<double>(policy_.backoff_base_ms) * static_cast<double>(1LL << shift);
+  d = std::min(d, static_cast<double>(policy_.backoff_max_ms));
+  std::uniform_real_distribution<double> u(0.5, 1.0);
+  return static_cast<int64_t>(d * u(rng_));
+}
+
+void JobTable::ApplyFailed(const std::string& job, const std::string& error, bool retryable) {
+  auto it = jobs_.find(job);
+  if (it == jobs_.end()) return;
+  Entry& e = it->second;
+  if (Terminal(e.rec.state)) return;
+  Release(e);
+  Unready(e);
+  e.rec.error = error;
+  e.rec.error_retryable = retryable;
+  std::string attempt = "attempt " + std::to_string(e.rec.attempt);
+  if (retryable && e.rec.attempt < e.rec.max_attempts) {
+    int64_t delay = BackoffMs(e.rec.attempt);
+    e.rec.not_before_ms = clock_->NowMs() + delay;
+    SetState(e, JobState::kQueued,
+             attempt + " failed: " + error + "; retry in " + std::to_string(delay) + " ms");
+    MakeReady(e);
+  } else {
+    SetState(e, JobState::kFailed,
+             attempt + " failed" + (retryable ? " (attempts exhausted): " : " (permanent): ") +
+                 error);
+    FailDependents(job, JobState::kFailed, "dependency " + job + " failed");
+  }
+}
+
+void JobTable::Requeue(Entry& e, const std::string& why) {
+  Release(e);
+  Unready(e);
+  e.rec.error = why;
+  e.rec.error_retryable = true;
+  if (e.rec.attempt >= e.rec.max_attempts) {
+    SetState(e, JobState::kFailed, why + "; attempts exhausted");
+    FailDependents(e.rec.id, JobState::kFailed, "dependency " + e.rec.id + " failed");
+    return;
+  }
+  // A lost worker is not the job's fault: no backoff.
+  e.rec.not_before_ms = 0;
+  SetState(e, JobState::kQueued, why + "; requeued");
+  MakeReady(e);
+}
+
+void JobTable::ReleaseDependents(const std::string& job) {
+  auto it = dependents_.find(job);
+  if (it == dependents_.end()) return;
+  for (const auto& d : it->second) {
+    Entry& e = jobs_.at(d);
+    if (e.rec.state == JobState::kPending && DepsSucceeded(e.rec)) {
+      SetState(e, JobState::kQueued, "dependencies done");
+      MakeReady(e);
+    }
+  }
+}
+
+void JobTable::FailDependents(const std::string& job, JobState state, const std::string& why) {
+  auto it = dependents_.find(job);
+  if (it == dependents_.end()) return;
+  std::vector<std::string> deps = it->second;
+  for (const auto& d : deps) {
+    Entry& e = jobs_.at(d);
+    if (Terminal(e.rec.state)) continue;
+    if (e.rec.state == JobState::kRunning) Release(e);
+    Unready(e);
+    e.rec.error = why;
+    e.rec.error_retryable = false;
+    SetState(e, state, why);
+    FailDependents(d, state, "dependency " + d + " did not succeed");
+  }
+}
+
+void JobTable::CancelOne(Entry& e,
+                         std::vector<std::pair<std::string, std::string>>* worker_cancels) {
+  if (Terminal(e.rec.state)) return;
+  if (e.rec.state == JobState::kRunning) {
+    worker_cancels->emplace_back(e.rec.lease_owner, e.rec.id);
+    Release(e);
+  }
+  Unready(e);
+  e.rec.error = "cancelled by user";
+  e.rec.error_retryable = false;
+  SetState(e, JobState::kCancelled, "cancelled");
+}
+
+StatusOr<int> JobTable::Cancel(const std::string& id,
+                               std::vector<std::pair<std::string, std::string>>* worker_cancels) {
+  size_t before = writes_.size();
+  auto run = runs_.find(id);
+  if (run != runs_.end()) {
+    for (const auto& j : run->second.jobs) CancelOne(jobs_.at(j), worker_cancels);
+  } else {
+    auto it = jobs_.find(id);
+    if (it == jobs_.end()) return NotFound("no run or job '" + id + "' in the scheduler");
+    // The job and, transitively, what depends on it: they could never run.
+    std::vector<std::string> stack = {id};
+    while (!stack.empty()) {
+      std::string j = stack.back();
+      stack.pop_back();
+      CancelOne(jobs_.at(j), worker_cancels);
+      auto d = dependents_.find(j);
+      if (d != dependents_.end()) stack.insert(stack.end(), d->second.begin(), d->second.end());
+    }
+  }
+  return static_cast<int>(writes_.size() - before);
+}
+
+StatusOr<int> JobTable::Retry(const std::string& id) {
+  std::vector<std::string> targets;
+  auto retriable = [&](const std::string& j) {
+    JobState s = jobs_.at(j).rec.state;
+    return s == JobState::kFailed || s == JobState::kCancelled;
+  };
+  auto run = runs_.find(id);
+  if (run != runs_.end()) {
+    for (const auto& j : run->second.jobs) {
+      if (retriable(j)) targets.push_back(j);
+    }
+  } else {
+    auto it = jobs_.find(id);
+    if (it == jobs_.end()) return NotFound("no run or job '" + id + "' in the scheduler");
+    if (!retriable(id)) {
+      return FailedPrecondition("job " + id + " is " + storage::JobStateName(it->second.rec.state) +
+                                "; only failed or cancelled jobs can be retried");
+    }
+    std::string dep;
+    if (DepFailed(it->second.rec, &dep)) {
+      return FailedPrecondition("job " + id + " depends on " + dep +
+                                ", which did not succeed: retry that one");
+    }
+    // The job and the dependents that failed because of it.
+    std::vector<std::string> stack = {id};
+    std::set<std::string> seen;
+    while (!stack.empty()) {
+      std::string j = stack.back();
+      stack.pop_back();
+      if (!seen.insert(j).second || !retriable(j)) continue;
+      targets.push_back(j);
+      auto d = dependents_.find(j);
+      if (d != dependents_.end()) stack.insert(stack.end(), d->second.begin(), d->second.end());
+    }
+  }
+  // Everything waits first, then whatever has its dependencies is queued, so
+  // the order of the targets does not matter.
+  for (const auto& j : targets) {
+    Entry& e = jobs_.at(j);
+    e.rec.max_attempts = e.rec.attempt + policy_.retry_attempts;
+    e.rec.error.clear();
+    e.rec.error_retryable = false;
+    e.rec.not_before_ms = 0;
+    SetState(e, JobState::kPending, "retry requested");
+  }
+  for (const auto& j : targets) {
+    Entry& e = jobs_.at(j);
+    if (DepsSucceeded(e.rec)) {
+      SetState(e, JobState::kQueued, "retry queued");
+      MakeReady(e);
+    }
+  }
+  if (run != runs_.end()) {
+    // A run retry leaves no job waiting on a dependency that will never run.
+    for (const auto& j : targets) {
+      Entry& e = jobs_.at(j);
+      std::string dep;
+      if (e.rec.state == JobState::kPending && DepFailed(e.rec, &dep)) {
+        e.rec.error = "dependency " + dep + " did not succeed";
+        SetState(e, JobState::kFailed, e.rec.error);
+      }
+    }
+  }
+  return static_cast<int>(targets.size());
+}
+
+void JobTable::Tick() {
+  int64_t now = clock_->NowMs();
+  while (!delayed_.empty() && delayed_.begin()->first <= now) {
+    std::string id = delayed_.begin()->second;
+    delayed_.erase(delayed_.begin());
+    const Entry& e = jobs_.at(id);
+    if (e.rec.state == JobState::kQueued) ready_.emplace(-e.rec.priority, e.order, id);
+  }
+  std::vector<std::string> expired;
+  for (const auto& id : running_) {
+    if (jobs_.at(id).rec.lease_expires_ms < now) expired.push_back(id);
+  }
+  for (const auto& id : expired) {
+    Entry& e = jobs_.at(id);
+    Requeue(e, "lease of " + e.rec.lease_owner + " expired (no heartbeat for " +
+                   std::to_string(policy_.lease_ms) + " ms)");
+  }
+  std::vector<std::string> silent;
+  for (const auto& [id, w] : workers_) {
+    if (w.last_seen_ms + policy_.lease_ms < now) silent.push_back(id);
+  }
+  for (const auto& id : silent) RemoveWorker(id, "worker " + id + " went silent");
+}
+
+int64_t JobTable::NextDeadlineMs() const {
+  int64_t t = std::numeric_limits<int64_t>::max();
+  if (!delayed_.empty()) t = delayed_.begin()->first;
+  for (const auto& id : running_) t = std::min(t, jobs_.at(id).rec.lease_expires_ms + 1);
+  for (const auto& [id, w] : workers_) t = std::min(t, w.last_seen_ms + policy_.lease_ms + 1);
+  return t;
+}
+
+std::vector<std::pair<JobRecord, std::string>> JobTable::TakeWrites() {
+  std::vector<std::pair<JobRecord, std::string>> out;
+  out.swap(writes_);
+  return out;
+}
+
+std::vector<std::pair<std::string, std::string>> JobTable::TakeFinishedRuns() {
+  std::vector<std::pair<std::string, std::string>> out;
+  out.swap(finished_runs_);
+  return out;
+}
+
+const Progress* JobTable::GetProgress(const std::string& job) const {
+  auto it = progress_.find(job);
+  return it == progress_.end() ? nullptr : &it->second;
+}
+
+}  // namespace fleetcal::scheduler

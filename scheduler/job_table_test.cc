@@ -1,0 +1,307 @@
+#include "scheduler/job_table.h"
+
+#include <gtest/gtest.h>
+
+namespace fleetcal::scheduler {
+namespace {
+
+using storage::JobState;
+
+constexpr int64_t kLease = 10'000;
+
+JobRecord Job(const std::string& id, const std::string& run = "r1", int priority = 0,
+              std::vector<std::string> deps = {}, const std::string& kind = "k") {
+  JobRecord j;
+  j.id = id;
+  j.run = run;
+  j.kind = kind;
+  j.priority = priority;
+  j.depends_on = std::move(deps);
+  j.state = j.depends_on.empty() ? JobState::kQueued : JobState::kPending;
+  j.max_attempts = 3;
+  return j;
+}
+
+WorkerInfo Worker(const std::string& id, int slots, std::vector<std::string> kinds = {}) {
+  WorkerInfo w;
+  w.id = id;
+  w.slots = slots;
+  w.kinds = std::move(kinds);
+  return w;
+}
+
+class JobTableTest : public ::testing::Test {
+ protected:
+  JobTableTest() : table_(&clock_, MakePolicy()) {}
+  static Policy MakePolicy() {
+    Policy p;
+    p.lease_ms = kLease;
+    p.backoff_base_ms = 1000;
+    p.backoff_max_ms = 1'000'000;
+    p.seed = 42;
+    return p;
+  }
+  JobState State(const std::string& id) { return table_.Find(id)->state; }
+  std::vector<std::string> DispatchIds() {
+    std::vector<std::string> ids;
+    for (const auto& a : table_.Dispatch()) ids.push_back(a.job.id);
+    return ids;
+  }
+  FakeClock clock_;
+  JobTable table_;
+};
+
+TEST_F(JobTableTest, HigherPriorityFirstFifoWithin) {
+  table_.AddJobs({Job("a", "r1", 0), Job("b", "r1", 5), Job("c", "r1", 0), Job("d", "r1", 5)});
+  table_.Hello(Worker("w1", 1), {});
+  std::vector<std::string> order;
+  for (int i = 0; i < 4; ++i) {
+    auto a = table_.Dispatch();
+    ASSERT_EQ(a.size(), 1u);
+    order.push_back(a[0].job.id);
+    EXPECT_TRUE(table_.IsCurrent("w1", a[0].job.id, 1));
+    table_.ApplySucceeded(table_.SucceededRecord(a[0].job.id));
+  }
+  EXPECT_EQ(order, (std::vector<std::string>{"b", "d", "a", "c"}));
+}
+
+TEST_F(JobTableTest, SlotsBoundConcurrencyAndWorkSpreads) {
+  table_.AddJobs({Job("a"), Job("b"), Job("c"), Job("d"), Job("e")});
+  table_.Hello(Worker("w1", 2), {});
+  table_.Hello(Worker("w2", 2), {});
+  auto a = table_.Dispatch();
+  ASSERT_EQ(a.size(), 4u);
+  std::map<std::string, int> per_worker;
+  for (const auto& x : a) per_worker[x.worker]++;
+  EXPECT_EQ(per_worker["w1"], 2);
+  EXPECT_EQ(per_worker["w2"], 2);
+  EXPECT_TRUE(table_.Dispatch().empty());
+  EXPECT_EQ(table_.ReadyCount(), 1u);
+}
+
+TEST_F(JobTableTest, LeaseExpiryRequeuesAndNextAttemptGoesElsewhere) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);
+  table_.Hello(Worker("w2", 1), {});
+  // w2 keeps beating, w1 goes silent.
+  clock_.Advance(kLease / 2);
+  std::vector<std::string> cancels;
+  table_.Heartbeat("w2", {}, false, &cancels);
+  clock_.Advance(kLease / 2 + 1);
+  table_.Heartbeat("w2", {}, false, &cancels);
+  table_.Tick();
+  EXPECT_EQ(State("a"), JobState::kQueued);
+  EXPECT_FALSE(table_.IsWorkerKnown("w1"));
+  auto a = table_.Dispatch();
+  ASSERT_EQ(a.size(), 1u);
+  EXPECT_EQ(a[0].worker, "w2");
+  EXPECT_EQ(a[0].job.attempt, 2);
+}
+
+TEST_F(JobTableTest, HeartbeatsRenewTheLease) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);
+  std::vector<std::string> cancels;
+  for (int i = 0; i < 5; ++i) {
+    clock_.Advance(kLease * 3 / 4);
+    table_.Heartbeat("w1", {{"a", 1, "train", 0.1 * i}}, false, &cancels);
+    table_.Tick();
+    EXPECT_EQ(State("a"), JobState::kRunning);
+  }
+  EXPECT_TRUE(cancels.empty());
+  ASSERT_NE(table_.GetProgress("a"), nullptr);
+  EXPECT_EQ(table_.GetProgress("a")->stage, "train");
+}
+
+TEST_F(JobTableTest, StaleAttemptResultChangesNothing) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);
+  clock_.Advance(kLease + 1);
+  table_.Tick();                  // w1 lost: attempt 1 is stale now
+  table_.Hello(Worker("w2", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);  // attempt 2 on w2
+  table_.TakeWrites();
+  EXPECT_FALSE(table_.IsCurrent("w1", "a", 1));
+  EXPECT_FALSE(table_.IsCurrent("w2", "a", 1));
+  EXPECT_FALSE(table_.IsCurrent("w1", "a", 2));
+  EXPECT_TRUE(table_.IsCurrent("w2", "a", 2));
+  // w1 comes back and still lists attempt 1: it is told to cancel, nothing moves.
+  table_.Hello(Worker("w1", 1), {});
+  std::vector<std::string> cancels;
+  table_.Heartbeat("w1", {{"a", 1, "", 0}}, false, &cancels);
+  EXPECT_EQ(cancels, std::vector<std::string>{"a"});
+  EXPECT_EQ(State("a"), JobState::kRunning);
+  EXPECT_EQ(table_.Find("a")->lease_owner, "w2");
+  EXPECT_TRUE(table_.TakeWrites().empty());
+}
+
+TEST_F(JobTableTest, BackoffGrowsAndAttemptsAreBounded) {
+  JobRecord j = Job("a");
+  j.max_attempts = 4;
+  table_.AddJobs({j});
+  table_.Hello(Worker("w1", 1), {});
+  int64_t last_delay = 0;
+  for (int attempt = 1; attempt <= 4; ++attempt) {
+    table_.Tick();
+    auto a = table_.Dispatch();
+    ASSERT_EQ(a.size(), 1u) << attempt;
+    EXPECT_EQ(a[0].job.attempt, attempt);
+    table_.ApplyFailed("a", "out of memory", /*retryable=*/true);
+    if (attempt < 4) {
+      ASSERT_EQ(State("a"), JobState::kQueued);
+      int64_t delay = table_.Find("a")->not_before_ms - clock_.NowMs();
+      EXPECT_GT(delay, last_delay);
+      last_delay = delay;
+      // Not dispatched before the backoff ends.
+      clock_.Advance(delay - 1);
+      table_.Tick();
+      EXPECT_TRUE(table_.Dispatch().empty());
+      clock_.Advance(1);
+    }
+  }
+  EXPECT_EQ(State("a"), JobState::kFailed);
+  EXPECT_GE(last_delay, 1000 * 4 / 2);  // third delay: at least half of base * 4
+}
+
+TEST_F(JobTableTest, PermanentErrorIsNotRetried) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);
+  table_.ApplyFailed("a", "segment has no images", /*retryable=*/false);
+  EXPECT_EQ(State("a"), JobState::kFailed);
+  EXPECT_EQ(table_.Find("a")->attempt, 1);
+  clock_.Advance(1'000'000);
+  table_.Tick();
+  EXPECT_TRUE(table_.Dispatch().empty());
+}
+
+TEST_F(JobTableTest, CancelWinsOverLateResult) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(table_.Dispatch().size(), 1u);
+  std::vector<std::pair<std::string, std::string>> tell;
+  auto n = table_.Cancel("a", &tell);
+  ASSERT_TRUE(n.ok());
+  EXPECT_EQ(tell, (std::vector<std::pair<std::string, std::string>>{{"w1", "a"}}));
+  EXPECT_EQ(State("a"), JobState::kCancelled);
+  // The worker's result arrives after the cancel: not current, dropped.
+  EXPECT_FALSE(table_.IsCurrent("w1", "a", 1));
+  // And the slot is free for other work.
+  table_.AddJobs({Job("b")});
+  EXPECT_EQ(DispatchIds(), std::vector<std::string>{"b"});
+}
+
+TEST_F(JobTableTest, EvaluateWaitsOnlyForItsOwnCalibrate) {
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"}), Job("c2"), Job("e2", "r1", 0, {"c2"})});
+  EXPECT_EQ(State("e1"), JobState::kPending);
+  table_.Hello(Worker("w1", 2), {});
+  auto a = DispatchIds();
+  EXPECT_EQ(a, (std::vector<std::string>{"c1", "c2"}));
+  table_.ApplySucceeded(table_.SucceededRecord("c1"));
+  // No barrier: e1 is ready while c2 still runs.
+  EXPECT_EQ(State("e1"), JobState::kQueued);
+  EXPECT_EQ(State("e2"), JobState::kPending);
+  EXPECT_EQ(DispatchIds(), std::vector<std::string>{"e1"});
+}
+
+TEST_F(JobTableTest, FailedCalibrateFailsItsEvaluateAndTheRun) {
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"})});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(DispatchIds(), std::vector<std::string>{"c1"});
+  table_.ApplyFailed("c1", "bad segment", false);
+  EXPECT_EQ(State("e1"), JobState::kFailed);
+  auto runs = table_.TakeFinishedRuns();
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0], (std::pair<std::string, std::string>{"r1", "failed"}));
+}
+
+TEST_F(JobTableTest, RetryRequeuesTheJobAndItsDependents) {
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"})});
+  table_.Hello(Worker("w1", 1), {});
+  ASSERT_EQ(DispatchIds(), std::vector<std::string>{"c1"});
+  table_.ApplyFailed("c1", "bad segment", false);
+  EXPECT_FALSE(table_.Retry("e1").ok());  // its dependency failed: retry that
+  auto n = table_.Retry("c1");
+  ASSERT_TRUE(n.ok()) << n.status();
+  EXPECT_EQ(*n, 2);
+  EXPECT_EQ(State("c1"), JobState::kQueued);
+  EXPECT_EQ(State("e1"), JobState::kPending);
+  auto a = table_.Dispatch();
+  ASSERT_EQ(a.size(), 1u);
+  EXPECT_EQ(a[0].job.attempt, 2);
+  table_.ApplySucceeded(table_.SucceededRecord("c1"));
+  EXPECT_EQ(State("e1"), JobState::kQueued);
+  EXPECT_FALSE(table_.Retry("c1").ok());  // succeeded jobs are not retried
+}
+
+TEST_F(JobTableTest, RecoveryRequeuesExpiredLeasesAndKeepsLiveOnes) {
+  int64_t now = clock_.NowMs();
+  JobRecord dead = Job("dead");
+  dead.state = JobState::kRunning;
+  dead.attempt = 1;
+  dead.lease_owner = "w1";
+  dead.lease_expires_ms = now - 1;
+  JobRecord live = Job("live");
+  live.state = JobState::kRunning;
+  live.attempt = 2;
+  live.lease_owner = "w2";
+  live.lease_expires_ms = now + 5000;
+  JobRecord done = Job("done");
+  done.state = JobState::kSucceeded;
+  JobRecord waits = Job("waits", "r1", 0, {"done"});
+  table_.Recover({dead, live, done, waits});
+  EXPECT_EQ(State("dead"), JobState::kQueued);
+  EXPECT_EQ(State("live"), JobState::kRunning);
+  EXPECT_EQ(State("waits"), JobState::kQueued);
+  // w2 reconnects still running its attempt: it keeps it, and its result counts.
+  table_.Hello(Worker("w2", 1), {{"live", 2, "", 0}});
+  EXPECT_TRUE(table_.IsCurrent("w2", "live", 2));
+  clock_.Advance(kLease - 1);
+  table_.Tick();
+  EXPECT_EQ(State("live"), JobState::kRunning);
+  // A worker that reconnects without its job loses it at once.
+  JobTable other(&clock_, MakePolicy());
+  other.Recover({live});
+  other.Hello(Worker("w2", 1), {});
+  EXPECT_EQ(other.Find("live")->state, JobState::kQueued);
+}
+
+TEST_F(JobTableTest, RecoveredRunThatHadFinishedIsReported) {
+  JobRecord a = Job("a");
+  a.state = JobState::kSucceeded;
+  table_.Recover({a});
+  auto runs = table_.TakeFinishedRuns();
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0].second, "succeeded");
+}
+
+TEST_F(JobTableTest, DrainingAndKindFilteredWorkersGetNoUnfitWork) {
+  table_.AddJobs({Job("a", "r1", 0, {}, "calibrate"), Job("b", "r1", 0, {}, "sleep")});
+  table_.Hello(Worker("w1", 2, {"sleep"}), {});
+  EXPECT_EQ(DispatchIds(), std::vector<std::string>{"b"});
+  std::vector<std::string> cancels;
+  table_.Hello(Worker("w2", 2), {});
+  table_.Heartbeat("w2", {}, /*draining=*/true, &cancels);
+  EXPECT_TRUE(table_.Dispatch().empty());
+}
+
+TEST_F(JobTableTest, WritesCarryEveryTransitionOnce) {
+  table_.AddJobs({Job("a")});
+  table_.Hello(Worker("w1", 1), {});
+  table_.Dispatch();
+  auto w = table_.TakeWrites();
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_EQ(w[0].first.state, JobState::kRunning);
+  EXPECT_EQ(w[0].first.attempt, 1);
+  EXPECT_TRUE(table_.TakeWrites().empty());
+  // Success is written by CommitResult, not by the table.
+  table_.ApplySucceeded(table_.SucceededRecord("a"));
+  EXPECT_TRUE(table_.TakeWrites().empty());
+  EXPECT_EQ(table_.RunState("r1"), "succeeded");
+}
+
+}  // namespace
+}  // namespace fleetcal::scheduler

@@ -1,0 +1,81 @@
+#include "scheduler/run_graph.h"
+
+#include <cstdio>
+#include <set>
+
+namespace fleetcal::scheduler {
+
+using nlohmann::json;
+using storage::JobRecord;
+using storage::JobState;
+
+StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, int64_t now_ms,
+                                 int default_max_attempts) {
+  RunGraph g;
+  g.run.id = run_id;
+  g.run.created_ms = now_ms;
+  g.run.tag = submit.value("tag", "");
+  g.run.status = "active";
+  g.run.config = submit.value("config", json::object());
+  const int group = static_cast<int>(submit.value("group_size", 1));
+  const int priority = static_cast<int>(submit.value("priority", 0));
+  const int max_attempts = static_cast<int>(submit.value("max_attempts", default_max_attempts));
+  std::string cal_kind = "calibrate", eval_kind = "evaluate";
+  if (submit.contains("kinds")) {
+    cal_kind = submit["kinds"].value("calibrate", cal_kind);
+    eval_kind = submit["kinds"].value("evaluate", eval_kind);
+  }
+  if (cal_kind.empty()) return InvalidArgument("submit: the calibrate kind must not be empty");
+
+  std::set<std::string> seen;
+  for (const auto& s : submit["segments"]) {
+    storage::SceneRecord scene;
+    scene.id = s["scene"].get<std::string>();
+    scene.path = s["path"].get<std::string>();
+    if (!seen.insert(scene.id).second) {
+      return InvalidArgument("submit: scene '" + scene.id + "' appears twice");
+    }
+    g.scenes.push_back(std::move(scene));
+  }
+  auto make = [&](const std::string& kind, const std::string& id) {
+    JobRecord j;
+    j.id = id;
+    j.run = run_id;
+    j.kind = kind;
+    j.priority = priority;
+    j.max_attempts = max_attempts;
+    j.timings = {{"created", now_ms}};
+    return j;
+  };
+  char buf[32];
+  for (size_t first = 0, n = 0; first < g.scenes.size(); first += group, ++n) {
+    size_t last = std::min(g.scenes.size(), first + static_cast<size_t>(group));
+    std::snprintf(buf, sizeof(buf), ".c%04zu", n);
+    JobRecord cal = make(cal_kind, run_id + buf);
+    json segments = json::array();
+    for (size_t i = first; i < last; ++i) {
+      cal.scenes.push_back(g.scenes[i].id);
+      segments.push_back({{"scene", g.scenes[i].id}, {"path", g.scenes[i].path}});
+    }
+    cal.state = JobState::kQueued;
+    cal.timings["queued"] = now_ms;
+    cal.spec = {{"run", run_id}, {"segments", segments}, {"config", g.run.config}};
+    g.jobs.push_back(cal);
+    if (eval_kind.empty()) continue;
+    for (size_t i = first; i < last; ++i) {
+      std::snprintf(buf, sizeof(buf), ".e%04zu", i);
+      JobRecord ev = make(eval_kind, run_id + buf);
+      ev.scenes = {g.scenes[i].id};
+      ev.depends_on = {cal.id};
+      ev.state = JobState::kPending;
+      ev.spec = {{"run", run_id},
+                 {"segments", json::array({segments[i - first]})},
+                 {"calibrate_job", cal.id},
+                 {"config", g.run.config}};
+      g.jobs.push_back(ev);
+    }
+  }
+  return g;
+}
+
+}  // namespace fleetcal::scheduler
