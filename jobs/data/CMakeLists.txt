@@ -1,1 +1,18 @@
-# fleetcal_jobs_data: filled in by its issue.
+# fleetcal_jobs_data: segment readers (native, TUM RGB-D), the Waymo importer
+# and the synthetic driving-segment generator. No torch here.
+add_library(fleetcal_jobs_data STATIC
+  segment.cc
+  image_header.cc
+  tum.cc
+  synth.cc
+  synth_scene.cc
+  synth_render.cc
+)
+target_link_libraries(fleetcal_jobs_data
+  PUBLIC fleetcal_common Eigen3::Eigen opencv_core
+  PRIVATE opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json)
+target_include_directories(fleetcal_jobs_data SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+
+fleetcal_add_test(jobs_data_test
+  SOURCES segment_test.cc synth_test.cc tum_test.cc
+  LIBS fleetcal_jobs_data opencv_imgcodecs opencv_imgproc nlohmann_json::nlohmann_json)

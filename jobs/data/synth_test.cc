@@ -1,0 +1,131 @@
+#include "jobs/data/synth.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "jobs/data/test_util.h"
+
+namespace fleetcal::data {
+namespace {
+using testing::TempDir;
+
+SynthOptions Tiny(SynthDomain domain = SynthDomain::kDay) {
+  SynthOptions o;
+  o.frames = 20;
+  o.width = 64;
+  o.height = 48;
+  o.domain = domain;
+  return o;
+}
+
+TEST(SynthTest, DeterministicPerSeed) {
+  auto a = SynthScene::Generate(5, Tiny());
+  auto b = SynthScene::Generate(5, Tiny());
+  auto c = SynthScene::Generate(6, Tiny());
+  SynthFrame fa = a->Render(7), fb = b->Render(7), fc = c->Render(7);
+  EXPECT_EQ(cv::norm(fa.rgb, fb.rgb, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(fa.depth, fb.depth, cv::NORM_INF), 0.0);
+  EXPECT_EQ(fa.world_from_cam, fb.world_from_cam);
+  EXPECT_GT(cv::norm(fa.depth, fc.depth, cv::NORM_INF), 0.0);
+  EXPECT_NE(SynthSceneSeed(0, 0), SynthSceneSeed(0, 1));
+  EXPECT_NE(SynthSceneSeed(0, 1), SynthSceneSeed(1, 0));
+}
+
+TEST(SynthTest, CameraMovesForwardAtDrivingSpeedWithSmallRotations) {
+  SynthOptions o = Tiny();
+  for (uint64_t seed = 0; seed < 10; ++seed) {
+    auto s = SynthScene::Generate(seed, o);
+    for (int i = 0; i + 1 < o.frames; ++i) {
+      Eigen::Matrix4d a = s->WorldFromCam(i), b = s->WorldFromCam(i + 1);
+      Eigen::Vector3d step = b.topRightCorner<3, 1>() - a.topRightCorner<3, 1>();
+      double speed = step.norm() * o.fps;
+      EXPECT_GT(speed, 4.0) << "seed " << seed;
+      EXPECT_LT(speed, 16.5) << "seed " << seed;
+      // Forward is the camera's +z, pointing down the street (+z in the world).
+      EXPECT_GT(a(2, 2), 0.99);
+      EXPECT_GT(step.z(), 0);
+    }
+    // Camera above the road (y down): a negative y of about a car's height.
+    double y = s->WorldFromCam(0)(1, 3);
+    EXPECT_LT(y, -1.0);
+    EXPECT_GT(y, -2.5);
+  }
+}
+
+TEST(SynthTest, DomainsChangeLookAndHeightNotStreet) {
+  auto day = SynthScene::Generate(9, Tiny(SynthDomain::kDay));
+  auto night = SynthScene::Generate(9, Tiny(SynthDomain::kNight));
+  auto fog = SynthScene::Generate(9, Tiny(SynthDomain::kFog));
+  Eigen::Matrix4d pd = day->WorldFromCam(3), pn = night->WorldFromCam(3), pf = fog->WorldFromCam(3);
+  EXPECT_EQ(Eigen::Matrix3d(pd.topLeftCorner<3, 3>()), Eigen::Matrix3d(pn.topLeftCorner<3, 3>()));
+  EXPECT_DOUBLE_EQ(pd(2, 3), pf(2, 3));
+  EXPECT_GT(std::abs(pd(1, 3) - pf(1, 3)), 0.2) << "fog camera rides higher";
+  EXPECT_GT(std::abs(pd(1, 3) - pn(1, 3)), 0.1) << "night camera rides lower";
+  SynthFrame fd = day->Render(3), fn = night->Render(3), ff = fog->Render(3);
+  EXPECT_GT(cv::mean(fd.rgb)[0], cv::mean(fn.rgb)[0] + 30) << "night is darker";
+  cv::Scalar mean_d, std_d, mean_f, std_f;
+  cv::meanStdDev(fd.rgb, mean_d, std_d);
+  cv::meanStdDev(ff.rgb, mean_f, std_f);
+  EXPECT_LT(std_f[1], std_d[1]) << "fog washes out contrast";
+}
+
+TEST(SynthTest, DepthHasRoadNearAndSkyFar) {
+  SynthOptions o = Tiny();
+  auto s = SynthScene::Generate(1, o);
+  SynthFrame f = s->Render(0);
+  // Bottom centre looks at the road a few metres ahead; top centre mostly sky.
+  float bottom = f.depth.at<float>(o.height - 1, o.width / 2);
+  EXPECT_GT(bottom, 1.0f);
+  EXPECT_LT(bottom, 12.0f);
+  int sky = 0;
+  for (int u = 0; u < o.width; ++u) sky += f.depth.at<float>(0, u) == 0;
+  EXPECT_GT(sky, 0);
+  EXPECT_LT(cv::countNonZero(f.depth), o.width * o.height);
+  EXPECT_GT(cv::countNonZero(f.depth), o.width * o.height / 2);
+}
+
+TEST(SynthTest, WriteSetListsEverySegmentAndRefusesToClobber) {
+  std::string out = TempDir("set");
+  SynthOptions o = Tiny();
+  o.frames = 3;
+  o.threads = 2;
+  auto set = WriteSynthSet(out, 3, o);
+  ASSERT_TRUE(set.ok()) << set.status();
+  ASSERT_EQ(set->size(), 3u);
+  std::ifstream list(out + "/segments.txt");
+  int lines = 0;
+  for (std::string l; std::getline(list, l);) {
+    if (l.empty() || l[0] == '#') continue;
+    auto tab = l.find('\t');
+    ASSERT_NE(tab, std::string::npos);
+    EXPECT_EQ(l.substr(0, tab), (*set)[size_t(lines)].id);
+    EXPECT_TRUE(std::filesystem::exists(l.substr(tab + 1) + "/meta.json"));
+    ++lines;
+  }
+  EXPECT_EQ(lines, 3);
+  auto again = WriteSynthSet(out, 3, o);
+  ASSERT_FALSE(again.ok());
+  EXPECT_EQ(again.status().code(), StatusCode::kAlreadyExists);
+  o.overwrite = true;
+  EXPECT_TRUE(WriteSynthSet(out, 1, o).ok());
+  // No temporary folders left behind.
+  for (const auto& e : std::filesystem::directory_iterator(out))
+    EXPECT_EQ(e.path().string().find(".tmp-"), std::string::npos) << e.path();
+}
+
+TEST(SynthTest, OptionsValidate) {
+  SynthOptions o;
+  o.width = 4;
+  EXPECT_FALSE(o.Validate().ok());
+  o = SynthOptions();
+  o.frames = 0;
+  EXPECT_FALSE(o.Validate().ok());
+  EXPECT_TRUE(SynthOptions().Validate().ok());
+  EXPECT_FALSE(ParseSynthDomain("rain").ok());
+  EXPECT_EQ(*ParseSynthDomain("fog"), SynthDomain::kFog);
+}
+
+}  // namespace
+}  // namespace fleetcal::data
