@@ -306,6 +306,8 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
       return f.Strings("scenes", false);
     case Type::kCancel:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
+      RETURN_IF_ERROR(f.May("cancelled", Kind::kInt));
       return f.May("job", Kind::kString);
     case Type::kAck:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));

@@ -1,1 +1,6 @@
-# fleetcal_worker: filled in by its issue.
+# fleetcal_worker: the DEALER side; runs handlers from a registry. Links
+# fleetcal_common only (fleetcal_jobs registers the product kinds from tools/).
+add_library(fleetcal_worker STATIC
+  worker.cc
+)
+target_link_libraries(fleetcal_worker PUBLIC fleetcal_common cppzmq)

@@ -1,0 +1,85 @@
+#include "scheduler/client.h"
+
+#include <chrono>
+#include <cstdlib>
+
+#include <zmq.hpp>
+
+namespace fleetcal::scheduler {
+
+struct Client::Sock {
+  explicit Sock(zmq::context_t& c) : s(c, zmq::socket_type::dealer) {}
+  zmq::socket_t s;
+};
+
+std::string SchedulerEndpoint(const std::string& flag) {
+  if (!flag.empty()) return flag;
+  const char* env = std::getenv("FLEETCAL_SCHEDULER");
+  if (env && *env) return env;
+  return "tcp://127.0.0.1:5555";
+}
+
+Client::~Client() = default;
+
+StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& endpoint, int timeout_ms) {
+  std::unique_ptr<Client> c(new Client());
+  c->endpoint_ = endpoint;
+  c->timeout_ms_ = timeout_ms;
+  try {
+    c->context_ = std::make_unique<zmq::context_t>(1);
+    c->sock_ = std::make_unique<Sock>(*c->context_);
+    c->sock_->s.set(zmq::sockopt::linger, 0);
+    c->sock_->s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
+    c->sock_->s.connect(endpoint);
+  } catch (const zmq::error_t& e) {
+    return InvalidArgument("cannot connect to scheduler endpoint '" + endpoint + "': " + e.what());
+  }
+  return c;
+}
+
+StatusOr<protocol::Message> Client::Request(const protocol::Message& request) {
+  zmq::socket_t& s = sock_->s;
+  // Blocking send: the DEALER queues it until the connection is up.
+  std::vector<std::string> frames = protocol::Encode(request, false);
+  try {
+    for (size_t i = 0; i < frames.size(); ++i) {
+      s.send(zmq::buffer(frames[i]),
+             i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+    }
+  } catch (const zmq::error_t& e) {
+    return Unavailable(std::string("send to scheduler: ") + e.what());
+  }
+  auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms_);
+  while (true) {
+    auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+        deadline - std::chrono::steady_clock::now());
+    if (left.count() <= 0) {
+      return Unavailable("no answer from the scheduler at " + endpoint_ +
+                         " (is it running? set --connect or FLEETCAL_SCHEDULER)");
+    }
+    zmq::pollitem_t item{static_cast<void*>(s), 0, ZMQ_POLLIN, 0};
+    try {
+      zmq::poll(&item, 1, left);
+    } catch (const zmq::error_t& e) {
+      if (e.num() == EINTR) continue;
+      return Unavailable(std::string("poll: ") + e.what());
+    }
+    if (!(item.revents & ZMQ_POLLIN)) continue;
+    auto m = protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler);
+    if (!m.ok()) {
+      if (m.status().code() == StatusCode::kNotFound) continue;
+      return m.status();
+    }
+    if (m->type == protocol::Type::kError) {
+      std::string code = m->body["code"].get<std::string>();
+      std::string msg = m->body["message"].get<std::string>();
+      if (code == "not_found") return NotFound(msg);
+      if (code == "bad_request") return InvalidArgument(msg);
+      return FailedPrecondition(msg);
+    }
+    if (m->type != request.type) continue;  // a late reply to an earlier request
+    return m;
+  }
+}
+
+}  // namespace fleetcal::scheduler

@@ -1,0 +1,57 @@
+// The broker: one ZeroMQ ROUTER for workers and clients, the JobTable state
+// machine, and the store. One thread runs the loop; each iteration drains the
+// socket, persists the iteration's transitions in one transaction
+// (Store::UpdateJobs), commits results, dispatches, persists again, and only
+// then sends: a worker never runs a job whose assignment is not durable.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "common/status.h"
+#include "scheduler/clock.h"
+
+namespace fleetcal::scheduler {
+
+struct SchedulerOptions {
+  std::string db = "fleetcal.db";
+  std::string bind = "tcp://127.0.0.1:5555";
+  std::string http;                 // issue 8: the web page and /metrics; accepted, unused
+  bool insecure = false;            // allow a non-loopback bind without CURVE keys
+  int64_t heartbeat_ms = 1000;      // told to workers in WELCOME
+  int64_t lease_ms = 10'000;        // a worker silent this long loses its jobs
+  int64_t backoff_base_ms = 2000;
+  int64_t backoff_max_ms = 300'000;
+  int max_attempts = 3;             // default per job; SUBMIT may override
+  int credit_chunks = 4;            // chunks in flight per upload (credit window)
+  int hwm = 100'000;                // send and receive high-water marks, messages
+  std::string endpoint_file;        // when set: the bound endpoint is written here
+  uint64_t seed = 0;                // jitter seed; 0: random
+  Status Check() const;
+};
+
+class Scheduler {
+ public:
+  // Opens the store, recovers every unfinished job, binds the socket.
+  static StatusOr<std::unique_ptr<Scheduler>> Create(const SchedulerOptions& options,
+                                                     const Clock* clock);
+  ~Scheduler();
+  // Runs until `stop` becomes true; returns an error only when the loop cannot
+  // go on (the store failed repeatedly).
+  Status Run(const std::atomic<bool>& stop);
+  // The endpoint actually bound (tcp://127.0.0.1:PORT when the port was 0 or *).
+  std::string endpoint() const;
+
+  struct Impl;
+
+ private:
+  explicit Scheduler(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// Whether `endpoint` listens on loopback (or ipc/inproc) only.
+bool IsLoopbackEndpoint(const std::string& endpoint);
+
+}  // namespace fleetcal::scheduler

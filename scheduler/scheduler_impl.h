@@ -1,0 +1,96 @@
+// Internals of the Scheduler shared by its two source files: scheduler.cc (the
+// loop and the worker side) and scheduler_requests.cc (client requests).
+#pragma once
+
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <zmq.hpp>
+
+#include "common/protocol.h"
+#include "scheduler/job_table.h"
+#include "scheduler/scheduler.h"
+#include "storage/store.h"
+
+namespace fleetcal::scheduler {
+
+// One artifact of a result on its way in: inline (bytes came with RESULT) or
+// chunked (arriving in CHUNK messages under credit).
+struct IncomingArtifact {
+  storage::ArtifactInput input;
+  int64_t expected_bytes = 0;
+  bool chunked = false;
+  bool complete = false;
+};
+
+// A successful RESULT whose artifacts are (being) received.
+struct PendingResult {
+  std::string worker;
+  std::string job;
+  int attempt = 0;
+  nlohmann::json body;
+  std::vector<IncomingArtifact> artifacts;
+  int64_t last_activity_ms = 0;
+  bool Complete() const {
+    for (const auto& a : artifacts) {
+      if (!a.complete) return false;
+    }
+    return true;
+  }
+};
+
+struct Scheduler::Impl {
+  Impl(const SchedulerOptions& o, const Clock* c, Policy p)
+      : options(o), clock(c), table(c, p), router(context, zmq::socket_type::router) {}
+
+  // scheduler.cc
+  Status Recover();
+  Status Bind();
+  Status Loop(const std::atomic<bool>& stop);
+  void Handle(protocol::Message& m);
+  void HandleHello(const protocol::Message& m);
+  void HandleHeartbeat(const protocol::Message& m);
+  void HandleResult(protocol::Message& m);
+  void HandleChunk(protocol::Message& m);
+  void HandleLog(const protocol::Message& m);
+  void GrantCredit(PendingResult& p);
+  Status Flush();
+  void CommitReady();
+  void DropStaleUploads();
+  void Send(protocol::Message m);
+  void SendNow(const protocol::Message& m);
+  void SendOutbox();
+  void Reply(const protocol::Message& request, protocol::Message reply);
+  void ReplyError(const protocol::Message& request, const std::string& code,
+                  const std::string& message);
+
+  // scheduler_requests.cc
+  void HandleSubmit(const protocol::Message& m);
+  void HandleStatus(const protocol::Message& m);
+  void HandleLogs(const protocol::Message& m);
+  void HandlePull(const protocol::Message& m);
+  void HandleCancel(const protocol::Message& m);
+  void HandleRetry(const protocol::Message& m);
+  // Loads the jobs of a finished run back into the table (for retry).
+  Status AdoptRun(const std::string& run);
+  nlohmann::json JobJson(const storage::JobRecord& j) const;
+  nlohmann::json RunSummary(const storage::RunRecord& run);
+
+  SchedulerOptions options;
+  const Clock* clock;
+  JobTable table;
+  std::unique_ptr<storage::Store> store;
+  zmq::context_t context;
+  zmq::socket_t router;
+  std::string endpoint;
+  std::vector<protocol::Message> outbox;        // sent after the iteration's writes
+  std::map<std::string, PendingResult> uploads;  // job -> result being received
+  std::vector<std::string> ready_to_commit;      // jobs in `uploads` now complete
+  std::vector<std::pair<storage::JobRecord, std::string>> unflushed;  // failed writes
+  int flush_failures = 0;
+};
+
+}  // namespace fleetcal::scheduler

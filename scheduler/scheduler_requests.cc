@@ -1,0 +1,265 @@
+// Client requests: SUBMIT, STATUS, LOGS, PULL, CANCEL, RETRY. Each is answered
+// with a message of the same type or ERROR {code, message}.
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <map>
+
+#include <spdlog/spdlog.h>
+
+#include "common/ids.h"
+#include "scheduler/run_graph.h"
+#include "scheduler/scheduler_impl.h"
+
+namespace fleetcal::scheduler {
+
+using nlohmann::json;
+using protocol::Message;
+using protocol::Type;
+using storage::JobRecord;
+using storage::JobState;
+
+namespace {
+
+const char* ErrorCode(const Status& st) {
+  switch (st.code()) {
+    case StatusCode::kNotFound: return "not_found";
+    case StatusCode::kInvalidArgument: return "bad_request";
+    case StatusCode::kFailedPrecondition: return "failed_precondition";
+    default: return "internal";
+  }
+}
+
+json Counts(const std::vector<JobRecord>& jobs) {
+  json c = json::object();
+  for (const char* s : {"pending", "queued", "running", "succeeded", "failed", "cancelled"}) {
+    c[s] = 0;
+  }
+  for (const auto& j : jobs) c[storage::JobStateName(j.state)] = c[storage::JobStateName(j.state)].get<int>() + 1;
+  return c;
+}
+
+// Reads [offset, offset + len) of a file without loading the whole blob.
+StatusOr<std::string> ReadRange(const std::string& path, int64_t offset, int64_t len) {
+  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return IoError("cannot open " + path);
+  std::string out(static_cast<size_t>(len), '\0');
+  int64_t got = 0;
+  while (got < len) {
+    ssize_t n = ::pread(fd, out.data() + got, static_cast<size_t>(len - got), offset + got);
+    if (n < 0) {
+      ::close(fd);
+      return IoError("cannot read " + path);
+    }
+    if (n == 0) break;
+    got += n;
+  }
+  ::close(fd);
+  out.resize(static_cast<size_t>(got));
+  return out;
+}
+
+json ArtifactJson(const storage::ArtifactRecord& a) {
+  return {{"id", a.id},         {"job", a.job},       {"attempt", a.attempt},
+          {"kind", a.kind},     {"name", a.name},     {"sha256", a.sha256},
+          {"bytes", a.bytes},   {"created", a.created_ms}};
+}
+
+}  // namespace
+
+json Scheduler::Impl::JobJson(const JobRecord& j) const {
+  json o = {{"id", j.id},
+            {"kind", j.kind},
+            {"scenes", j.scenes},
+            {"state", storage::JobStateName(j.state)},
+            {"attempt", j.attempt},
+            {"max_attempts", j.max_attempts},
+            {"priority", j.priority},
+            {"worker", j.lease_owner.empty() ? json(nullptr) : json(j.lease_owner)},
+            {"error", j.error.empty() ? json(nullptr) : json(j.error)},
+            {"depends_on", j.depends_on},
+            {"timings", j.timings}};
+  if (const Progress* p = table.GetProgress(j.id)) {
+    o["stage"] = p->stage;
+    o["progress"] = p->fraction;
+  }
+  return o;
+}
+
+json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
+  json o = {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag}};
+  std::vector<JobRecord> jobs;
+  if (table.HasRun(run.id)) {
+    for (const auto& id : table.JobsOfRun(run.id)) jobs.push_back(*table.Find(id));
+    o["state"] = table.RunState(run.id);
+  } else {
+    auto stored = store->ListJobs(run.id);
+    if (stored.ok()) jobs = std::move(*stored);
+    o["state"] = run.status;
+  }
+  o["counts"] = Counts(jobs);
+  o["jobs_total"] = jobs.size();
+  return o;
+}
+
+void Scheduler::Impl::HandleSubmit(const Message& m) {
+  std::string run_id = NewId("run");
+  auto graph = BuildRunGraph(m.body, run_id, clock->NowMs(), options.max_attempts);
+  if (!graph.ok()) return ReplyError(m, "bad_request", graph.status().message());
+  Status st = store->CreateRun(graph->run, graph->scenes, graph->jobs);
+  if (!st.ok()) {
+    spdlog::error("scheduler: submit: {}", st.ToString());
+    return ReplyError(m, ErrorCode(st), "submit: " + st.message());
+  }
+  // The store numbers jobs (seq); the table keeps its own FIFO order, the same.
+  table.AddJobs(graph->jobs);
+  spdlog::info("scheduler: run {} submitted: {} scenes, {} jobs, tag '{}'", run_id,
+               graph->scenes.size(), graph->jobs.size(), graph->run.tag);
+  json jobs = json::array();
+  for (const auto& j : graph->jobs) jobs.push_back(j.id);
+  Reply(m, protocol::Make(Type::kSubmit, {{"run", run_id}, {"jobs", jobs}}));
+}
+
+void Scheduler::Impl::HandleStatus(const Message& m) {
+  json workers = json::array();
+  for (const auto& [id, w] : table.workers()) {
+    if (!w.registered) continue;
+    workers.push_back({{"id", id}, {"host", w.host}, {"device", w.device}, {"slots", w.slots},
+                       {"running", w.jobs.size()}, {"draining", w.draining}});
+  }
+  if (!m.body.contains("run")) {
+    auto runs = store->ListRuns("", static_cast<int>(m.body.value("limit", 20)));
+    if (!runs.ok()) return ReplyError(m, ErrorCode(runs.status()), runs.status().message());
+    json list = json::array();
+    for (const auto& r : *runs) list.push_back(RunSummary(r));
+    return Reply(m, protocol::Make(Type::kStatus, {{"runs", list}, {"workers", workers}}));
+  }
+  const std::string id = m.body["run"].get<std::string>();
+  auto run = store->GetRun(id);
+  if (!run.ok()) return ReplyError(m, ErrorCode(run.status()), run.status().message());
+  std::vector<JobRecord> jobs;
+  std::string state = run->status;
+  if (table.HasRun(id)) {
+    for (const auto& j : table.JobsOfRun(id)) jobs.push_back(*table.Find(j));
+    state = table.RunState(id);
+  } else {
+    auto stored = store->ListJobs(id);
+    if (!stored.ok()) return ReplyError(m, ErrorCode(stored.status()), stored.status().message());
+    jobs = std::move(*stored);
+  }
+  json list = json::array();
+  for (const auto& j : jobs) list.push_back(JobJson(j));
+  Reply(m, protocol::Make(Type::kStatus, {{"run", id},
+                                          {"tag", run->tag},
+                                          {"created", run->created_ms},
+                                          {"state", state},
+                                          {"counts", Counts(jobs)},
+                                          {"jobs", list},
+                                          {"workers", workers}}));
+}
+
+void Scheduler::Impl::HandleLogs(const Message& m) {
+  const std::string job = m.body["job"].get<std::string>();
+  if (!table.Has(job)) {
+    auto rec = store->GetJob(job);
+    if (!rec.ok()) return ReplyError(m, ErrorCode(rec.status()), rec.status().message());
+  }
+  auto lines = store->GetLogs(job, static_cast<int>(m.body.value("attempt", -1)),
+                              m.body.value("after", static_cast<int64_t>(0)));
+  if (!lines.ok()) return ReplyError(m, ErrorCode(lines.status()), lines.status().message());
+  json out = json::array();
+  for (const auto& l : *lines) {
+    out.push_back({{"attempt", l.attempt}, {"seq", l.seq}, {"line", l.line}});
+  }
+  const JobRecord* rec = table.Find(job);
+  json reply = {{"job", job}, {"lines", out}};
+  if (rec) reply["state"] = storage::JobStateName(rec->state);
+  Reply(m, protocol::Make(Type::kLogs, reply));
+}
+
+void Scheduler::Impl::HandlePull(const Message& m) {
+  storage::ArtifactRecord art;
+  if (m.body.contains("artifact")) {
+    auto a = store->GetArtifact(m.body["artifact"].get<int64_t>());
+    if (!a.ok()) return ReplyError(m, ErrorCode(a.status()), a.status().message());
+    art = *a;
+  } else if (m.body.contains("job")) {
+    // Without an artifact id: the list of a job's artifacts, no bytes.
+    auto list = store->ListArtifacts(m.body["job"].get<std::string>());
+    if (!list.ok()) return ReplyError(m, ErrorCode(list.status()), list.status().message());
+    json arts = json::array();
+    for (const auto& a : *list) arts.push_back(ArtifactJson(a));
+    return Reply(m, protocol::Make(Type::kPull, {{"artifacts", arts}}));
+  } else {
+    auto a = store->LatestAdapterForScene(m.body["scene"].get<std::string>(),
+                                          m.body.value("run", ""));
+    if (!a.ok()) return ReplyError(m, ErrorCode(a.status()), a.status().message());
+    art = *a;
+  }
+  // One chunk per request: the client asks for the next offset, so at most one
+  // chunk per puller is ever queued (request-driven flow control).
+  const int64_t offset = m.body.value("offset", static_cast<int64_t>(0));
+  if (offset > art.bytes) return ReplyError(m, "bad_request", "offset past the end");
+  const int64_t len = std::min<int64_t>(art.bytes - offset, 4 * protocol::kChunkBytes);
+  auto bytes = ReadRange(store->BlobPath(art.sha256), offset, len);
+  if (!bytes.ok() || static_cast<int64_t>(bytes->size()) != len) {
+    return ReplyError(m, "data_loss", "artifact " + std::to_string(art.id) + " bytes missing");
+  }
+  Reply(m, protocol::Make(Type::kPull,
+                          {{"artifact", ArtifactJson(art)}, {"offset", offset},
+                           {"done", offset + len == art.bytes}},
+                          {std::move(*bytes)}));
+}
+
+void Scheduler::Impl::HandleCancel(const Message& m) {
+  const std::string id = m.body["id"].get<std::string>();
+  std::vector<std::pair<std::string, std::string>> tell;
+  auto n = table.Cancel(id, &tell);
+  if (!n.ok()) {
+    // A finished run or job that is not in memory has nothing left to cancel.
+    if (store->GetRun(id).ok() || store->GetJob(id).ok()) {
+      return Reply(m, protocol::Make(Type::kCancel, {{"id", id}, {"cancelled", 0}}));
+    }
+    return ReplyError(m, ErrorCode(n.status()), n.status().message());
+  }
+  for (const auto& [worker, job] : tell) {
+    Message c = protocol::Make(Type::kCancel, {{"job", job}});
+    c.identity = worker;
+    Send(std::move(c));
+  }
+  spdlog::info("scheduler: cancel {}: {} jobs", id, *n);
+  Reply(m, protocol::Make(Type::kCancel, {{"id", id}, {"cancelled", *n}}));
+}
+
+Status Scheduler::Impl::AdoptRun(const std::string& run) {
+  ASSIGN_OR_RETURN(auto jobs, store->ListJobs(run));
+  std::vector<JobRecord> missing;
+  for (const auto& j : jobs) {
+    if (!table.Has(j.id)) missing.push_back(j);
+  }
+  table.AddJobs(missing);
+  return Status::Ok();
+}
+
+void Scheduler::Impl::HandleRetry(const Message& m) {
+  const std::string id = m.body["id"].get<std::string>();
+  std::string run;
+  if (auto r = store->GetRun(id); r.ok()) {
+    run = id;
+  } else if (auto j = store->GetJob(id); j.ok()) {
+    run = j->run;
+  } else {
+    return ReplyError(m, "not_found", "no run or job '" + id + "'");
+  }
+  if (Status st = AdoptRun(run); !st.ok()) return ReplyError(m, ErrorCode(st), st.message());
+  auto n = table.Retry(id);
+  if (!n.ok()) return ReplyError(m, ErrorCode(n.status()), n.status().message());
+  if (*n > 0) {
+    Status st = store->SetRunStatus(run, "active");
+    if (!st.ok()) spdlog::warn("scheduler: run {} status: {}", run, st.ToString());
+  }
+  spdlog::info("scheduler: retry {}: {} jobs", id, *n);
+  Reply(m, protocol::Make(Type::kRetry, {{"id", id}, {"retried", *n}}));
+}
+
+}  // namespace fleetcal::scheduler

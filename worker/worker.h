@@ -1,0 +1,61 @@
+// The worker: a ZeroMQ DEALER that introduces itself (HELLO), beats its heart
+// from the I/O thread (never the compute threads, so a hung handler stops the
+// beats and loses its lease), runs up to `slots` jobs from a HandlerRegistry,
+// uploads results (SHA-256, chunks under the scheduler's credit) and resends
+// them until they are acknowledged. When the scheduler goes silent it
+// reconnects with backoff (Paranoid Pirate, ZeroMQ Guide ch. 4) while its jobs
+// keep running. On stop (SIGTERM) it takes no new work, finishes or hands back
+// what it runs, and says BYE.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common/job.h"
+#include "common/status.h"
+
+namespace fleetcal::worker {
+
+struct WorkerOptions {
+  std::string connect = "tcp://127.0.0.1:5555";
+  std::string id;                      // routing id; default "<host>-<pid>-<hex>"
+  std::string device = "cpu";
+  int slots = 1;
+  int64_t heartbeat_ms = 1000;
+  int liveness = 5;                    // silent heartbeat periods before reconnecting
+  int64_t reconnect_initial_ms = 250;  // backoff doubles up to the max, with jitter
+  int64_t reconnect_max_ms = 8000;
+  int64_t result_retry_ms = 5000;      // resend a result not acknowledged by then
+  int64_t drain_timeout_ms = 60'000;   // on stop: wait this long for running jobs
+  std::string scratch_root;            // default: $TMPDIR/fleetcal-<id>
+  int hwm = 10'000;
+  // Test and benchmark hooks, called on the I/O thread.
+  std::function<void(const std::string& job, int attempt)> on_assign;
+  std::function<void(const std::string& job, int attempt)> on_result_sent;
+  Status Check() const;
+};
+
+class Worker {
+ public:
+  // `registry` must outlive the worker; the kinds it holds are advertised.
+  Worker(WorkerOptions options, const HandlerRegistry* registry);
+  ~Worker();
+  // Runs until `stop` turns true and the drain ends. Errors only for setup
+  // failures (a bad endpoint); a missing scheduler is waited for.
+  Status Run(const std::atomic<bool>& stop);
+  const std::string& id() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+// "<hostname>-<pid>-<4 hex>".
+std::string DefaultWorkerId();
+
+}  // namespace fleetcal::worker
