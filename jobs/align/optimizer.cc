@@ -1,0 +1,324 @@
+#include "jobs/align/optimizer.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <string>
+#include <thread>
+
+namespace fleetcal::align {
+namespace {
+
+// Runs f(0..n-1) on up to `threads` threads; each index is one independent
+// block (a pair or a view), so results do not depend on the thread count.
+template <typename F>
+void ParallelFor(int n, int threads, F&& f) {
+  if (threads <= 1 || n <= 1) {
+    for (int k = 0; k < n; ++k) f(k);
+    return;
+  }
+  std::atomic<int> next{0};
+  std::vector<std::thread> pool;
+  const int t = std::min(threads, n);
+  for (int w = 0; w < t; ++w)
+    pool.emplace_back([&] {
+      for (int k = next++; k < n; k = next++) f(k);
+    });
+  for (auto& th : pool) th.join();
+}
+
+struct Side {
+  int edge = 0;
+  int view = 0;
+  const float* pts = nullptr;  // [P, 3] in the pair frame
+  std::vector<float> base;     // C of Eq. 9, 0 where excluded
+  std::vector<float> w;        // current weight
+  std::vector<float> beta;     // IRLS weight of the squared residual
+};
+
+using Vec7 = Eigen::Matrix<double, 7, 1>;
+using Mat7 = Eigen::Matrix<double, 7, 7>;
+
+// One view's pose, focal and depths given per-pixel targets (weighted mean of
+// all pairs' aligned predictions) and their total weights: Gauss-Newton on
+// (rotation, centre, log focal) with the depths eliminated (Schur), then the
+// depths in closed form (the point on the ray nearest the target).
+void SolveView(const std::vector<double>& target, const std::vector<double>& wsum, int H, int W,
+               int gn_iterations, Rigid3d* T, double* focal, std::vector<double>* depth) {
+  const size_t P = static_cast<size_t>(H) * W;
+  for (int it = 0; it < gn_iterations; ++it) {
+    Mat7 A = Mat7::Zero();
+    Vec7 b = Vec7::Zero();
+    const Eigen::Matrix3d& R = T->rotation;
+    const double f = *focal;
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const size_t k = static_cast<size_t>(y) * W + x;
+        const double wk = wsum[k];
+        if (!(wk > 0.0)) continue;
+        const Eigen::Vector3d a((x - 0.5 * W) / f, (y - 0.5 * H) / f, 1.0);
+        const Eigen::Vector3d c = R * a;
+        const double d = (*depth)[k];
+        const Eigen::Vector3d r = d * c + T->translation -
+                                  Eigen::Vector3d(target[3 * k], target[3 * k + 1], target[3 * k + 2]);
+        Eigen::Matrix<double, 3, 7> J;
+        J.leftCols<3>() = -Skew(d * c);  // left rotation increment about the centre
+        J.middleCols<3>(3).setIdentity();
+        J.col(6) = d * (R * Eigen::Vector3d(-a.x(), -a.y(), 0.0));  // f <- f exp(dphi)
+        const double hdd = wk * c.squaredNorm();
+        const Eigen::Matrix<double, 1, 7> hdc = wk * c.transpose() * J;
+        const double gd = wk * c.dot(r);
+        A.noalias() += wk * J.transpose() * J - hdc.transpose() * hdc / hdd;
+        b.noalias() += wk * J.transpose() * r - hdc.transpose() * (gd / hdd);
+      }
+    // Light Levenberg damping keeps the step bounded if a view sees little.
+    for (int q = 0; q < 7; ++q) A(q, q) = A(q, q) * (1.0 + 1e-6) + 1e-12;
+    const Vec7 delta = -A.ldlt().solve(b);
+    if (!delta.allFinite()) break;
+    T->rotation = ExpSO3(delta.head<3>()) * T->rotation;
+    T->translation += delta.segment<3>(3);
+    *focal *= std::exp(std::clamp(delta(6), -0.5, 0.5));
+    // Depths in closed form for the new pose and focal.
+    double mean_depth = 0.0;
+    for (double d : *depth) mean_depth += d;
+    const double min_depth = 1e-4 * mean_depth / static_cast<double>(P);
+    const Eigen::Matrix3d Rt = T->rotation.transpose();
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const size_t k = static_cast<size_t>(y) * W + x;
+        if (!(wsum[k] > 0.0)) continue;
+        const Eigen::Vector3d a((x - 0.5 * W) / *focal, (y - 0.5 * H) / *focal, 1.0);
+        const Eigen::Vector3d q =
+            Rt * (Eigen::Vector3d(target[3 * k], target[3 * k + 1], target[3 * k + 2]) - T->translation);
+        (*depth)[k] = std::max(a.dot(q) / a.squaredNorm(), min_depth);
+      }
+  }
+}
+
+}  // namespace
+
+float TransformConfidence(float raw, const AlignOptions& options) {
+  const double c = options.conf_transform == ConfTransform::kLog ? std::log(std::max(raw, 1e-30f)) : raw;
+  return c < options.exclusion_threshold ? 0.0f : static_cast<float>(c);
+}
+
+StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
+                                            AlignmentState* state, std::vector<PairWeights>* weights) {
+  const int n_views = problem.num_views;
+  const int n_edges = static_cast<int>(problem.edges.size());
+  const int H = problem.height, W = problem.width;
+  const size_t P = static_cast<size_t>(H) * W;
+
+  std::vector<Side> sides(2 * n_edges);
+  std::vector<double> pair_norm(n_edges, 0.0);  // z_e of Eq. 12, pair frame
+  std::vector<std::vector<int>> view_sides(n_views);
+  for (int e = 0; e < n_edges; ++e) {
+    const auto& ed = problem.edges[e];
+    for (int s = 0; s < 2; ++s) {
+      Side& sd = sides[2 * e + s];
+      sd.edge = e;
+      sd.view = s == 0 ? ed.i : ed.j;
+      sd.pts = s == 0 ? ed.pts_i.data() : ed.pts_j.data();
+      const auto& conf = s == 0 ? ed.conf_i : ed.conf_j;
+      sd.base.resize(P);
+      for (size_t k = 0; k < P; ++k) sd.base[k] = TransformConfidence(conf[k], options);
+      sd.w = sd.base;
+      sd.beta.assign(P, 0.0f);
+      view_sides[sd.view].push_back(2 * e + s);
+      for (size_t k = 0; k < P; ++k)
+        pair_norm[e] += Eigen::Vector3d(sd.pts[3 * k], sd.pts[3 * k + 1], sd.pts[3 * k + 2]).norm();
+    }
+    pair_norm[e] /= 2.0 * P;
+  }
+
+  std::vector<std::vector<double>> chi(n_views, std::vector<double>(3 * P));
+  auto compute_chi = [&](int v) {
+    const Rigid3d& T = state->world_from_cam[v];
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const size_t k = static_cast<size_t>(y) * W + x;
+        const Eigen::Vector3d p = T * BackProject(x, y, state->depth[v][k], state->focal[v], W, H);
+        chi[v][3 * k] = p.x();
+        chi[v][3 * k + 1] = p.y();
+        chi[v][3 * k + 2] = p.z();
+      }
+  };
+
+  // Residual pass over one edge: loss with the current weights, optional Eq. 9
+  // update, IRLS weights, and the moments of the pair's Umeyama problem.
+  std::vector<double> edge_loss(n_edges);
+  std::vector<CorrespondenceMoments> moments(n_edges);
+  auto residual_pass = [&](int e, bool reweight) {
+    const Sim3d& S = state->world_from_pair[e];
+    const double zeta = S.scale * pair_norm[e];  // the pair's size in world units
+    const double eps = 1e-2 * zeta;
+    const double inv_mu = 1.0 / (options.mu * zeta);
+    const Eigen::Matrix3d M = S.scale * S.rotation;
+    const double m00 = M(0, 0), m01 = M(0, 1), m02 = M(0, 2), m10 = M(1, 0), m11 = M(1, 1),
+                 m12 = M(1, 2), m20 = M(2, 0), m21 = M(2, 1), m22 = M(2, 2);
+    const double t0 = S.translation.x(), t1 = S.translation.y(), t2 = S.translation.z();
+    // Moments of the pair's Umeyama problem, in registers (hot loop).
+    double sw = 0, sx0 = 0, sx1 = 0, sx2 = 0, sd0 = 0, sd1 = 0, sd2 = 0, sxx = 0;
+    double c00 = 0, c01 = 0, c02 = 0, c10 = 0, c11 = 0, c12 = 0, c20 = 0, c21 = 0, c22 = 0;
+    double loss = 0.0;
+    for (int s = 0; s < 2; ++s) {
+      Side& sd = sides[2 * e + s];
+      const double* c = chi[sd.view].data();
+      const float* X = sd.pts;
+      float* w = sd.w.data();
+      float* beta_out = sd.beta.data();
+      const float* base = sd.base.data();
+      double side_loss = 0.0;
+      for (size_t k = 0; k < P; ++k) {
+        if (base[k] <= 0.0f) continue;
+        const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
+        const double d0 = c[3 * k], d1 = c[3 * k + 1], d2 = c[3 * k + 2];
+        const double r0 = d0 - (m00 * x0 + m01 * x1 + m02 * x2 + t0);
+        const double r1 = d1 - (m10 * x0 + m11 * x1 + m12 * x2 + t1);
+        const double r2 = d2 - (m20 * x0 + m21 * x1 + m22 * x2 + t2);
+        const double n = std::sqrt(r0 * r0 + r1 * r1 + r2 * r2);
+        if (reweight) {
+          // Eq. 9: w = C / (1 + |e| / mu)^2, residual relative to the pair scale.
+          const double q = 1.0 + n * inv_mu;
+          w[k] = static_cast<float>(base[k] / (q * q));
+        }
+        const double wk = w[k];
+        side_loss += wk * n;
+        const double b = wk / std::max(n, eps);  // IRLS for the L1 distance
+        beta_out[k] = static_cast<float>(b);
+        sw += b;
+        sx0 += b * x0;
+        sx1 += b * x1;
+        sx2 += b * x2;
+        sd0 += b * d0;
+        sd1 += b * d1;
+        sd2 += b * d2;
+        sxx += b * (x0 * x0 + x1 * x1 + x2 * x2);
+        const double bd0 = b * d0, bd1 = b * d1, bd2 = b * d2;
+        c00 += bd0 * x0;
+        c01 += bd0 * x1;
+        c02 += bd0 * x2;
+        c10 += bd1 * x0;
+        c11 += bd1 * x1;
+        c12 += bd1 * x2;
+        c20 += bd2 * x0;
+        c21 += bd2 * x1;
+        c22 += bd2 * x2;
+      }
+      loss += side_loss / static_cast<double>(P);
+    }
+    CorrespondenceMoments& m = moments[e];
+    m = CorrespondenceMoments();
+    m.sum_w = sw;
+    m.sum_src = Eigen::Vector3d(sx0, sx1, sx2);
+    m.sum_dst = Eigen::Vector3d(sd0, sd1, sd2);
+    m.sum_dst_src << c00, c01, c02, c10, c11, c12, c20, c21, c22;
+    m.sum_src_sq = sxx;
+    edge_loss[e] = loss;
+  };
+
+  OptimizerReport report;
+  bool robust_phase = false;
+  int phase_iterations = 0;
+  double prev_loss = -1.0;
+  int it = 0;
+  for (; it < options.max_iterations; ++it) {
+    const bool reweight = robust_phase && (phase_iterations % options.reweight_period == 0);
+    ParallelFor(n_views, options.threads, compute_chi);
+    ParallelFor(n_edges, options.threads, [&](int e) {
+      residual_pass(e, reweight);
+      auto sim = SolveSim3FromMoments(moments[e]);
+      if (sim.ok()) state->world_from_pair[e] = *sim;  // else: no weight left, keep
+    });
+    double loss = 0.0;
+    for (double l : edge_loss) loss += l;
+    loss /= n_edges;
+    if (!std::isfinite(loss))
+      return FailedPrecondition("global alignment diverged (non-finite loss at iteration " +
+                                std::to_string(it) + ")");
+
+    // Gauge: product of pair scales = 1.
+    double mean_log = 0.0;
+    for (const auto& S : state->world_from_pair) mean_log += std::log(S.scale);
+    const double g = std::exp(mean_log / n_edges);
+    for (auto& S : state->world_from_pair) {
+      S.scale /= g;
+      S.translation /= g;
+    }
+    for (int v = 0; v < n_views; ++v) {
+      state->world_from_cam[v].translation /= g;
+      for (double& d : state->depth[v]) d /= g;
+    }
+
+    ParallelFor(n_views, options.threads, [&](int v) {
+      std::vector<double> target(3 * P, 0.0), wsum(P, 0.0);
+      for (int si : view_sides[v]) {
+        const Side& sd = sides[si];
+        const Sim3d& S = state->world_from_pair[sd.edge];
+        const Eigen::Matrix3d M = S.scale * S.rotation;
+        const double m00 = M(0, 0), m01 = M(0, 1), m02 = M(0, 2), m10 = M(1, 0), m11 = M(1, 1),
+                     m12 = M(1, 2), m20 = M(2, 0), m21 = M(2, 1), m22 = M(2, 2);
+        const double t0 = S.translation.x(), t1 = S.translation.y(), t2 = S.translation.z();
+        const float* X = sd.pts;
+        const float* beta = sd.beta.data();
+        double* tg = target.data();
+        double* ws = wsum.data();
+        for (size_t k = 0; k < P; ++k) {
+          const double b = beta[k];
+          if (!(b > 0.0)) continue;
+          const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
+          tg[3 * k] += b * (m00 * x0 + m01 * x1 + m02 * x2 + t0);
+          tg[3 * k + 1] += b * (m10 * x0 + m11 * x1 + m12 * x2 + t1);
+          tg[3 * k + 2] += b * (m20 * x0 + m21 * x1 + m22 * x2 + t2);
+          ws[k] += b;
+        }
+      }
+      for (size_t k = 0; k < P; ++k)
+        if (wsum[k] > 0.0)
+          for (int q = 0; q < 3; ++q) target[3 * k + q] /= wsum[k];
+      SolveView(target, wsum, H, W, /*gn_iterations=*/1, &state->world_from_cam[v],
+                &state->focal[v], &state->depth[v]);
+    });
+
+    ++phase_iterations;
+    const bool small_change = prev_loss > 0.0 && std::abs(prev_loss - loss) <= options.tolerance * loss;
+    prev_loss = loss;
+    const bool phase_done = (small_change && phase_iterations >= 2) ||
+                            (options.robust && !robust_phase &&
+                             phase_iterations >= options.robust_warmup_iterations);
+    if (phase_done) {
+      if (options.robust && !robust_phase) {
+        robust_phase = true;
+        report.robust_start_iteration = it + 1;
+        phase_iterations = 0;
+        prev_loss = -1.0;
+      } else if (small_change) {
+        report.converged = true;
+        ++it;
+        break;
+      }
+    }
+  }
+  report.iterations = it;
+
+  // Final weights from the final residuals, and the loss they give.
+  ParallelFor(n_views, options.threads, compute_chi);
+  ParallelFor(n_edges, options.threads, [&](int e) { residual_pass(e, options.robust); });
+  double loss = 0.0;
+  for (double l : edge_loss) loss += l;
+  report.final_loss = loss / n_edges;
+  for (int v = 0; v < n_views; ++v) {
+    bool ok = std::isfinite(state->focal[v]) && state->world_from_cam[v].ToMatrix().allFinite();
+    for (double d : state->depth[v]) ok = ok && std::isfinite(d);
+    if (!ok) return FailedPrecondition("global alignment produced non-finite values for view " + std::to_string(v));
+  }
+  if (!std::isfinite(report.final_loss)) return FailedPrecondition("global alignment: non-finite final loss");
+  weights->assign(n_edges, PairWeights());
+  for (int e = 0; e < n_edges; ++e) {
+    (*weights)[e].weight_i = std::move(sides[2 * e].w);
+    (*weights)[e].weight_j = std::move(sides[2 * e + 1].w);
+  }
+  return report;
+}
+
+}  // namespace fleetcal::align

@@ -1,0 +1,58 @@
+// Global optimization of Eq. 6 (plain) and of the joint objective Eq. 7 with
+// the closed-form weight update Eq. 9 (robust), on the CPU.
+//
+// Why not Adam: the paper and the official code run 300 Adam steps on all
+// parameters at once (11 s on one CPU thread for 10 views at 64x48). The
+// objective has structure a second-order method uses instead:
+//  - Eq. 6 is a weighted L1 (not squared) distance; iteratively re-weighted
+//    least squares turns it into weighted least squares with weights
+//    beta = w / |e| (the same majorize-minimize step that Eq. 9 is for w).
+//  - Given the global point maps, every pair similarity sigma T is an
+//    independent weighted Umeyama problem: solved exactly, in closed form.
+//  - Given the pair similarities, the targets of view v's pixel p from all
+//    edges collapse to their weighted mean (a least-squares identity), and the
+//    view's pose, focal and depths are a 7-parameter Gauss-Newton problem with
+//    the per-pixel depths eliminated by the Schur complement (each depth is a
+//    1x1 block, as points in bundle adjustment).
+// One outer iteration = IRLS weights + all pair similarities + all views; the
+// objective decreases monotonically and converges in tens of iterations.
+//
+// Scale conventions (made explicit because the input can be metric):
+//  - gauge: the product of pair scales is 1 (Sec. 2.3), enforced after every
+//    pair step by dividing the whole world by their geometric mean.
+//  - Eq. 9 residuals are relative: |e| / (sigma_e z_e) with z_e the mean
+//    distance of the pair's predicted points to its origin (Eq. 12), i.e. the
+//    residual as DUSt3R's normalized outputs would see it; mu = 0.01 means 1 %.
+//  - C in Eq. 9 is the aligner's transformed confidence (log C_raw by default,
+//    official conf_trf), the same C the plain aligner weights by, so the
+//    exclusion threshold 0.5 and the cutoff 1.5 apply on the log scale.
+#pragma once
+
+#include <vector>
+
+#include "jobs/align/align.h"
+#include "jobs/align/init.h"
+
+namespace fleetcal::align {
+
+struct OptimizerReport {
+  int iterations = 0;
+  bool converged = false;
+  double final_loss = 0.0;  // official normalization, final weights
+  int robust_start_iteration = -1;
+};
+
+// Per edge, the final weights w of both views ([H, W] each).
+struct PairWeights {
+  std::vector<float> weight_i;
+  std::vector<float> weight_j;
+};
+
+// The transformed confidence C of Eq. 9 (0 where below the exclusion threshold).
+float TransformConfidence(float raw, const AlignOptions& options);
+
+// Refines `state` in place. REQUIRES: problem validated, options checked.
+StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
+                                            AlignmentState* state, std::vector<PairWeights>* weights);
+
+}  // namespace fleetcal::align
