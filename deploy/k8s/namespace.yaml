@@ -1,0 +1,6 @@
+apiVersion: v1
+kind: Namespace
+metadata:
+  name: fleetcal
+  labels:
+    app.kubernetes.io/part-of: fleetcal
