@@ -1,5 +1,11 @@
 # fleetcal_jobs_align: focal (Eq. 2), Procrustes init along the spanning tree,
-# robust global alignment (Eq. 6, 9), pseudo-labels (Eq. 10). Eigen only.
+# robust global alignment (Eq. 6, 9), pseudo-labels (Eq. 10). Eigen; the one
+# libtorch translation unit (the same solver on a CUDA device) is its own
+# library so the other files compile without the torch header.
+add_library(fleetcal_jobs_align_torch STATIC optimizer_torch.cc)
+target_link_libraries(fleetcal_jobs_align_torch PUBLIC fleetcal_common Eigen3::Eigen)
+fleetcal_use_torch(fleetcal_jobs_align_torch)
+
 add_library(fleetcal_jobs_align STATIC
   align.cc
   focal.cc
@@ -7,8 +13,9 @@ add_library(fleetcal_jobs_align STATIC
   optimizer.cc
   benchmark_io.cc
 )
-target_link_libraries(fleetcal_jobs_align PUBLIC fleetcal_common Eigen3::Eigen)
+target_link_libraries(fleetcal_jobs_align PUBLIC fleetcal_common Eigen3::Eigen
+  PRIVATE fleetcal_jobs_align_torch)
 
 fleetcal_add_test(jobs_align_test
-  SOURCES focal_test.cc align_test.cc
+  SOURCES focal_test.cc align_test.cc optimizer_test.cc
   LIBS fleetcal_jobs_align)

@@ -99,7 +99,11 @@ StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOption
   ASSIGN_OR_RETURN(AlignmentState state, InitializeSpanningTree(problem, options));
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<PairWeights> weights;
-  ASSIGN_OR_RETURN(OptimizerReport report, OptimizeAlignment(problem, options, &state, &weights));
+  const bool use_torch = options.solver == AlignSolver::kTorch ||
+                         (options.solver == AlignSolver::kAuto && options.device != "cpu");
+  ASSIGN_OR_RETURN(OptimizerReport report,
+                   use_torch ? OptimizeAlignmentTorch(problem, options, &state, &weights)
+                             : OptimizeAlignment(problem, options, &state, &weights));
   const auto t2 = std::chrono::steady_clock::now();
 
   const int H = problem.height, W = problem.width;

@@ -13,7 +13,8 @@
 // (column, row) at integer coordinates, depth = camera z. Every image buffer is
 // row-major [H, W] or [H, W, 3].
 //
-// The solver is torch-free (Eigen, CPU): see optimizer.h for why.
+// The API is torch-free; the solver is Eigen on the CPU, or the same algorithm
+// in libtorch on a CUDA device (see optimizer.h).
 #pragma once
 
 #include <cstdint>
@@ -49,6 +50,8 @@ struct AlignProblem {
 };
 
 enum class ConfTransform { kLog, kNone };
+// kAuto: the Eigen solver on "cpu", the libtorch one on any other device.
+enum class AlignSolver { kAuto, kEigen, kTorch };
 
 struct AlignOptions {
   // Confidence transform applied before anything else (official DUSt3R
@@ -59,10 +62,15 @@ struct AlignOptions {
   // Eq. 9 re-weighting on/off. Off = the plain aligner (weights = C, as the
   // official DUSt3R PointCloudOptimizer).
   bool robust = true;
-  // Eq. 9 mu, in units of the pair's own scale: residuals are divided by the
+  // Eq. 9 mu, relative to the pair's own scale: residuals are divided by the
   // pair point map's mean distance to its origin (Eq. 12's z, times the pair
   // scale), i.e. measured as if the pair were normalized like DUSt3R's training
-  // targets. mu = 0.01 is the paper's value on that scale.
+  // targets, so the same mu works on metric and on up-to-scale predictions.
+  // The paper's mu = 0.01 is in the official optimizer's world units, where the
+  // pair scales' geometric mean is base_scale = 0.5: 0.02 relative. On the
+  // reference benchmark (1-2 % range noise) relative 0.02 keeps 21 % of the
+  // pixels as pseudo-labels, 0.04 keeps 34 % at 0.01 % outliers with the same
+  // AUC and ATE, hence the default (see the report of issue 3 for the sweep).
   double mu = 0.04;
   // Eq. 9 weight update every `reweight_period` outer iterations (the paper
   // updates every 10th of 300 Adam steps; one outer iteration here is a full
@@ -83,10 +91,9 @@ struct AlignOptions {
   int focal_iterations = 10;
   // Worker threads of the CPU solver (>= 1).
   int threads = 1;
-  // "cpu" or "cuda[:N]". The alignment of ~10 views takes well under a second
-  // on one CPU core, so every device runs the CPU solver; the field is kept so
-  // a run config can name one device for the whole job.
+  // "cpu" or "cuda[:N]": where the libtorch solver runs.
   std::string device = "cpu";
+  AlignSolver solver = AlignSolver::kAuto;
 
   Status Check() const;
 };

@@ -97,11 +97,6 @@ void SolveView(const std::vector<double>& target, const std::vector<double>& wsu
 
 }  // namespace
 
-float TransformConfidence(float raw, const AlignOptions& options) {
-  const double c = options.conf_transform == ConfTransform::kLog ? std::log(std::max(raw, 1e-30f)) : raw;
-  return c < options.exclusion_threshold ? 0.0f : static_cast<float>(c);
-}
-
 StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
                                             AlignmentState* state, std::vector<PairWeights>* weights) {
   const int n_views = problem.num_views;

@@ -6,7 +6,8 @@
 // objective has structure a second-order method uses instead:
 //  - Eq. 6 is a weighted L1 (not squared) distance; iteratively re-weighted
 //    least squares turns it into weighted least squares with weights
-//    beta = w / |e| (the same majorize-minimize step that Eq. 9 is for w).
+//    beta = w / max(|e|, 0.01 sigma_e z_e) (the same majorize-minimize step
+//    that Eq. 9 is for w; the floor keeps noise-free pixels from pinning a block).
 //  - Given the global point maps, every pair similarity sigma T is an
 //    independent weighted Umeyama problem: solved exactly, in closed form.
 //  - Given the pair similarities, the targets of view v's pixel p from all
@@ -16,18 +17,26 @@
 //    1x1 block, as points in bundle adjustment).
 // One outer iteration = IRLS weights + all pair similarities + all views; the
 // objective decreases monotonically and converges in tens of iterations.
+// Robust schedule: plain iterations until converged (or robust_warmup
+// iterations), then Eq. 9 every reweight_period iterations until converged,
+// then a last Eq. 9 update from the final residuals: those are the calibrated
+// weights. Re-weighting around the converged plain solution rather than the
+// initialization keeps the initial misalignment from being taken for outliers.
 //
 // Scale conventions (made explicit because the input can be metric):
 //  - gauge: the product of pair scales is 1 (Sec. 2.3), enforced after every
 //    pair step by dividing the whole world by their geometric mean.
 //  - Eq. 9 residuals are relative: |e| / (sigma_e z_e) with z_e the mean
 //    distance of the pair's predicted points to its origin (Eq. 12), i.e. the
-//    residual as DUSt3R's normalized outputs would see it; mu = 0.01 means 1 %.
+//    residual as DUSt3R's normalized outputs would see it; mu = 0.04 means 4 %
+//    (align.h explains the default).
 //  - C in Eq. 9 is the aligner's transformed confidence (log C_raw by default,
 //    official conf_trf), the same C the plain aligner weights by, so the
 //    exclusion threshold 0.5 and the cutoff 1.5 apply on the log scale.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "jobs/align/align.h"
@@ -49,10 +58,19 @@ struct PairWeights {
 };
 
 // The transformed confidence C of Eq. 9 (0 where below the exclusion threshold).
-float TransformConfidence(float raw, const AlignOptions& options);
+inline float TransformConfidence(float raw, const AlignOptions& options) {
+  const double c = options.conf_transform == ConfTransform::kLog ? std::log(std::max(raw, 1e-30f)) : raw;
+  return c < options.exclusion_threshold ? 0.0f : static_cast<float>(c);
+}
 
 // Refines `state` in place. REQUIRES: problem validated, options checked.
 StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
                                             AlignmentState* state, std::vector<PairWeights>* weights);
+// The same algorithm as batched libtorch operations on options.device
+// (optimizer_torch.cc): what a CUDA job runs. float64 throughout.
+StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, const AlignOptions& options,
+                                                 AlignmentState* state, std::vector<PairWeights>* weights);
+// Whether this build's libtorch sees a CUDA device.
+bool TorchCudaAvailable();
 
 }  // namespace fleetcal::align

@@ -8,5 +8,5 @@ add_library(fleetcal_jobs_eval STATIC
 target_link_libraries(fleetcal_jobs_eval PUBLIC fleetcal_jobs_align fleetcal_common Eigen3::Eigen)
 
 fleetcal_add_test(jobs_eval_test
-  SOURCES metrics_test.cc export_test.cc
+  SOURCES metrics_test.cc export_test.cc align_benchmark_test.cc
   LIBS fleetcal_jobs_eval)

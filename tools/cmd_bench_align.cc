@@ -1,0 +1,113 @@
+// fleetcal bench align: the plain (official-equivalent) and the robust LoRA3D
+// aligner on a benchmark file, scored against its ground truth, beside the
+// official DUSt3R result stored in the file.
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "jobs/align/benchmark_io.h"
+#include "jobs/eval/align_benchmark.h"
+#include "tools/command.h"
+
+namespace fleetcal::tools {
+namespace {
+
+struct BenchAlignOptions {
+  std::string input;
+  int threads = 1;
+  int repeat = 3;
+  bool json = false;
+};
+
+// Best wall time of `repeat` runs (the machine is shared); figures of the last.
+StatusOr<eval::AlignerFigures> Measure(const align::AlignBenchmark& bench, const align::AlignOptions& o,
+                                       int repeat) {
+  StatusOr<eval::AlignerFigures> best = eval::EvaluateAligner(bench, o);
+  if (!best.ok()) return best;
+  for (int k = 1; k < repeat; ++k) {
+    ASSIGN_OR_RETURN(eval::AlignerFigures f, eval::EvaluateAligner(bench, o));
+    best->seconds = std::min(best->seconds, f.seconds);
+  }
+  return best;
+}
+
+int RunBenchAlign(const BenchAlignOptions& opt) {
+  auto bench = align::LoadAlignBenchmark(opt.input);
+  if (!bench.ok()) {
+    std::cerr << "bench align: " << bench.status() << "\n";
+    return kExitUsage;
+  }
+  auto official = eval::EvaluateOfficial(*bench);
+  if (!official.ok()) {
+    std::cerr << "bench align: official result: " << official.status() << "\n";
+    return kExitFailed;
+  }
+  align::AlignOptions plain_opt;
+  plain_opt.robust = false;
+  plain_opt.threads = opt.threads;
+  align::AlignOptions robust_opt;
+  robust_opt.robust = true;
+  robust_opt.threads = opt.threads;
+  auto plain = Measure(*bench, plain_opt, opt.repeat);
+  auto robust = Measure(*bench, robust_opt, opt.repeat);
+  for (const auto* r : {&plain, &robust})
+    if (!r->ok()) {
+      std::cerr << "bench align: " << r->status() << "\n";
+      return kExitFailed;
+    }
+  if (opt.json) {
+    nlohmann::json j;
+    j["official"] = {{"ate_m", official->ate_m}, {"afe_pct", official->afe_pct}};
+    j["plain"] = {{"seconds", plain->seconds},
+                  {"ate_m", plain->ate_m},
+                  {"afe_pct", plain->afe_pct},
+                  {"depth_rel_err", plain->depth_rel_err}};
+    j["robust"] = {{"seconds", robust->seconds},
+                   {"ate_m", robust->ate_m},
+                   {"afe_pct", robust->afe_pct},
+                   {"depth_rel_err", robust->depth_rel_err},
+                   {"auc_calibrated", robust->auc_calibrated},
+                   {"auc_raw", robust->auc_raw},
+                   {"pseudo_coverage", robust->pseudo_coverage},
+                   {"pseudo_outlier_frac", robust->pseudo_outlier_frac}};
+    std::cout << j.dump() << "\n";
+    return kExitOk;
+  }
+  std::printf("input %s: %d views, %zu pairs, %dx%d, %d thread(s), best of %d\n", opt.input.c_str(),
+              bench->problem.num_views, bench->problem.edges.size(), bench->problem.width,
+              bench->problem.height, opt.threads, opt.repeat);
+  if (official->present)
+    std::printf("official  ATE %.4f m  AFE %.3f %%\n", official->ate_m, official->afe_pct);
+  auto row = [](const char* name, const eval::AlignerFigures& f) {
+    std::printf(
+        "%-8s  %.3f s (%d it)  ATE %.4f m  AFE %.3f %%  depth err %.4f  rel rot %.3f deg  "
+        "AUC w %.4f (raw C %.4f)  pseudo-labels %.1f %% of pixels, %.3f %% outliers\n",
+        name, f.seconds, f.iterations, f.ate_m, f.afe_pct, f.depth_rel_err, f.rre_mean_deg, f.auc_calibrated,
+        f.auc_raw, 100.0 * f.pseudo_coverage, 100.0 * f.pseudo_outlier_frac);
+  };
+  row("plain", *plain);
+  row("robust", *robust);
+  std::printf("robust / plain time: %.2fx\n", robust->seconds / plain->seconds);
+  return kExitOk;
+}
+
+const Command kBenchAlign(
+    "bench align", "Plain vs robust global alignment on a benchmark file (ATE, AFE, calibration, speed)",
+    [](CLI::App* app) -> RunFn {
+      auto o = std::make_shared<BenchAlignOptions>();
+      app->add_option("--input", o->input, "benchmark safetensors (format of ga_64x48.safetensors)")
+          ->required();
+      app->add_option("--threads", o->threads, "solver threads")->capture_default_str()->check(CLI::PositiveNumber);
+      app->add_option("--repeat", o->repeat, "runs per aligner; the best time is reported")
+          ->capture_default_str()
+          ->check(CLI::PositiveNumber);
+      app->add_flag("--json", o->json, "print one JSON object");
+      return [o] { return RunBenchAlign(*o); };
+    });
+
+}  // namespace
+}  // namespace fleetcal::tools
