@@ -285,6 +285,16 @@ StatusOr<CheckReport> Store::Check() {
                                 " refers to a missing row of " + stmt.Text(2));
     }
   }
+  {
+    // Rows whose JSON columns do not parse would fail every read of their run.
+    ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(std::string("SELECT ") + kJobColumns + " FROM jobs"));
+    while (true) {
+      ASSIGN_OR_RETURN(bool row, stmt.Step());
+      if (!row) break;
+      auto job = ReadJobRow(stmt);
+      if (!job.ok()) report.problems.push_back(job.status().message());
+    }
+  }
   std::map<std::string, Status> verified;  // each blob hashed once
   {
     ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(std::string("SELECT ") + kArtifactColumns +

@@ -261,6 +261,46 @@ TEST_F(StoreTest, WriterHeldTooLongIsUnavailable) {
   EXPECT_TRUE(status.retryable());
 }
 
+TEST_F(StoreTest, ReaderDoesNotBlockTheWriter) {
+  StoreOptions options;
+  options.path = db_path_;
+  options.busy_timeout_ms = 50;
+  auto writer = OpenStore(options);
+  MakeRun(*writer, "r", 1);
+  options.read_only = true;
+  auto reader = OpenStore(options);
+  // A reader in the middle of a read transaction (as `store check` or a web
+  // page would be): in WAL mode the writer still commits at once.
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open_v2(db_path_.c_str(), &raw, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(raw, "BEGIN; SELECT count(*) FROM jobs;", nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  JobRecord job = *writer->GetJob("r-j0");
+  job.state = JobState::kRunning;
+  Status status = writer->UpdateJob(job, "assigned");
+  sqlite3_exec(raw, "COMMIT", nullptr, nullptr, nullptr);
+  sqlite3_close(raw);
+  EXPECT_TRUE(status.ok()) << status;
+  EXPECT_EQ(reader->GetJob("r-j0")->state, JobState::kRunning);  // and sees the commit
+}
+
+TEST_F(StoreTest, CheckReportsRowsThatDoNotParse) {
+  auto store = OpenStore();
+  MakeRun(*store, "r", 1);
+  EXPECT_TRUE(store->Check()->ok());
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open(db_path_.c_str(), &raw), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(raw, "UPDATE jobs SET timings = '{broken' WHERE id = 'r-j0'", nullptr,
+                         nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(raw);
+  EXPECT_EQ(store->GetJob("r-j0").status().code(), StatusCode::kDataLoss);
+  auto report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_FALSE(report->ok());
+  ASSERT_EQ(report->problems.size(), 1u);
+  EXPECT_NE(report->problems[0].find("r-j0"), std::string::npos) << report->problems[0];
+}
+
 TEST_F(StoreTest, ReadOnlyStoreReadsButRefusesWrites) {
   { auto store = OpenStore(); MakeRun(*store, "r", 1); }
   StoreOptions options;
