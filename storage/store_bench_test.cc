@@ -46,6 +46,20 @@ TEST_F(StoreTest, BenchUpdateJobsTransitionsPerSecond) {
   std::printf("[store bench] UpdateJobs: %.0f transitions/s in batches of 100, "
               "%.0f/s one per transaction (x%.1f), synchronous=NORMAL\n",
               batched, single, batched / single);
+  {
+    // synchronous=FULL fsyncs the WAL at every commit: the price of power-loss
+    // durability, per batch.
+    StoreOptions full;
+    full.path = db_path_;
+    full.synchronous_full = true;
+    auto durable = OpenStore(full);
+    auto jobs_full = durable->ListJobs("bench");
+    ASSERT_TRUE(jobs_full.ok());
+    double batched_full = TransitionsPerSecond(*durable, *jobs_full, 100, 1);
+    std::printf("[store bench] UpdateJobs: %.0f transitions/s in batches of 100 with "
+                "synchronous=FULL (x%.2f of NORMAL)\n", batched_full, batched_full / batched);
+    *jobs = *jobs_full;
+  }
   // The transitions really persisted: the last state of every job is stored.
   auto stored = store->ListJobs("bench");
   ASSERT_TRUE(stored.ok());

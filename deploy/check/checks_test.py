@@ -198,7 +198,7 @@ class SamplesTest(unittest.TestCase):
                 text = f.read()
             used |= set(re.findall(r"\$\{?([A-Z_][A-Z0-9_]*)", text))
             used |= set(re.findall(r"^Environment=([A-Z_][A-Z0-9_]*)=", text, re.M))
-        used.discard("TMPDIR")
+        used = {v for v in used if v.startswith("FLEETCAL_")}  # TMPDIR, CUDA_CACHE_PATH, ...
         self.assertEqual(env - used, set(), "fleetcal.env sets variables no unit reads")
         self.assertEqual(used - env, set(), "units read variables fleetcal.env does not document")
 
