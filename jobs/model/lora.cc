@@ -101,9 +101,11 @@ StatusOr<std::string> SerializeAdapter(Dust3rImpl& model, const AdapterInfo& inf
   if (model.lora_state.rank == 0) return FailedPrecondition("lora: the model has no adapters");
   SafetensorsWriter writer;
   try {
+    const auto dtype = info.fp16 ? torch::kHalf : torch::kFloat;
     for (auto& [name, t] : LoraParameters(model)) {
-      RETURN_IF_ERROR(AddTensor(writer, name, t.detach().to(info.fp16 ? torch::kHalf
-                                                                       : torch::kFloat)));
+      // A shape-only (meta) model serialises zeros: the file size without the weights.
+      auto data = t.is_meta() ? torch::zeros(t.sizes(), dtype) : t.detach().to(dtype);
+      RETURN_IF_ERROR(AddTensor(writer, name, data));
     }
   } catch (const c10::Error& e) {
     return Internal(std::string("lora: ") + e.what_without_backtrace());

@@ -58,7 +58,9 @@ struct AdapterInfo {
 };
 
 Status SaveAdapter(Dust3rImpl& model, const std::string& path, const AdapterInfo& info);
-// Adapter file bytes as SaveAdapter would write them (for transfer without a file).
+// Adapter file bytes as SaveAdapter would write them (for transfer without a
+// file). On a meta-device model the tensors are written as zeros, which gives
+// the file size without allocating the base model.
 StatusOr<std::string> SerializeAdapter(Dust3rImpl& model, const AdapterInfo& info);
 
 struct LoadedAdapter {

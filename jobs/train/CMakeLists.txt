@@ -1,1 +1,10 @@
-# fleetcal_jobs_train: filled in by its issue.
+# fleetcal_jobs_train: DUSt3R's confidence-aware loss and the LoRA / full
+# fine-tuning loop (one torch translation unit).
+add_library(fleetcal_jobs_train STATIC train.cc)
+target_link_libraries(fleetcal_jobs_train PUBLIC fleetcal_jobs_model)
+target_precompile_headers(fleetcal_jobs_train REUSE_FROM fleetcal_jobs_model)
+
+fleetcal_add_test(jobs_train_test
+  SOURCES train_test.cc
+  LIBS fleetcal_jobs_train)
+target_precompile_headers(jobs_train_test REUSE_FROM fleetcal_jobs_model)
