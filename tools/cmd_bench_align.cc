@@ -20,6 +20,7 @@ struct BenchAlignOptions {
   std::string input;
   int threads = 1;
   int repeat = 3;
+  std::string device = "cpu";
   bool json = false;
 };
 
@@ -49,9 +50,11 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   align::AlignOptions plain_opt;
   plain_opt.robust = false;
   plain_opt.threads = opt.threads;
+  plain_opt.device = opt.device;
   align::AlignOptions robust_opt;
   robust_opt.robust = true;
   robust_opt.threads = opt.threads;
+  robust_opt.device = opt.device;
   auto plain = Measure(*bench, plain_opt, opt.repeat);
   auto robust = Measure(*bench, robust_opt, opt.repeat);
   for (const auto* r : {&plain, &robust})
@@ -77,9 +80,9 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
     std::cout << j.dump() << "\n";
     return kExitOk;
   }
-  std::printf("input %s: %d views, %zu pairs, %dx%d, %d thread(s), best of %d\n", opt.input.c_str(),
+  std::printf("input %s: %d views, %zu pairs, %dx%d, %s, %d thread(s), best of %d\n", opt.input.c_str(),
               bench->problem.num_views, bench->problem.edges.size(), bench->problem.width,
-              bench->problem.height, opt.threads, opt.repeat);
+              bench->problem.height, opt.device.c_str(), opt.threads, opt.repeat);
   if (official->present)
     std::printf("official  ATE %.4f m  AFE %.3f %%\n", official->ate_m, official->afe_pct);
   auto row = [](const char* name, const eval::AlignerFigures& f) {
@@ -105,6 +108,8 @@ const Command kBenchAlign(
       app->add_option("--repeat", o->repeat, "runs per aligner; the best time is reported")
           ->capture_default_str()
           ->check(CLI::PositiveNumber);
+      app->add_option("--device", o->device, "cpu (Eigen solver) or cuda[:N] (libtorch solver)")
+          ->capture_default_str();
       app->add_flag("--json", o->json, "print one JSON object");
       return [o] { return RunBenchAlign(*o); };
     });

@@ -19,3 +19,6 @@ target_link_libraries(fleetcal_jobs_align PUBLIC fleetcal_common Eigen3::Eigen
 fleetcal_add_test(jobs_align_test
   SOURCES focal_test.cc align_test.cc optimizer_test.cc
   LIBS fleetcal_jobs_align)
+# The solver's hot loops carry `omp simd` (vectorized reductions without
+# -ffast-math); no OpenMP runtime is used.
+set_source_files_properties(optimizer.cc PROPERTIES COMPILE_OPTIONS "-fopenmp-simd;-O3")

@@ -164,19 +164,28 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
       float* beta_out = sd.beta.data();
       const float* base = sd.base.data();
       double side_loss = 0.0;
+      // Branch-free so that it vectorizes: an excluded pixel has w = 0, hence
+      // beta = 0, and adds nothing to the loss or the moments.
+      if (reweight) {
+#pragma omp simd
+        for (size_t k = 0; k < P; ++k) {
+          const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
+          const double r0 = c[3 * k] - (m00 * x0 + m01 * x1 + m02 * x2 + t0);
+          const double r1 = c[3 * k + 1] - (m10 * x0 + m11 * x1 + m12 * x2 + t1);
+          const double r2 = c[3 * k + 2] - (m20 * x0 + m21 * x1 + m22 * x2 + t2);
+          // Eq. 9: w = C / (1 + |e| / mu)^2, residual relative to the pair scale.
+          const double q = 1.0 + std::sqrt(r0 * r0 + r1 * r1 + r2 * r2) * inv_mu;
+          w[k] = static_cast<float>(base[k] / (q * q));
+        }
+      }
+#pragma omp simd reduction(+ : side_loss, sw, sx0, sx1, sx2, sd0, sd1, sd2, sxx, c00, c01, c02, c10, c11, c12, c20, c21, c22)
       for (size_t k = 0; k < P; ++k) {
-        if (base[k] <= 0.0f) continue;
         const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
         const double d0 = c[3 * k], d1 = c[3 * k + 1], d2 = c[3 * k + 2];
         const double r0 = d0 - (m00 * x0 + m01 * x1 + m02 * x2 + t0);
         const double r1 = d1 - (m10 * x0 + m11 * x1 + m12 * x2 + t1);
         const double r2 = d2 - (m20 * x0 + m21 * x1 + m22 * x2 + t2);
         const double n = std::sqrt(r0 * r0 + r1 * r1 + r2 * r2);
-        if (reweight) {
-          // Eq. 9: w = C / (1 + |e| / mu)^2, residual relative to the pair scale.
-          const double q = 1.0 + n * inv_mu;
-          w[k] = static_cast<float>(base[k] / (q * q));
-        }
         const double wk = w[k];
         side_loss += wk * n;
         const double b = wk / std::max(n, eps);  // IRLS for the L1 distance
@@ -258,9 +267,9 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
         const float* beta = sd.beta.data();
         double* tg = target.data();
         double* ws = wsum.data();
+#pragma omp simd
         for (size_t k = 0; k < P; ++k) {
           const double b = beta[k];
-          if (!(b > 0.0)) continue;
           const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
           tg[3 * k] += b * (m00 * x0 + m01 * x1 + m02 * x2 + t0);
           tg[3 * k + 1] += b * (m10 * x0 + m11 * x1 + m12 * x2 + t1);
