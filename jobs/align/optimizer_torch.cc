@@ -51,6 +51,9 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
     torch::NoGradGuard no_grad;
     torch::set_num_threads(options.threads);
     const torch::Device device(options.device);
+    if (device.is_cuda() && !torch::cuda::is_available())
+      return FailedPrecondition("global alignment: device " + options.device +
+                                " requested but this build or host has no CUDA; use --device cpu");
     const auto f64 = torch::TensorOptions().dtype(torch::kFloat64).device(device);
     const int64_t N = problem.num_views, E = static_cast<int64_t>(problem.edges.size());
     const int64_t H = problem.height, W = problem.width, P = H * W;
@@ -250,7 +253,9 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
     if (!std::isfinite(report.final_loss)) return FailedPrecondition("global alignment: non-finite final loss");
     return report;
   } catch (const c10::Error& e) {
-    return Internal(std::string("global alignment on ") + options.device + " failed: " + e.what_without_backtrace());
+    std::string what = e.what_without_backtrace();
+    what = what.substr(0, what.find('\n'));  // the first line names the problem
+    return Internal("global alignment on " + options.device + " failed: " + what);
   } catch (const std::exception& e) {
     return Internal(std::string("global alignment on ") + options.device + " failed: " + e.what());
   }
