@@ -18,3 +18,27 @@ fleetcal_add_test(jobs_model_test
   SOURCES model_test.cc lora_test.cc
   LIBS fleetcal_jobs_model)
 target_precompile_headers(jobs_model_test REUSE_FROM fleetcal_jobs_model)
+
+# tools/convert_checkpoint.py's test, where a python3 with torch exists (Debian's
+# python3-torch lives in /usr/bin/python3, which a pyenv python3 may shadow).
+set(FLEETCAL_TORCH_PYTHON "" CACHE FILEPATH "python3 with torch for the converter test")
+if(NOT FLEETCAL_TORCH_PYTHON)
+  find_program(_fleetcal_path_python3 python3)
+  foreach(py /usr/bin/python3 ${_fleetcal_path_python3})
+    if(EXISTS ${py} AND NOT FLEETCAL_TORCH_PYTHON)
+      execute_process(COMMAND ${py} -c "import torch" RESULT_VARIABLE rc OUTPUT_QUIET ERROR_QUIET)
+      if(rc EQUAL 0)
+        set(FLEETCAL_TORCH_PYTHON ${py} CACHE FILEPATH "python3 with torch" FORCE)
+      endif()
+    endif()
+  endforeach()
+endif()
+if(FLEETCAL_TORCH_PYTHON)
+  add_test(NAME convert_checkpoint_test
+    COMMAND ${FLEETCAL_TORCH_PYTHON} ${CMAKE_SOURCE_DIR}/tools/convert_checkpoint_test.py
+            --fleetcal $<TARGET_FILE:fleetcal>
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
+  set_tests_properties(convert_checkpoint_test PROPERTIES TIMEOUT 300)
+else()
+  message(STATUS "convert_checkpoint_test skipped: no python3 with torch")
+endif()
