@@ -19,3 +19,17 @@ foreach(stage fleetcal_jobs_config fleetcal_jobs_data fleetcal_jobs_model fleetc
   endif()
 endforeach()
 target_link_libraries(fleetcal_jobs INTERFACE fleetcal_common)
+
+# The job handlers that chain the stages (calibrate, evaluate).
+if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal_jobs_eval AND TARGET fleetcal_jobs_data)
+  add_library(fleetcal_jobs_handlers STATIC
+    handlers/pipeline.cc
+    handlers/calibrate.cc
+    handlers/evaluate.cc
+  )
+  target_link_libraries(fleetcal_jobs_handlers PUBLIC
+    fleetcal_jobs_config fleetcal_jobs_data fleetcal_jobs_model fleetcal_jobs_train fleetcal_jobs_align
+    fleetcal_jobs_eval fleetcal_common)
+  target_precompile_headers(fleetcal_jobs_handlers REUSE_FROM fleetcal_jobs_model)
+  target_link_libraries(fleetcal_jobs INTERFACE fleetcal_jobs_handlers)
+endif()

@@ -1,0 +1,245 @@
+// The calibrate job (paper Sec. 3, Fig. 2): sample calibration frames, predict
+// all pairs, robust global alignment with confidence re-weighting, pseudo-labels
+// from the calibrated confidence, LoRA fine-tuning on the pooled labels of the
+// job's scenes (one scene, or a group: App. A.8), the adapter as the artifact.
+#include <chrono>
+#include <cmath>
+
+#include <spdlog/spdlog.h>
+
+#include "common/fs.h"
+#include "common/safetensors.h"
+#include "jobs/handlers/handlers.h"
+#include "jobs/handlers/pipeline.h"
+#include "jobs/model/lora.h"
+#include "jobs/train/finetune.h"
+
+namespace fleetcal::jobs {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+torch::Tensor ToTensor(const std::vector<float>& v, std::vector<int64_t> shape) {
+  return torch::from_blob(const_cast<float*>(v.data()), shape, torch::kFloat).clone();
+}
+torch::Tensor ToMask(const std::vector<uint8_t>& v, std::vector<int64_t> shape) {
+  return torch::from_blob(const_cast<uint8_t*>(v.data()), shape, torch::kUInt8).clone().to(torch::kBool);
+}
+
+double ConfTransformed(float c, const RunConfig& cfg) {
+  return cfg.align.conf_transform == "log" ? std::log(std::max(c, 1e-12f)) : c;
+}
+
+// Per-scene numbers that go to diagnostics.json and the metrics table.
+struct SceneDiag {
+  std::string scene;
+  std::vector<int> frames;
+  int pairs = 0;
+  double align_loss = 0;
+  double pseudo_coverage = 0;   // fraction of predicted pixels kept
+  double conf_mean_raw = 0;     // transformed raw confidence, mean
+  double weight_mean = 0;       // calibrated weight, mean
+  double seconds_load = 0, seconds_predict = 0, seconds_align = 0;
+};
+
+}  // namespace
+
+StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
+  ASSIGN_OR_RETURN(RunConfig cfg, ConfigOfSpec(spec));
+  ASSIGN_OR_RETURN(std::vector<SegmentRef> segments, SegmentsOfSpec(spec));
+  const std::string device = ResolveDevice(cfg.device);
+  SetTorchThreads(cfg.threads);
+  auto job_start = Clock::now();
+  ctx.Progress("load", 0);
+  ASSIGN_OR_RETURN(BaseModel base, LoadBaseModel(cfg, device));
+  const auto& mc = base.net->config();
+  const int size = cfg.image_size > 0 ? cfg.image_size : std::max(mc.img_size_w, mc.img_size_h);
+  ctx.Log("calibrate: base model " + base.weights_path + " (sha256 " + base.sha256.substr(0, 12) + "), device " +
+          device + ", image size " + std::to_string(size) + ", " + std::to_string(segments.size()) + " scene(s)");
+
+  std::vector<train::PairSample> samples;
+  std::vector<SceneDiag> diags;
+  std::vector<std::string> scenes;
+  for (size_t k = 0; k < segments.size(); ++k) {
+    const SegmentRef& ref = segments[k];
+    SceneDiag d;
+    d.scene = ref.scene;
+    scenes.push_back(ref.scene);
+    const std::string stage_suffix = segments.size() > 1 ? " " + std::to_string(k + 1) + "/" + std::to_string(segments.size()) : "";
+    auto t0 = Clock::now();
+    auto seg = data::ReadSegment(ref.path);
+    if (!seg.ok()) return seg.status().WithContext("scene " + ref.scene);
+    data::SplitOptions so;
+    so.calibration_frames = cfg.calib_split;
+    so.reference_frames = std::max(so.reference_frames, 2 * cfg.calib_split);
+    data::Split split = data::SplitFrames(seg->frames.size(), so);
+    if (static_cast<int>(split.calibration.size()) < 2)
+      return InvalidArgument("scene " + ref.scene + ": segment " + ref.path + " has " +
+                             std::to_string(seg->frames.size()) + " frames, too few for a calibration split");
+    d.frames = data::SampleFrames(split.calibration, cfg.calib_images, cfg.sample_seed);
+    ASSIGN_OR_RETURN(ViewSet views, LoadViews(*seg, d.frames, size, mc.patch_size));
+    d.seconds_load = Seconds(t0);
+
+    auto t1 = Clock::now();
+    ASSIGN_OR_RETURN(auto edges, PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
+    d.pairs = static_cast<int>(edges.size());
+    ASSIGN_OR_RETURN(align::AlignProblem problem,
+                     PredictPairs(*base.net, views, edges, device, &ctx, "predict" + stage_suffix));
+    d.seconds_predict = Seconds(t1);
+    if (ctx.cancelled()) return Cancelled("job " + spec.job + " cancelled");
+
+    auto t2 = Clock::now();
+    ctx.Progress("align" + stage_suffix, 0);
+    auto aligned = align::GlobalAlign(problem, MakeAlignOptions(cfg));
+    if (!aligned.ok()) return aligned.status().WithContext("scene " + ref.scene + ": global alignment");
+    d.seconds_align = Seconds(t2);
+    d.align_loss = aligned->final_loss;
+    ctx.Progress("align" + stage_suffix, 1);
+
+    // Eq. 10: pseudo-labels where the calibrated weight passes the cutoff (or,
+    // for the Fig. 7 ablation, where the raw confidence does).
+    const int64_t h = views.height, w = views.width, hw = h * w;
+    double kept = 0, total = 0, conf_sum = 0, weight_sum = 0;
+    for (size_t e = 0; e < problem.edges.size(); ++e) {
+      const auto& pred = problem.edges[e];
+      const auto& pair = aligned->pairs[e];
+      std::vector<uint8_t> valid_i = pair.valid_i, valid_j = pair.valid_j;
+      for (int64_t p = 0; p < hw; ++p) {
+        double ci = ConfTransformed(pred.conf_i[p], cfg), cj = ConfTransformed(pred.conf_j[p], cfg);
+        conf_sum += ci + cj;
+        weight_sum += pair.weight_i[p] + pair.weight_j[p];
+        if (cfg.pseudo.select == "raw") {
+          valid_i[p] = ci > cfg.pseudo.cutoff;
+          valid_j[p] = cj > cfg.pseudo.cutoff;
+        }
+        kept += valid_i[p] + valid_j[p];
+      }
+      total += 2.0 * hw;
+      train::PairSample s;
+      s.img1 = views.images[pred.i];
+      s.img2 = views.images[pred.j];
+      s.pts1 = ToTensor(pair.label_i, {h, w, 3});
+      s.pts2 = ToTensor(pair.label_j, {h, w, 3});
+      s.mask1 = ToMask(valid_i, {h, w});
+      s.mask2 = ToMask(valid_j, {h, w});
+      samples.push_back(std::move(s));
+    }
+    d.pseudo_coverage = total > 0 ? kept / total : 0;
+    d.conf_mean_raw = total > 0 ? conf_sum / total : 0;
+    d.weight_mean = total > 0 ? weight_sum / total : 0;
+    ctx.Log("calibrate: scene " + ref.scene + ": " + std::to_string(d.pairs) + " pairs, align loss " +
+            std::to_string(d.align_loss) + ", pseudo-label coverage " + std::to_string(d.pseudo_coverage));
+    diags.push_back(d);
+  }
+
+  // LoRA fine-tuning on the pooled pseudo-labels (App. A.3).
+  auto t3 = Clock::now();
+  ctx.Progress("train", 0);
+  model::LoraOptions lo;
+  lo.rank = cfg.lora.rank;
+  lo.alpha = cfg.lora.alpha;
+  lo.seed = static_cast<uint64_t>(cfg.train.seed);
+  auto wrapped = model::ApplyLora(*base.net, lo);
+  if (!wrapped.ok()) return wrapped.status().WithContext("LoRA");
+  train::FinetuneOptions fo;
+  fo.epochs = cfg.train.epochs;
+  fo.batch_size = cfg.train.batch;
+  fo.lr = cfg.train.lr;
+  fo.lr_min = cfg.train.lr_min;
+  fo.weight_decay = cfg.train.weight_decay;
+  fo.loss.alpha = cfg.train.loss_alpha;
+  fo.seed = static_cast<uint64_t>(cfg.train.seed);
+  fo.trainable = train::Trainable::kLora;
+  fo.device = device;
+  base.net->train();
+  auto trained = train::Finetune(
+      *base.net, samples, fo, [&](const std::string&, double f) { ctx.Progress("train", f); },
+      [&] { return ctx.cancelled(); });
+  base.net->eval();
+  if (!trained.ok()) return trained.status().WithContext("fine-tuning");
+  const double seconds_train = Seconds(t3);
+
+  // The adapter, with its lineage: base weights, run config, scenes.
+  model::AdapterInfo info;
+  info.base_sha256 = base.sha256;
+  info.scenes = scenes;
+  info.fp16 = cfg.lora.dtype == "f16";
+  ASSIGN_OR_RETURN(std::string adapter_bytes, model::SerializeAdapter(*base.net, info));
+  {
+    // Re-emit with the run config's hash in the metadata.
+    ASSIGN_OR_RETURN(auto file, SafetensorsFile::FromBytes(adapter_bytes, "adapter"));
+    SafetensorsWriter w;
+    for (const auto& [k, v] : file->metadata()) w.SetMetadata(k, v);
+    w.SetMetadata("run_config_sha256", cfg.Hash());
+    w.SetMetadata("job", spec.job);
+    for (const auto& name : file->names()) {
+      ASSIGN_OR_RETURN(TensorView t, file->Get(name));
+      w.Add(name, t.dtype, t.shape, t.data, t.bytes);
+    }
+    ASSIGN_OR_RETURN(adapter_bytes, w.Serialize());
+  }
+  const std::string adapter_path = ctx.scratch_dir() + "/adapter.safetensors";
+  RETURN_IF_ERROR(WriteFileAtomic(adapter_path, adapter_bytes));
+
+  JobResult result;
+  nlohmann::json diag = {{"job", spec.job},
+                         {"base_model", base.weights_path},
+                         {"base_model_sha256", base.sha256},
+                         {"run_config_sha256", cfg.Hash()},
+                         {"run_config", cfg.ToJson()},
+                         {"device", device},
+                         {"lora_layers", *wrapped},
+                         {"adapter_bytes", adapter_bytes.size()},
+                         {"train_epoch_loss", trained->epoch_loss},
+                         {"train_first_loss", trained->first_loss},
+                         {"train_steps", trained->steps},
+                         {"seconds_train", seconds_train},
+                         {"seconds_total", Seconds(job_start)}};
+  diag["scenes"] = nlohmann::json::array();
+  for (const auto& d : diags) {
+    diag["scenes"].push_back({{"scene", d.scene}, {"frames", d.frames}, {"pairs", d.pairs},
+                              {"align_loss", d.align_loss}, {"pseudo_coverage", d.pseudo_coverage},
+                              {"conf_mean_before", d.conf_mean_raw}, {"weight_mean_after", d.weight_mean},
+                              {"seconds_load", d.seconds_load}, {"seconds_predict", d.seconds_predict},
+                              {"seconds_align", d.seconds_align}});
+    for (const auto& [name, value] :
+         std::vector<std::pair<std::string, double>>{{"pseudo_coverage", d.pseudo_coverage},
+                                                     {"align_loss", d.align_loss},
+                                                     {"conf_mean_before", d.conf_mean_raw},
+                                                     {"weight_mean_after", d.weight_mean},
+                                                     {"seconds_predict", d.seconds_predict},
+                                                     {"seconds_align", d.seconds_align}})
+      result.metrics.push_back({d.scene, "calibration", name, value});
+    result.metrics.push_back({d.scene, "calibration", "seconds_train", seconds_train});
+    if (!trained->epoch_loss.empty())
+      result.metrics.push_back({d.scene, "calibration", "train_loss_last", trained->epoch_loss.back()});
+  }
+  JobArtifact adapter;
+  adapter.kind = "adapter";
+  adapter.name = "adapter.safetensors";
+  adapter.path = adapter_path;
+  adapter.scenes = scenes;
+  result.artifacts.push_back(adapter);
+  JobArtifact diagnostics;
+  diagnostics.kind = "diagnostics";
+  diagnostics.name = "calibrate_diagnostics.json";
+  diagnostics.bytes = diag.dump(2);
+  result.artifacts.push_back(diagnostics);
+  ctx.Progress("done", 1);
+  ctx.Log("calibrate: adapter " + std::to_string(adapter_bytes.size()) + " bytes, train loss " +
+          std::to_string(trained->first_loss) + " -> " +
+          (trained->epoch_loss.empty() ? std::string("n/a") : std::to_string(trained->epoch_loss.back())) +
+          ", " + std::to_string(Seconds(job_start)) + " s");
+  return result;
+}
+
+void RegisterJobHandlers(HandlerRegistry& registry) {
+  registry.Register("calibrate", RunCalibrate);
+  registry.Register("evaluate", RunEvaluate);
+}
+
+}  // namespace fleetcal::jobs

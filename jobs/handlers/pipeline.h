@@ -1,0 +1,81 @@
+// The stages both job handlers chain: load and pre-process frames of a segment,
+// predict DUSt3R point maps for a pair graph, align them globally. calibrate
+// then turns the alignment into pseudo-labels and an adapter; evaluate measures
+// the alignment against ground truth.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <torch/torch.h>
+
+#include "common/job.h"
+#include "common/status.h"
+#include "jobs/align/align.h"
+#include "jobs/data/segment.h"
+#include "jobs/model/dust3r.h"
+#include "jobs/run_config.h"
+
+namespace fleetcal::jobs {
+
+// Frames of one segment at the model's resolution.
+struct ViewSet {
+  std::string scene;
+  std::vector<int> positions;         // into Segment::frames
+  std::vector<torch::Tensor> images;  // [3, H, W] in [-1, 1], on the CPU
+  std::vector<cv::Mat> rgb;           // [H, W] CV_8UC3 RGB, for point colours
+  int height = 0;
+  int width = 0;
+  // Ground truth at the model's resolution, when the segment has it.
+  std::vector<double> gt_focal;                 // pixels, after resize
+  std::vector<Eigen::Matrix4d> gt_world_from_cam;
+  std::vector<cv::Mat> gt_depth;                // [H, W] CV_32F metres, 0 = none
+  std::vector<double> timestamps;
+};
+
+// Reads, resizes (long side `image_size`) and centre-crops the frames as the
+// official loader does, and carries the ground truth through the same resize
+// and crop (focal scaled, depth resampled nearest).
+StatusOr<ViewSet> LoadViews(const data::Segment& segment, const std::vector<int>& positions,
+                            int image_size, int patch_size);
+
+// Ordered edges of the pair graph: "complete" (all ordered pairs) or "swin-K"
+// (each view with its K successors in sequence, both directions).
+StatusOr<std::vector<std::pair<int, int>>> PairGraph(int num_views, const std::string& graph);
+
+// DUSt3R on every edge; the predictions laid out for the aligner.
+StatusOr<align::AlignProblem> PredictPairs(model::Dust3rImpl& model, const ViewSet& views,
+                                           const std::vector<std::pair<int, int>>& edges,
+                                           const std::string& device, JobContext* context,
+                                           const std::string& stage);
+
+align::AlignOptions MakeAlignOptions(const RunConfig& config);
+
+// The base model of a run config: config.model, or the shipped tiny model
+// (jobs/model/weights/) found next to the executable or the working folder.
+struct BaseModel {
+  std::shared_ptr<model::Dust3rImpl> net;
+  std::string weights_path;
+  std::string sha256;  // of the weights file: the adapter's lineage
+};
+StatusOr<BaseModel> LoadBaseModel(const RunConfig& config, const std::string& device);
+
+// "auto" -> "cuda:0" when torch sees CUDA, else "cpu"; anything else as is.
+std::string ResolveDevice(const std::string& device);
+// Sets torch's intra-op threads (0 = all cores): it starts at 1 otherwise.
+void SetTorchThreads(int threads);
+
+// Reads the run config of a job spec ({"config": {...}}).
+StatusOr<RunConfig> ConfigOfSpec(const JobSpec& spec);
+
+struct SegmentRef {
+  std::string scene;
+  std::string path;
+};
+StatusOr<std::vector<SegmentRef>> SegmentsOfSpec(const JobSpec& spec);
+
+}  // namespace fleetcal::jobs
