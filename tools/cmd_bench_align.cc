@@ -21,6 +21,7 @@ struct BenchAlignOptions {
   int threads = 1;
   int repeat = 3;
   std::string device = "cpu";
+  std::string solver = "auto";
   bool json = false;
 };
 
@@ -32,6 +33,7 @@ StatusOr<eval::AlignerFigures> Measure(const align::AlignBenchmark& bench, const
   for (int k = 1; k < repeat; ++k) {
     ASSIGN_OR_RETURN(eval::AlignerFigures f, eval::EvaluateAligner(bench, o));
     best->seconds = std::min(best->seconds, f.seconds);
+    best->cpu_seconds = std::min(best->cpu_seconds, f.cpu_seconds);
   }
   return best;
 }
@@ -47,12 +49,17 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
     std::cerr << "bench align: official result: " << official.status() << "\n";
     return kExitFailed;
   }
+  align::AlignSolver solver = align::AlignSolver::kAuto;
+  if (opt.solver == "eigen") solver = align::AlignSolver::kEigen;
+  if (opt.solver == "torch") solver = align::AlignSolver::kTorch;
   align::AlignOptions plain_opt;
+  plain_opt.solver = solver;
   plain_opt.robust = false;
   plain_opt.threads = opt.threads;
   plain_opt.device = opt.device;
   align::AlignOptions robust_opt;
   robust_opt.robust = true;
+  robust_opt.solver = solver;
   robust_opt.threads = opt.threads;
   robust_opt.device = opt.device;
   auto plain = Measure(*bench, plain_opt, opt.repeat);
@@ -87,9 +94,9 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
     std::printf("official  ATE %.4f m  AFE %.3f %%\n", official->ate_m, official->afe_pct);
   auto row = [](const char* name, const eval::AlignerFigures& f) {
     std::printf(
-        "%-8s  %.3f s (%d it)  ATE %.4f m  AFE %.3f %%  depth err %.4f  rel rot %.3f deg  "
+        "%-8s  %.3f s wall, %.3f s CPU (%d it)  ATE %.4f m  AFE %.3f %%  depth err %.4f  rel rot %.3f deg  "
         "AUC w %.4f (raw C %.4f)  pseudo-labels %.1f %% of pixels, %.3f %% outliers\n",
-        name, f.seconds, f.iterations, f.ate_m, f.afe_pct, f.depth_rel_err, f.rre_mean_deg, f.auc_calibrated,
+        name, f.seconds, f.cpu_seconds, f.iterations, f.ate_m, f.afe_pct, f.depth_rel_err, f.rre_mean_deg, f.auc_calibrated,
         f.auc_raw, 100.0 * f.pseudo_coverage, 100.0 * f.pseudo_outlier_frac);
   };
   row("plain", *plain);
@@ -110,6 +117,9 @@ const Command kBenchAlign(
           ->check(CLI::PositiveNumber);
       app->add_option("--device", o->device, "cpu (Eigen solver) or cuda[:N] (libtorch solver)")
           ->capture_default_str();
+      app->add_option("--solver", o->solver, "auto (Eigen on cpu, libtorch elsewhere), eigen or torch")
+          ->capture_default_str()
+          ->check(CLI::IsMember({"auto", "eigen", "torch"}));
       app->add_flag("--json", o->json, "print one JSON object");
       return [o] { return RunBenchAlign(*o); };
     });

@@ -1,6 +1,7 @@
 #include "jobs/eval/align_benchmark.h"
 
 #include <chrono>
+#include <ctime>
 
 #include "jobs/eval/metrics.h"
 
@@ -8,11 +9,16 @@ namespace fleetcal::eval {
 
 StatusOr<AlignerFigures> EvaluateAligner(const align::AlignBenchmark& bench,
                                          const align::AlignOptions& options) {
+  // CPU time as well: on a shared machine wall time measures the neighbours.
+  timespec c0{}, c1{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
   const auto t0 = std::chrono::steady_clock::now();
   ASSIGN_OR_RETURN(align::AlignResult r, align::GlobalAlign(bench.problem, options));
   const auto t1 = std::chrono::steady_clock::now();
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
   AlignerFigures fig;
   fig.seconds = std::chrono::duration<double>(t1 - t0).count();
+  fig.cpu_seconds = static_cast<double>(c1.tv_sec - c0.tv_sec) + 1e-9 * static_cast<double>(c1.tv_nsec - c0.tv_nsec);
   fig.final_loss = r.final_loss;
   fig.iterations = r.iterations;
   std::vector<Eigen::Matrix4d> poses;

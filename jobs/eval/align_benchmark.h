@@ -10,6 +10,7 @@ namespace fleetcal::eval {
 
 struct AlignerFigures {
   double seconds = 0.0;        // GlobalAlign wall time, initialization included
+  double cpu_seconds = 0.0;    // process CPU time of the same call (all threads)
   double ate_m = 0.0;          // after Umeyama similarity alignment
   double afe_pct = 0.0;        // mean relative focal error, %
   double depth_rel_err = 0.0;  // median |s d - d_gt| / d_gt, s = ATE scale
