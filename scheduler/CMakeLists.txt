@@ -12,3 +12,14 @@ target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage
 fleetcal_add_test(scheduler_test
   SOURCES job_table_test.cc
   LIBS fleetcal_scheduler)
+
+# The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own
+# thread reads the loop's snapshots and a read-only store connection.
+find_package(prometheus-cpp CONFIG REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+target_sources(fleetcal_scheduler PRIVATE
+  snapshot.cc metrics.cc ops.cc http_server.cc web_api.cc web_page.cc)
+target_link_libraries(fleetcal_scheduler PRIVATE prometheus-cpp::core PkgConfig::HTTPLIB)
+fleetcal_add_test(http_server_test
+  SOURCES http_server_test.cc
+  LIBS fleetcal_scheduler PkgConfig::HTTPLIB)

@@ -10,7 +10,8 @@ pkgs=(build-essential cmake ninja-build pkg-config ccache git
   libsqlite3-dev sqlite3 libspdlog-dev googletest libgtest-dev libgmock-dev
   nlohmann-json3-dev libcli11-dev libcpp-httplib-dev libssl-dev
   libopenblas0 libopenblas-dev libnanoflann-dev libprotobuf-dev protobuf-compiler
-  python3 python3-torch python3-yaml clang-14 libclang-rt-14-dev)
+  python3 python3-torch python3-yaml clang-14 libclang-rt-14-dev
+  prometheus-cpp-dev chromium)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

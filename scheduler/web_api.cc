@@ -1,0 +1,178 @@
+// JSON views of the web page: the store (durable state) merged with the loop's
+// snapshot (live stage, progress and workers).
+#include <algorithm>
+#include <map>
+
+#include "scheduler/web_page.h"
+
+namespace fleetcal::scheduler::web {
+
+namespace {
+
+json NullIfEmpty(const std::string& s) { return s.empty() ? json(nullptr) : json(s); }
+
+// The live stage of a job, when the snapshot shows this very attempt running.
+const LiveJob* LiveOf(const Snapshot& live, const storage::JobRecord& j) {
+  auto it = live.running.find(j.id);
+  if (it == live.running.end() || it->second.attempt != j.attempt) return nullptr;
+  if (j.state != storage::JobState::kRunning) return nullptr;
+  return &it->second;
+}
+
+// The short form of `fleetcal status RUN --json`.
+json JobRow(const storage::JobRecord& j, const Snapshot& live) {
+  json o = {{"id", j.id},         {"kind", j.kind},       {"scenes", j.scenes},
+            {"state", storage::JobStateName(j.state)},    {"attempt", j.attempt},
+            {"worker", NullIfEmpty(j.lease_owner)},       {"error", NullIfEmpty(j.error)}};
+  if (const LiveJob* l = LiveOf(live, j); l != nullptr && !l->stage.empty()) {
+    o["stage"] = l->stage;
+    o["progress"] = l->progress;
+  }
+  return o;
+}
+
+json ArtifactJson(const storage::ArtifactRecord& a) {
+  return {{"id", a.id},     {"job", a.job},       {"attempt", a.attempt},  {"kind", a.kind},
+          {"name", a.name}, {"sha256", a.sha256}, {"bytes", a.bytes},      {"created", a.created_ms},
+          {"url", "/artifacts/" + std::to_string(a.id)}};
+}
+
+}  // namespace
+
+json CountsOf(const std::vector<storage::JobRecord>& jobs) {
+  json c = json::object();
+  for (const char* s : {"pending", "queued", "running", "succeeded", "failed", "cancelled"}) {
+    c[s] = 0;
+  }
+  for (const auto& j : jobs) {
+    const char* s = storage::JobStateName(j.state);
+    c[s] = c[s].get<int>() + 1;
+  }
+  return c;
+}
+
+json WorkersView(const Snapshot& live) {
+  json out = json::array();
+  for (const auto& w : live.workers) {
+    out.push_back({{"id", w.id},
+                   {"host", w.host},
+                   {"device", w.device},
+                   {"slots", w.slots},
+                   {"running", w.jobs.size()},
+                   {"draining", w.draining},
+                   {"last_heartbeat_ms", w.last_seen_ms},
+                   {"last_heartbeat_age_s",
+                    std::max<int64_t>(live.time_ms - w.last_seen_ms, 0) / 1000.0},
+                   {"jobs", w.jobs}});
+  }
+  return out;
+}
+
+StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit) {
+  ASSIGN_OR_RETURN(auto runs, store.ListRuns("", limit));
+  json list = json::array();
+  for (const auto& r : runs) {
+    ASSIGN_OR_RETURN(auto jobs, store.ListJobs(r.id));
+    list.push_back({{"run", r.id},
+                    {"created", r.created_ms},
+                    {"tag", r.tag},
+                    {"state", r.status},
+                    {"counts", CountsOf(jobs)},
+                    {"jobs_total", jobs.size()}});
+  }
+  return json{{"runs", list}, {"workers", WorkersView(live)}};
+}
+
+StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& id) {
+  ASSIGN_OR_RETURN(auto run, store.GetRun(id));
+  ASSIGN_OR_RETURN(auto jobs, store.ListJobs(id));
+  json rows = json::array();
+  for (const auto& j : jobs) rows.push_back(JobRow(j, live));
+  return json{{"run", run.id},         {"tag", run.tag},   {"created", run.created_ms},
+              {"state", run.status},   {"counts", CountsOf(jobs)},
+              {"jobs", rows},          {"workers", WorkersView(live)}};
+}
+
+StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& id,
+                       int max_log_lines) {
+  ASSIGN_OR_RETURN(auto j, store.GetJob(id));
+  json o = JobRow(j, live);
+  o["run"] = j.run;
+  o["max_attempts"] = j.max_attempts;
+  o["priority"] = j.priority;
+  o["depends_on"] = j.depends_on;
+  o["timings"] = j.timings;
+  ASSIGN_OR_RETURN(auto events, store.ListEvents(id));
+  json ev = json::array();
+  for (const auto& e : events) ev.push_back({{"time", e.time_ms}, {"what", e.what}});
+  o["events"] = ev;
+  ASSIGN_OR_RETURN(auto arts, store.ListArtifacts(id));
+  json aj = json::array();
+  for (const auto& a : arts) aj.push_back(ArtifactJson(a));
+  o["artifacts"] = aj;
+  ASSIGN_OR_RETURN(auto lines, store.GetLogs(id, -1, 0));
+  const size_t first =
+      lines.size() > static_cast<size_t>(max_log_lines) ? lines.size() - max_log_lines : 0;
+  json lj = json::array();
+  for (size_t i = first; i < lines.size(); ++i) {
+    lj.push_back({{"attempt", lines[i].attempt}, {"seq", lines[i].seq}, {"line", lines[i].line}});
+  }
+  o["logs"] = lj;
+  o["logs_omitted"] = first;
+  return o;
+}
+
+StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
+  ASSIGN_OR_RETURN(auto scene, store.GetScene(id));
+  ASSIGN_OR_RETURN(auto metrics, store.ListMetricsForScene(id));
+  json mj = json::array();
+  for (const auto& m : metrics) {
+    mj.push_back({{"run", m.run}, {"job", m.job}, {"variant", m.variant}, {"name", m.name},
+                  {"value", m.value}});
+  }
+  // Pretrained vs calibrated: each metric's newest value per variant (the
+  // store lists them in insertion order, so later rows win).
+  std::map<std::string, std::map<std::string, double>> newest;  // name -> variant -> value
+  for (const auto& m : metrics) newest[m.name][m.variant] = m.value;
+  json compare = json::array();
+  for (const auto& [name, by_variant] : newest) {
+    json row = {{"name", name}, {"pretrained", nullptr}, {"calibrated", nullptr}};
+    for (const auto& [variant, v] : by_variant) row[variant.empty() ? "value" : variant] = v;
+    compare.push_back(row);
+  }
+  json adapter = nullptr;
+  auto a = store.LatestAdapterForScene(id);
+  if (a.ok()) {
+    adapter = ArtifactJson(*a);
+  } else if (a.status().code() != StatusCode::kNotFound) {
+    return a.status();
+  }
+  return json{{"scene", scene.id}, {"path", scene.path},   {"meta", scene.meta},
+              {"metrics", mj},     {"compare", compare},   {"adapter", adapter}};
+}
+
+StatusOr<json> TrendsView(storage::Store& store, int limit) {
+  ASSIGN_OR_RETURN(auto runs, store.ListRuns("", 0));
+  std::vector<storage::RunRecord> nightly;
+  for (const auto& r : runs) {
+    if (r.tag.rfind("nightly", 0) == 0) nightly.push_back(r);
+    if (static_cast<int>(nightly.size()) >= limit) break;
+  }
+  std::reverse(nightly.begin(), nightly.end());  // oldest first
+  json out = json::array();
+  for (const auto& r : nightly) {
+    ASSIGN_OR_RETURN(auto metrics, store.ListMetrics(r.id));
+    std::map<std::string, std::pair<double, int>> sums;
+    for (const auto& m : metrics) {
+      auto& s = sums[m.variant + "/" + m.name];
+      s.first += m.value;
+      ++s.second;
+    }
+    json means = json::object();
+    for (const auto& [key, s] : sums) means[key] = s.first / s.second;
+    out.push_back({{"run", r.id}, {"created", r.created_ms}, {"tag", r.tag}, {"means", means}});
+  }
+  return json{{"runs", out}};
+}
+
+}  // namespace fleetcal::scheduler::web

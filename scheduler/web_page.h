@@ -1,0 +1,58 @@
+// The read-only views of the web page and its JSON API. Each view is built
+// from the HTTP thread's own read-only Store and the newest loop Snapshot
+// (web_api.cc), and the HTML pages are rendered from exactly those JSON
+// objects (web_page.cc), so the page, /api/... and `fleetcal status --json`
+// show the same thing.
+//
+// Shapes (the `fleetcal status --json` ones, plus fields the page needs):
+//   /api/runs       {runs:[{run, created, tag, state, counts, jobs_total}], workers:[...]}
+//   /api/runs/ID    {run, tag, created, state, counts, jobs:[{id, kind, scenes, state,
+//                    attempt, worker, error, [stage, progress]}], workers:[...]}
+//   /api/jobs/ID    {id, run, kind, scenes, state, attempt, max_attempts, priority, worker,
+//                    error, depends_on, timings, [stage, progress], events, artifacts, logs}
+//   /api/scenes/ID  {scene, path, meta, metrics:[...], compare:[{name, pretrained,
+//                    calibrated}], adapter:{id, job, sha256, bytes, url} | null}
+//   workers: [{id, host, device, slots, running, draining, last_heartbeat_ms,
+//              last_heartbeat_age_s, jobs}]
+#pragma once
+
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "common/status.h"
+#include "scheduler/snapshot.h"
+#include "storage/store.h"
+
+namespace fleetcal::scheduler::web {
+
+using nlohmann::json;
+
+// --- JSON views (web_api.cc) -----------------------------------------------
+json WorkersView(const Snapshot& live);
+StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit);
+StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& run);
+// Logs: the newest `max_log_lines` lines over all attempts.
+StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& job,
+                       int max_log_lines);
+StatusOr<json> SceneView(storage::Store& store, const std::string& scene);
+// Nightly trends: runs tagged "nightly..." oldest first, each with the mean
+// of every (variant, metric) over its scenes: {runs:[{run, created, tag,
+// means:{"calibrated/ate_m": v, ...}}]}.
+StatusOr<json> TrendsView(storage::Store& store, int limit);
+// The counts of one run's jobs by state, all six states present.
+json CountsOf(const std::vector<storage::JobRecord>& jobs);
+
+// --- HTML (web_page.cc) ----------------------------------------------------
+// refresh_s > 0: the page reloads itself that often.
+std::string RenderIndexHtml(const json& runs, const json& trends, const Snapshot& live,
+                            int refresh_s);
+std::string RenderRunHtml(const json& run, int refresh_s);
+std::string RenderJobHtml(const json& job, int refresh_s);
+std::string RenderSceneHtml(const json& scene);
+std::string RenderErrorHtml(int http_status, const std::string& message);
+// An inline SVG line plot of the trend series whose key ends in "/<metric>".
+std::string RenderTrendSvg(const json& trends, const std::string& metric);
+std::string EscapeHtml(const std::string& s);
+
+}  // namespace fleetcal::scheduler::web
