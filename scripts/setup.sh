@@ -32,7 +32,11 @@ for lib in libblas.so.3 liblapack.so.3; do
   fi
 done
 
-export CCACHE_DIR=${CCACHE_DIR:-$HOME/.ccache}
+# ccache: paths relative to the checkout and no build-folder hashing, so any
+# clone or build folder on this machine shares hits; PCH users need the sloppiness.
+export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$PWD}
+export CCACHE_NOHASHDIR=1
+export CCACHE_SLOPPINESS=pch_defines,time_macros,include_file_mtime,include_file_ctime
 jobs=${FLEETCAL_BUILD_JOBS:-$(nproc)}
 build=${FLEETCAL_BUILD_DIR:-build}
 if [[ ! -f $build/build.ninja ]]; then
