@@ -42,3 +42,12 @@ if(FLEETCAL_TORCH_PYTHON)
 else()
   message(STATUS "convert_checkpoint_test skipped: no python3 with torch")
 endif()
+
+# The model's subcommands alone (infer, bench model), for quick checks while the
+# whole fleetcal binary builds; not part of `all`.
+add_executable(fleetcal_model_cli EXCLUDE_FROM_ALL
+  ${CMAKE_SOURCE_DIR}/tools/main.cc
+  ${CMAKE_SOURCE_DIR}/tools/cmd_infer.cc
+  ${CMAKE_SOURCE_DIR}/tools/cmd_bench_model.cc)
+target_link_libraries(fleetcal_model_cli PRIVATE fleetcal_jobs_train CLI11::CLI11)
+target_precompile_headers(fleetcal_model_cli REUSE_FROM fleetcal_jobs_model)

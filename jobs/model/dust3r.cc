@@ -31,7 +31,7 @@ std::string JoinSome(const std::vector<std::string>& names, size_t limit = 8) {
 }  // namespace
 
 Dust3rImpl::Dust3rImpl(const Dust3rConfig& c, const torch::TensorOptions& o) : config_(c) {
-  const bool meta = o.device().type() == torch::kMeta;
+  const bool meta = o.device().type() == torch::kMeta || SkipInitGuard::active();
   mask_token_ = register_parameter("mask_token", torch::zeros({1, 1, c.dec_embed_dim}, o));
   patch_embed_ = register_module("patch_embed", std::make_shared<torch::nn::Module>());
   patch_proj_ = patch_embed_->register_module(
@@ -88,7 +88,6 @@ std::pair<torch::Tensor, torch::Tensor> Dust3rImpl::Encode(const torch::Tensor& 
 
 Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor& img2,
                                  std::map<std::string, torch::Tensor>* trace) {
-  const int64_t b = img1.size(0);
   torch::Tensor f1, f2, pos1, pos2;
   auto run_encoder = [&](torch::Tensor x, const torch::Tensor& pos, bool record) {
     if (record) trace->emplace("dbg_patch_embed", x);
@@ -115,6 +114,45 @@ Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor&
     pos1 = e1.second, pos2 = e2.second;
   }
 
+  return DecodeAndHead(f1, pos1, f2, pos2, img1.size(2), img1.size(3), img2.size(2),
+                       img2.size(3), trace);
+}
+
+Dust3rOutput Dust3rImpl::ForwardSymmetrized(const torch::Tensor& img1, const torch::Tensor& img2) {
+  using torch::indexing::Slice;
+  auto a = img1.index({Slice(0, torch::indexing::None, 2)});
+  auto b = img2.index({Slice(0, torch::indexing::None, 2)});
+  torch::Tensor fa, fb, pa, pb;
+  auto encode = [&](const torch::Tensor& img, torch::Tensor* f, torch::Tensor* p) {
+    auto [x, pos] = Encode(img);
+    for (size_t i = 0; i < enc_blocks_->size(); ++i) {
+      x = enc_blocks_[i]->as<BlockImpl>()->forward(x, pos);
+    }
+    *f = enc_norm_->forward(x);
+    *p = pos;
+  };
+  if (a.sizes() == b.sizes()) {
+    torch::Tensor f, p;
+    encode(torch::cat({a, b}, 0), &f, &p);
+    auto fs = f.chunk(2, 0), ps = p.chunk(2, 0);
+    fa = fs[0], fb = fs[1], pa = ps[0], pb = ps[1];
+  } else {
+    encode(a, &fa, &pa);
+    encode(b, &fb, &pb);
+  }
+  // interleave(): entry 2k is (a_k, b_k), entry 2k + 1 is (b_k, a_k).
+  auto f1 = torch::stack({fa, fb}, 1).flatten(0, 1);
+  auto f2 = torch::stack({fb, fa}, 1).flatten(0, 1);
+  auto p1 = torch::stack({pa, pb}, 1).flatten(0, 1);
+  auto p2 = torch::stack({pb, pa}, 1).flatten(0, 1);
+  return DecodeAndHead(f1, p1, f2, p2, img1.size(2), img1.size(3), img2.size(2), img2.size(3),
+                       nullptr);
+}
+
+Dust3rOutput Dust3rImpl::DecodeAndHead(const torch::Tensor& f1, const torch::Tensor& pos1,
+                                       const torch::Tensor& f2, const torch::Tensor& pos2,
+                                       int64_t h1, int64_t w1, int64_t h2, int64_t w2,
+                                       std::map<std::string, torch::Tensor>* trace) {
   // Decoder: each view attends to the other's previous-layer tokens.
   std::vector<torch::Tensor> dec1 = {f1}, dec2 = {f2};
   auto cur1 = decoder_embed_->forward(f1);
@@ -141,8 +179,8 @@ Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor&
     trace->emplace("dbg_dec2_norm", dec2.back());
   }
 
-  auto raw1 = head1_->forward(dec1, img1.size(2), img1.size(3));  // [B, 4, H, W]
-  auto raw2 = head2_->forward(dec2, img2.size(2), img2.size(3));
+  auto raw1 = head1_->forward(dec1, h1, w1);  // [B, 4, H, W]
+  auto raw2 = head2_->forward(dec2, h2, w2);
   if (trace) {
     trace->emplace("head1_raw", raw1);
     trace->emplace("head2_raw", raw2);
@@ -150,7 +188,6 @@ Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor&
   Dust3rOutput out;
   Postprocess(raw1, config_, &out.pts3d1, &out.conf1);
   Postprocess(raw2, config_, &out.pts3d2, &out.conf2);
-  (void)b;
   return out;
 }
 
@@ -289,7 +326,11 @@ StatusOr<std::shared_ptr<Dust3rImpl>> LoadModel(const std::string& weights_path,
   ASSIGN_OR_RETURN(torch::Device dev, ParseDevice(device));
   ASSIGN_OR_RETURN(Dust3rConfig config, ResolveConfig(weights_path, config_path));
   try {
-    auto model = std::make_shared<Dust3rImpl>(config);
+    std::shared_ptr<Dust3rImpl> model;
+    {
+      SkipInitGuard no_init;  // every parameter is loaded next
+      model = std::make_shared<Dust3rImpl>(config);
+    }
     RETURN_IF_ERROR(LoadCheckpoint(*model, weights_path));
     model->to(dev);
     model->eval();

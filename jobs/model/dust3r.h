@@ -48,6 +48,11 @@ class Dust3rImpl : public torch::nn::Module {
   // receives the intermediates under the reference files' dbg_* names.
   Dust3rOutput forward(const torch::Tensor& img1, const torch::Tensor& img2,
                        std::map<std::string, torch::Tensor>* trace = nullptr);
+  // The same for a symmetrized batch, where entry 2k + 1 is entry 2k's pair
+  // swapped (img1[2k+1] = img2[2k], img2[2k+1] = img1[2k]): as the official
+  // _encode_symmetrized, each image is encoded once, halving the encoder cost.
+  // REQUIRES: an even batch laid out as above (InferPairs checks it).
+  Dust3rOutput ForwardSymmetrized(const torch::Tensor& img1, const torch::Tensor& img2);
 
   const Dust3rConfig& config() const { return config_; }
   // Every Linear of the model with its module path ("enc_blocks.0.attn.qkv").
@@ -64,6 +69,10 @@ class Dust3rImpl : public torch::nn::Module {
 
  private:
   std::pair<torch::Tensor, torch::Tensor> Encode(const torch::Tensor& img);  // tokens, pos
+  Dust3rOutput DecodeAndHead(const torch::Tensor& f1, const torch::Tensor& pos1,
+                             const torch::Tensor& f2, const torch::Tensor& pos2, int64_t h1,
+                             int64_t w1, int64_t h2, int64_t w2,
+                             std::map<std::string, torch::Tensor>* trace);
 
   Dust3rConfig config_;
   torch::Tensor mask_token_;

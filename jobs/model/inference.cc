@@ -144,7 +144,12 @@ StatusOr<std::vector<PairPrediction>> InferPairs(Dust3rImpl& model,
       }
       auto img1 = torch::stack(v1).to(device, torch::kFloat);
       auto img2 = torch::stack(v2).to(device, torch::kFloat);
-      Dust3rOutput r = model.forward(img1, img2);
+      // Both directions of each pair next to each other: encode each image once.
+      bool symmetric = (end - k) % 2 == 0;
+      for (size_t e = k; symmetric && e < end; e += 2) {
+        symmetric = pairs[e + 1].first == pairs[e].second && pairs[e + 1].second == pairs[e].first;
+      }
+      Dust3rOutput r = symmetric ? model.ForwardSymmetrized(img1, img2) : model.forward(img1, img2);
       auto p1 = r.pts3d1.to(torch::kCPU), c1 = r.conf1.to(torch::kCPU);
       auto p2 = r.pts3d2.to(torch::kCPU), c2 = r.conf2.to(torch::kCPU);
       for (size_t e = k; e < end; ++e) {

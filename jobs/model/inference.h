@@ -53,7 +53,8 @@ struct PairPrediction {
 // Runs the model on the ordered pairs of `images` ([3, H, W] each, on any
 // device). Pairs are batched `batch_size` at a time in the given order (list
 // (i, j) next to (j, i) to get both directions of a pair in one batch, as
-// SymmetricPairs does); pairs of different shapes run one at a time, as the
+// SymmetricPairs does: such a batch encodes each image once, as the official
+// symmetrized forward); pairs of different shapes run one at a time, as the
 // official inference does. No gradients; `model` must already be on the device.
 StatusOr<std::vector<PairPrediction>> InferPairs(Dust3rImpl& model,
                                                  const std::vector<torch::Tensor>& images,

@@ -7,7 +7,12 @@ namespace {
 
 namespace F = torch::nn::functional;
 
-bool IsMeta(const torch::TensorOptions& o) { return o.device().type() == torch::kMeta; }
+thread_local bool skip_init = false;
+
+// True when parameters are not to be initialised: shape-only or about to be loaded.
+bool IsMeta(const torch::TensorOptions& o) {
+  return o.device().type() == torch::kMeta || skip_init;
+}
 
 // PyTorch's default init of convolutions (and of nn.Linear outside CroCo's
 // _init_weights): kaiming-uniform with a = sqrt(5), bias U(-1/sqrt(fan_in), ..).
@@ -31,6 +36,10 @@ torch::Tensor Upsample2x(const torch::Tensor& x) {
 }
 
 }  // namespace
+
+SkipInitGuard::SkipInitGuard() : previous_(skip_init) { skip_init = true; }
+SkipInitGuard::~SkipInitGuard() { skip_init = previous_; }
+bool SkipInitGuard::active() { return skip_init; }
 
 // ---- Linear with LoRA ----------------------------------------------------------
 

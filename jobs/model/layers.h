@@ -19,6 +19,21 @@
 
 namespace fleetcal::model {
 
+// While alive, modules built on this thread skip their random initialisation
+// (parameters are left uninitialised): for models whose weights are loaded
+// right after, where initialising 571 M parameters would only cost time.
+class SkipInitGuard {
+ public:
+  SkipInitGuard();
+  ~SkipInitGuard();
+  SkipInitGuard(const SkipInitGuard&) = delete;
+  SkipInitGuard& operator=(const SkipInitGuard&) = delete;
+  static bool active();
+
+ private:
+  bool previous_;
+};
+
 // nn.Linear with an optional LoRA adapter: y = x W^T + b + (alpha/r) (x A^T) B^T.
 // lora_A [r, in] and lora_B [out, r] are registered as buffers, not parameters,
 // so named_parameters() stays exactly the official state_dict and a checkpoint

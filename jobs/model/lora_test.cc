@@ -269,6 +269,15 @@ TEST(InferenceTest, BatchedPairsMatchSinglePairs) {
   EXPECT_LT((preds->at(0).pts3d_i - ref.pts3d1[0]).abs().max().item<double>(), 1e-5);
   EXPECT_LT((preds->at(0).conf_j - ref.conf2[0]).abs().max().item<double>(), 1e-5);
   EXPECT_EQ(preds->at(1).i, 1);
+  // The symmetrized batch (each image encoded once) gives the plain forward's result.
+  {
+    torch::NoGradGuard no_grad;
+    auto i1 = torch::cat({pair.img1, pair.img2}), i2 = torch::cat({pair.img2, pair.img1});
+    auto plain = m->forward(i1, i2);
+    auto sym = m->ForwardSymmetrized(i1, i2);
+    EXPECT_LT(MaxDiff(plain, sym), 1e-5);
+    EXPECT_LT((preds->at(1).pts3d_j - plain.pts3d2[1]).abs().max().item<double>(), 1e-5);
+  }
   EXPECT_FALSE(InferPairs(*m, images, {{0, 2}}, o).ok());
   o.device = "bogus";
   EXPECT_FALSE(InferPairs(*m, images, {{0, 1}}, o).ok());
