@@ -16,7 +16,7 @@ fleetcal_add_test(scheduler_test
 # The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own
 # thread reads the loop's snapshots and a read-only store connection.
 find_package(prometheus-cpp CONFIG REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # GLOBAL: tests/ link it too
 target_sources(fleetcal_scheduler PRIVATE
   snapshot.cc metrics.cc ops.cc http_server.cc web_api.cc web_page.cc)
 target_link_libraries(fleetcal_scheduler PRIVATE prometheus-cpp::core PkgConfig::HTTPLIB)

@@ -1,5 +1,6 @@
 #include "scheduler/http_server.h"
 
+#include <cctype>
 #include <chrono>
 #include <mutex>
 #include <thread>
@@ -127,7 +128,12 @@ void HttpServer::Impl::Artifact(const std::string& id, httplib::Response& res) {
     return Html(res, Internal("artifact " + std::to_string(art.id) + " (" + art.name +
                               ") cannot be sent: " + bytes.status().message()));
   }
-  res.set_header("Content-Disposition", "attachment; filename=\"" + art.name + "\"");
+  // The name comes from a worker: only plain characters go into the header.
+  std::string filename = art.name;
+  for (char& c : filename) {
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '-' && c != '_') c = '_';
+  }
+  res.set_header("Content-Disposition", "attachment; filename=\"" + filename + "\"");
   res.set_header("X-Fleetcal-SHA256", art.sha256);
   res.set_header("ETag", "\"" + art.sha256 + "\"");
   res.set_content(std::move(*bytes), "application/octet-stream");

@@ -27,6 +27,7 @@ Status SchedulerOptions::Check() const {
   if (max_attempts < 1) return InvalidArgument("scheduler: max attempts must be at least 1");
   if (credit_chunks < 1) return InvalidArgument("scheduler: credit window must be at least 1");
   if (hwm < 1) return InvalidArgument("scheduler: high-water mark must be at least 1");
+  if (!http.empty()) RETURN_IF_ERROR(ParseHttpAddress(http).status());
   if (!insecure && !IsLoopbackEndpoint(bind)) {
     return InvalidArgument("scheduler: without CURVE keys the scheduler binds loopback only; "
                            "pass --insecure to bind " + bind);
@@ -61,9 +62,7 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   ASSIGN_OR_RETURN(impl->store, storage::Store::Open(so));
   RETURN_IF_ERROR(impl->Recover());
   RETURN_IF_ERROR(impl->Bind());
-  if (!options.http.empty()) {
-    spdlog::warn("scheduler: --http {} is not served yet (issue 8)", options.http);
-  }
+  ASSIGN_OR_RETURN(impl->ops, Ops::Start(options.http, options.db, impl->endpoint));
   return std::unique_ptr<Scheduler>(new Scheduler(std::move(impl)));
 }
 
@@ -146,7 +145,10 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
     // Transitions of the messages first, so CommitResult sees each job as running.
     Status st = Flush();
     if (st.ok()) CommitReady();
+    const size_t running_before_tick = table.RunningCount();
     table.Tick();
+    // Tick only takes jobs out of running: what it took were expired leases.
+    ops->OnLeaseExpiries(static_cast<int64_t>(running_before_tick - table.RunningCount()));
     DropStaleUploads();
     auto assignments = table.Dispatch();
     if (st.ok()) st = Flush();
@@ -158,6 +160,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       continue;
     }
     flush_failures = 0;
+    ops->OnDispatch(assignments);
     for (const auto& a : assignments) {
       Message m = protocol::Make(Type::kAssign, {{"job", a.job.id},
                                                  {"attempt", a.job.attempt},
@@ -168,6 +171,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       Send(std::move(m));
     }
     SendOutbox();
+    ops->MaybePublish(table, clock->NowMs());
   }
   Status st = Flush();
   spdlog::info("scheduler: stopped");
@@ -402,6 +406,7 @@ void Scheduler::Impl::CommitReady() {
     Status st = store->CommitResult(done, std::move(artifacts), metrics);
     if (st.ok()) {
       table.ApplySucceeded(done);
+      ops->OnSucceeded(done);
     } else if (st.code() == StatusCode::kFailedPrecondition) {
       spdlog::error("scheduler: store refused result of {} attempt {}: {}", job, p.attempt,
                     st.ToString());

@@ -18,7 +18,7 @@ namespace fleetcal::scheduler {
 struct SchedulerOptions {
   std::string db = "fleetcal.db";
   std::string bind = "tcp://127.0.0.1:5555";
-  std::string http;                 // issue 8: the web page and /metrics; accepted, unused
+  std::string http;                 // HOST:PORT of the web page, JSON API, /metrics; empty: off
   bool insecure = false;            // allow a non-loopback bind without CURVE keys
   int64_t heartbeat_ms = 1000;      // told to workers in WELCOME
   int64_t lease_ms = 10'000;        // a worker silent this long loses its jobs

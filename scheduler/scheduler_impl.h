@@ -12,6 +12,7 @@
 
 #include "common/protocol.h"
 #include "scheduler/job_table.h"
+#include "scheduler/ops.h"
 #include "scheduler/scheduler.h"
 #include "storage/store.h"
 
@@ -91,6 +92,7 @@ struct Scheduler::Impl {
   std::vector<std::string> ready_to_commit;      // jobs in `uploads` now complete
   std::vector<std::pair<storage::JobRecord, std::string>> unflushed;  // failed writes
   int flush_failures = 0;
+  std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first
 };
 
 }  // namespace fleetcal::scheduler

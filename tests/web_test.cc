@@ -1,0 +1,282 @@
+// The web page, /metrics and `fleetcal logs` against real processes on
+// loopback: `fleetcal scheduler --http`, two test workers (the real worker plus
+// a "sleep" kind whose first attempt fails on purpose), headless Chromium for
+// the page, and the CLI for what the page and the metrics must agree with.
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+
+#include "common/ids.h"
+#include "common/protocol.h"
+#include "scheduler/client.h"
+#include "scheduler/metrics.h"
+#include "tests/process.h"
+
+namespace fleetcal {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using testing::Process;
+
+// $FLEETCAL_CHROMIUM, else chromium / chromium-browser on the PATH.
+std::string FindChromium() {
+  if (const char* env = std::getenv("FLEETCAL_CHROMIUM"); env && *env) return env;
+  const char* path = std::getenv("PATH");
+  std::string dirs = path ? path : "/usr/bin:/bin";
+  for (const char* name : {"chromium", "chromium-browser", "google-chrome"}) {
+    size_t start = 0;
+    while (start <= dirs.size()) {
+      size_t end = dirs.find(':', start);
+      if (end == std::string::npos) end = dirs.size();
+      fs::path p = fs::path(dirs.substr(start, end - start)) / name;
+      if (::access(p.c_str(), X_OK) == 0) return p.string();
+      start = end + 1;
+    }
+  }
+  return "";
+}
+
+std::string ReadAll(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+class WebTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-web-" + RandomHex(4));
+    fs::create_directories(dir_);
+    db_ = (dir_ / "fleetcal.db").string();
+    endpoint_ = "tcp://127.0.0.1:" + std::to_string(testing::FreePort());
+    http_port_ = testing::FreePort();
+  }
+  void TearDown() override {
+    workers_.clear();
+    scheduler_.reset();
+    if (!HasFailure()) {
+      std::error_code ec;
+      fs::remove_all(dir_, ec);
+    } else {
+      std::cerr << "logs kept in " << dir_ << "\n";
+    }
+  }
+
+  void StartScheduler() {
+    scheduler_ = std::make_unique<Process>();
+    ASSERT_TRUE(scheduler_->Start(
+        {FLEETCAL_BIN, "--log-level", "info", "scheduler", "--db", db_, "--bind", endpoint_,
+         "--http", "127.0.0.1:" + std::to_string(http_port_), "--heartbeat-ms", "200",
+         "--lease-ms", "3000", "--backoff-ms", "100"},
+        (dir_ / "scheduler.log").string()));
+  }
+  void StartWorker(const std::string& id, int slots) {
+    auto p = std::make_unique<Process>();
+    ASSERT_TRUE(p->Start({TEST_WORKER_BIN, "--connect", endpoint_, "--id", id, "--slots",
+                          std::to_string(slots), "--heartbeat-ms", "200", "--scratch",
+                          (dir_ / "scratch" / id).string()},
+                         (dir_ / (id + ".log")).string()));
+    workers_[id] = std::move(p);
+  }
+  // SUBMIT straight over the protocol: `fleetcal submit` validates the run
+  // config against the method's settings, and the sleep kind's settings
+  // (sleep_ms, fail_attempts) are none of those.
+  std::string Submit(int segments, const json& config) {
+    json body = {{"segments", json::array()}, {"config", config}, {"tag", "web-test"},
+                 {"kinds", {{"calibrate", "sleep"}, {"evaluate", "sleep"}}}};
+    for (int i = 0; i < segments; ++i) {
+      fs::create_directories(dir_ / "segs" / ("seg" + std::to_string(i)));
+      body["segments"].push_back(
+          {{"scene", "seg" + std::to_string(i)},
+           {"path", (dir_ / "segs" / ("seg" + std::to_string(i))).string()}});
+    }
+    for (int i = 0; i < 50; ++i) {  // the scheduler may still be starting
+      auto client = scheduler::Client::Connect(endpoint_, 1000);
+      if (client.ok()) {
+        auto reply = (*client)->Request(protocol::Make(protocol::Type::kSubmit, body));
+        if (reply.ok()) return reply->body["run"].get<std::string>();
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    ADD_FAILURE() << "submit failed";
+    return "";
+  }
+  int Cli(std::vector<std::string> args, std::string* out) {
+    args.insert(args.begin(), {FLEETCAL_BIN, "--log-level", "error"});
+    args.push_back("--connect");
+    args.push_back(endpoint_);
+    return testing::RunCommand(args, (dir_ / "cli.out").string(), out);
+  }
+  json CliJson(std::vector<std::string> args) {
+    std::string out;
+    int rc = Cli(std::move(args), &out);
+    if (rc != 0 && rc != 1) return json();
+    auto j = json::parse(out, nullptr, false);
+    return j.is_discarded() ? json() : j;
+  }
+  json WaitRun(const std::string& run, int timeout_s) {
+    auto end = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
+    json s;
+    while (std::chrono::steady_clock::now() < end) {
+      s = CliJson({"status", run, "--json"});
+      if (s.is_object() && s["state"] != "active") return s;
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    }
+    return s;
+  }
+  std::string HttpGet(const std::string& path, int* status = nullptr) {
+    httplib::Client c("127.0.0.1", http_port_);
+    auto r = c.Get(path.c_str());
+    if (status) *status = r ? r->status : -1;
+    return r ? r->body : "";
+  }
+  // Runs headless Chromium with `action` ("--dump-dom" or "--screenshot=F").
+  int Chromium(const std::string& chromium, const std::string& action, const std::string& url,
+               std::string* out) {
+    fs::path profile = dir_ / ("chromium-profile-" + RandomHex(3));
+    fs::create_directories(profile);
+    return testing::RunCommand(
+        {chromium, "--headless", "--no-sandbox", "--disable-gpu",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--no-first-run", "--user-data-dir=" + profile.string(), "--window-size=1280,900",
+         action, url},
+        (dir_ / "chromium.out").string(), out, 90'000);
+  }
+
+  fs::path dir_;
+  std::string db_;
+  std::string endpoint_;
+  int http_port_ = 0;
+  std::unique_ptr<Process> scheduler_;
+  std::map<std::string, std::unique_ptr<Process>> workers_;
+};
+
+TEST_F(WebTest, PageMetricsAndLogsAgreeWithTheCli) {
+  StartScheduler();
+  StartWorker("web-wa", 2);
+  StartWorker("web-wb", 2);
+  // 3 calibrate + 3 evaluate jobs; each fails its first attempt, then sleeps.
+  const std::string run = Submit(3, {{"sleep_ms", 2500}, {"fail_attempts", 1}});
+  ASSERT_FALSE(run.empty());
+
+  // Both workers are in (the page shows live workers only).
+  for (int i = 0; i < 100; ++i) {
+    json s = CliJson({"status", "--json"});
+    if (s.is_object() && s["workers"].size() == 2) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  json status = CliJson({"status", run, "--json"});
+  ASSERT_TRUE(status.is_object());
+  ASSERT_EQ(status["jobs"].size(), 6u);
+
+  const std::string chromium = FindChromium();
+  const std::string base = "http://127.0.0.1:" + std::to_string(http_port_);
+  if (!chromium.empty()) {
+    // The page as a browser renders it: the run, its jobs and the workers.
+    std::string dom;
+    ASSERT_EQ(Chromium(chromium, "--dump-dom", base + "/runs/" + run, &dom), 0) << dom;
+    EXPECT_NE(dom.find("id=\"run-id\">" + run + "<"), std::string::npos) << dom;
+    for (const auto& j : status["jobs"]) {
+      EXPECT_NE(dom.find("data-job=\"" + j["id"].get<std::string>() + "\""), std::string::npos)
+          << j["id"];
+    }
+    EXPECT_NE(dom.find("data-worker=\"web-wa\""), std::string::npos);
+    EXPECT_NE(dom.find("data-worker=\"web-wb\""), std::string::npos);
+    // And a screenshot of the front page.
+    const fs::path png = dir_ / "index.png";
+    std::string out;
+    EXPECT_EQ(Chromium(chromium, "--screenshot=" + png.string(), base + "/", &out), 0) << out;
+    ASSERT_TRUE(fs::exists(png)) << out;
+    const std::string bytes = ReadAll(png);
+    EXPECT_GT(bytes.size(), 1000u);
+    EXPECT_EQ(bytes.substr(1, 3), "PNG");
+  }
+
+  json done = WaitRun(run, 60);
+  ASSERT_TRUE(done.is_object());
+  EXPECT_EQ(done["state"], "succeeded") << done.dump();
+
+  // /metrics: standard text, and the numbers `fleetcal status --json` shows.
+  int code = 0;
+  const std::string text = HttpGet("/metrics", &code);
+  EXPECT_EQ(code, 200);
+  auto m = scheduler::ParsePrometheusText(text);
+  ASSERT_TRUE(m.ok()) << m.status() << "\n" << text;
+  std::map<std::string, int> by_state;
+  std::map<std::string, int> attempts_by_kind, succeeded_by_kind;
+  for (const auto& j : done["jobs"]) {
+    ++by_state[j["state"].get<std::string>()];
+    attempts_by_kind[j["kind"].get<std::string>()] += j["attempt"].get<int>();
+    if (j["state"] == "succeeded") ++succeeded_by_kind[j["kind"].get<std::string>()];
+  }
+  for (const auto& [state, n] : done["counts"].items()) {
+    double sum = 0;
+    for (const auto& [key, v] : *m) {
+      if (key.rfind("fleetcal_jobs{", 0) == 0 &&
+          key.find("state=\"" + state + "\"") != std::string::npos) {
+        sum += v;
+      }
+    }
+    EXPECT_EQ(sum, n.get<int>()) << state;
+  }
+  for (const auto& [kind, n] : attempts_by_kind) {
+    const std::string k = "{kind=\"" + kind + "\"}";
+    EXPECT_EQ((*m)["fleetcal_jobs_dispatched_total" + k], n) << kind;
+    EXPECT_EQ((*m)["fleetcal_job_retries_total" + k], n - succeeded_by_kind[kind]) << kind;
+    EXPECT_EQ((*m)["fleetcal_job_duration_seconds_count" + k], succeeded_by_kind[kind]) << kind;
+    EXPECT_GE((*m)["fleetcal_job_duration_seconds_sum" + k], 2.5 * succeeded_by_kind[kind]);
+  }
+  EXPECT_EQ((*m)["fleetcal_dispatch_latency_seconds_count"], 12);  // 6 jobs x 2 attempts
+  EXPECT_EQ((*m)["fleetcal_lease_expiries_total"], 0);
+  EXPECT_GT((*m)["fleetcal_job_stage_duration_seconds_count{kind=\"sleep\",stage=\"sleep\"}"], 0);
+  json all = CliJson({"status", "--json"});
+  ASSERT_TRUE(all.is_object());
+  EXPECT_EQ((*m)["fleetcal_workers_connected"], all["workers"].size());
+  EXPECT_GT((*m)["fleetcal_artifact_bytes_stored"], 0);
+
+  // The JSON API mirrors the CLI.
+  json api = json::parse(HttpGet("/api/runs/" + run), nullptr, false);
+  ASSERT_TRUE(api.is_object());
+  EXPECT_EQ(api["counts"], done["counts"]);
+  EXPECT_EQ(api["state"], done["state"]);
+
+  // `fleetcal logs`: every attempt by default, the failed one included.
+  const std::string job = done["jobs"][0]["id"];
+  std::string logs;
+  EXPECT_EQ(Cli({"logs", job}, &logs), 0);
+  EXPECT_NE(logs.find("[1] sleeping 2500 ms, attempt 1"), std::string::npos) << logs;
+  EXPECT_NE(logs.find("[1] attempt 1 fails on purpose"), std::string::npos) << logs;
+  EXPECT_NE(logs.find("[2] sleeping 2500 ms, attempt 2"), std::string::npos) << logs;
+  EXPECT_NE(logs.find("[2] done"), std::string::npos) << logs;
+  std::string first;
+  EXPECT_EQ(Cli({"logs", job, "--attempt", "1"}, &first), 0);
+  EXPECT_NE(first.find("fails on purpose"), std::string::npos) << first;
+  EXPECT_EQ(first.find("[2]"), std::string::npos) << first;
+  // --follow on a finished job prints everything once and returns.
+  std::string followed;
+  EXPECT_EQ(Cli({"logs", job, "--follow"}, &followed), 0);
+  EXPECT_EQ(followed, logs);
+  // The job page shows the same lines.
+  EXPECT_NE(HttpGet("/jobs/" + job).find("attempt 1 fails on purpose"), std::string::npos);
+
+  for (auto& [id, w] : workers_) {
+    w->Signal(SIGTERM);
+    EXPECT_EQ(w->Wait(10'000), 0) << id;
+  }
+  scheduler_->Signal(SIGTERM);
+  EXPECT_EQ(scheduler_->Wait(10'000), 0);
+  if (chromium.empty()) GTEST_SKIP() << "chromium not installed: the browser part did not run";
+}
+
+}  // namespace
+}  // namespace fleetcal
