@@ -10,8 +10,8 @@ add_library(fleetcal_scheduler STATIC
 target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq)
 
 fleetcal_add_test(scheduler_test
-  SOURCES job_table_test.cc
-  LIBS fleetcal_scheduler)
+  SOURCES job_table_test.cc scheduler_loop_test.cc
+  LIBS fleetcal_scheduler fleetcal_worker)
 
 # The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own
 # thread reads the loop's snapshots and a read-only store connection.

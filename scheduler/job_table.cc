@@ -207,6 +207,7 @@ void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& 
   w.device = info.device;
   w.slots = info.slots;
   w.kinds = info.kinds;
+  w.any_kind = info.any_kind;
   w.draining = info.draining;
   w.registered = true;
   w.last_seen_ms = clock_->NowMs();
@@ -267,7 +268,7 @@ void JobTable::RemoveWorker(const std::string& worker, const std::string& why) {
 }
 
 bool JobTable::WorkerTakes(const WorkerInfo& w, const std::string& kind) const {
-  return w.kinds.empty() || std::find(w.kinds.begin(), w.kinds.end(), kind) != w.kinds.end();
+  return w.any_kind || std::find(w.kinds.begin(), w.kinds.end(), kind) != w.kinds.end();
 }
 
 std::vector<Assignment> JobTable::Dispatch() {

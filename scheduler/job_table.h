@@ -45,7 +45,8 @@ struct WorkerInfo {
   int slots = 0;
   bool registered = false;  // false: known only from recovered leases
   bool draining = false;
-  std::vector<std::string> kinds;  // empty: every kind
+  bool any_kind = true;            // false: only `kinds` (a worker lists its handlers)
+  std::vector<std::string> kinds;
   int64_t last_seen_ms = 0;
   int64_t assigned_seq = 0;  // for fair spreading of assignments
   std::set<std::string> jobs;  // running jobs it holds the lease of

@@ -26,6 +26,7 @@ WorkerInfo Worker(const std::string& id, int slots, std::vector<std::string> kin
   WorkerInfo w;
   w.id = id;
   w.slots = slots;
+  w.any_kind = kinds.empty();
   w.kinds = std::move(kinds);
   return w;
 }

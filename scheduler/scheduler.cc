@@ -166,7 +166,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
                                                  {"attempt", a.job.attempt},
                                                  {"kind", a.job.kind},
                                                  {"scenes", a.job.scenes},
-                                                 {"spec", a.job.spec}});
+                                                 {"spec", WithInputs(a.job)}});
       m.identity = a.worker;
       Send(std::move(m));
     }
@@ -176,6 +176,24 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
   Status st = Flush();
   spdlog::info("scheduler: stopped");
   return st;
+}
+
+json Scheduler::Impl::WithInputs(const JobRecord& job) {
+  // A dependent job (evaluate) gets its dependencies' artifacts (the adapter)
+  // as inputs by id and checksum; the worker fetches and verifies them.
+  json spec = job.spec;
+  for (const auto& dep : job.depends_on) {
+    auto arts = store->ListArtifacts(dep);
+    if (!arts.ok()) {
+      spdlog::warn("scheduler: inputs of {}: {}", job.id, arts.status().ToString());
+      continue;
+    }
+    for (const auto& a : *arts) {
+      spec["inputs"][a.kind] = {{"artifact", a.id}, {"sha256", a.sha256}, {"name", a.name},
+                                {"bytes", a.bytes}, {"job", dep}};
+    }
+  }
+  return spec;
 }
 
 void Scheduler::Impl::Handle(Message& m) {
@@ -223,6 +241,8 @@ void Scheduler::Impl::HandleHello(const Message& m) {
   w.host = m.body.value("host", "");
   w.device = m.body.value("device", "");
   w.slots = m.body["slots"].get<int>();
+  // A worker that lists its kinds gets only those (none when it has none).
+  w.any_kind = !m.body.contains("kinds");
   w.kinds = m.body.value("kinds", std::vector<std::string>{});
   w.draining = m.body.value("draining", false);
   bool known = table.IsWorkerKnown(w.id);

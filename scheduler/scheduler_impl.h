@@ -52,6 +52,7 @@ struct Scheduler::Impl {
   Status Bind();
   Status Loop(const std::atomic<bool>& stop);
   void Handle(protocol::Message& m);
+  nlohmann::json WithInputs(const storage::JobRecord& job);
   void HandleHello(const protocol::Message& m);
   void HandleHeartbeat(const protocol::Message& m);
   void HandleResult(protocol::Message& m);

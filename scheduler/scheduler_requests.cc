@@ -128,7 +128,8 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
                        {"running", w.jobs.size()}, {"draining", w.draining}});
   }
   if (!m.body.contains("run")) {
-    auto runs = store->ListRuns("", static_cast<int>(m.body.value("limit", 20)));
+    auto runs = store->ListRuns(m.body.value("tag", std::string()),
+                                static_cast<int>(m.body.value("limit", 20)));
     if (!runs.ok()) return ReplyError(m, ErrorCode(runs.status()), runs.status().message());
     json list = json::array();
     for (const auto& r : *runs) list.push_back(RunSummary(r));
@@ -149,13 +150,20 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   }
   json list = json::array();
   for (const auto& j : jobs) list.push_back(JobJson(j));
-  Reply(m, protocol::Make(Type::kStatus, {{"run", id},
-                                          {"tag", run->tag},
-                                          {"created", run->created_ms},
-                                          {"state", state},
-                                          {"counts", Counts(jobs)},
-                                          {"jobs", list},
-                                          {"workers", workers}}));
+  json reply = {{"run", id},          {"tag", run->tag},   {"created", run->created_ms},
+                {"state", state},     {"counts", Counts(jobs)}, {"jobs", list},
+                {"workers", workers}};
+  if (m.body.value("metrics", false)) {
+    // Per-scene metrics of the run (nightly comparisons, the demo's table).
+    auto metrics = store->ListMetrics(id);
+    if (!metrics.ok()) return ReplyError(m, ErrorCode(metrics.status()), metrics.status().message());
+    json ms = json::array();
+    for (const auto& x : *metrics)
+      ms.push_back({{"job", x.job}, {"scene", x.scene}, {"variant", x.variant}, {"name", x.name},
+                    {"value", x.value}});
+    reply["metrics"] = ms;
+  }
+  Reply(m, protocol::Make(Type::kStatus, reply));
 }
 
 void Scheduler::Impl::HandleLogs(const Message& m) {

@@ -147,6 +147,10 @@ struct Worker::Impl {
   void HandleMessage(const Message& m);
   void StartJob(const Message& m);
   void RunJob(const std::string& job);  // compute thread
+  // Inputs of a job (an evaluate job's adapter): fetched by artifact id over a
+  // connection of the compute thread, checksum-verified, cached by SHA-256.
+  Status FetchInputs(JobSpec& spec);
+  StatusOr<std::string> Fetch(const json& input);
   void Pump();                           // finished jobs -> results, logs
   void SendResult(Slot& s);
   void SendChunks(Slot& s, const json& credit);
@@ -330,6 +334,7 @@ void Worker::Impl::RunJob(const std::string& key) {
   StatusOr<JobResult> result = Internal("unset");
   JobHandler handler = registry->Find(spec.kind);
   Status made = MakeDirs(ctx->scratch_dir());
+  if (made.ok()) made = FetchInputs(spec);
   if (!handler) {
     result = Unavailable("worker " + options.id + " has no handler for kind '" + spec.kind + "'");
   } else if (!made.ok()) {
@@ -379,6 +384,63 @@ void Worker::Impl::RunJob(const std::string& key) {
     }
   }
   Wake();
+}
+
+Status Worker::Impl::FetchInputs(JobSpec& spec) {
+  if (!spec.spec.contains("inputs") || !spec.spec["inputs"].is_object()) return Status::Ok();
+  for (auto& [kind, input] : spec.spec["inputs"].items()) {
+    if (!input.is_object() || !input.contains("artifact")) continue;
+    auto path = Fetch(input);
+    if (!path.ok()) return path.status().WithContext("job " + spec.job + " input " + kind);
+    input["path"] = *path;
+  }
+  return Status::Ok();
+}
+
+StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
+  if (!input["artifact"].is_number_integer() || !input.value("sha256", json()).is_string() ||
+      !input.value("name", json()).is_string()) {
+    return InvalidArgument("malformed input description " + input.dump());
+  }
+  const std::string sha = input["sha256"].get<std::string>();
+  const std::string cache_dir = options.scratch_root + "/cache";
+  const std::string path = cache_dir + "/" + sha + "-" +
+                           std::filesystem::path(input["name"].get<std::string>()).filename().string();
+  if (FileExists(path)) return path;  // written only after its checksum matched
+  RETURN_IF_ERROR(MakeDirs(cache_dir));
+  std::string bytes;
+  try {
+    zmq::socket_t s(context, zmq::socket_type::dealer);
+    s.set(zmq::sockopt::linger, 0);
+    s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
+    s.connect(options.connect);
+    while (true) {
+      Message req = protocol::Make(Type::kPull, {{"artifact", input["artifact"]},
+                                                 {"offset", static_cast<int64_t>(bytes.size())}});
+      RETURN_IF_ERROR(protocol::SendMessage(s, req, false));
+      zmq::pollitem_t item{static_cast<void*>(s), 0, ZMQ_POLLIN, 0};
+      if (zmq::poll(&item, 1, std::chrono::milliseconds(30'000)) <= 0) {
+        return Unavailable("no answer from the scheduler while fetching artifact " +
+                           input["artifact"].dump());
+      }
+      ASSIGN_OR_RETURN(Message reply,
+                       protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler));
+      if (reply.type == Type::kError) {
+        return Unavailable("fetching artifact " + input["artifact"].dump() + ": " +
+                           reply.body["message"].get<std::string>());
+      }
+      if (reply.type != Type::kPull || reply.frames.size() != 1) {
+        return Unavailable("unexpected reply while fetching an artifact");
+      }
+      bytes += reply.frames[0];
+      if (reply.body.value("done", true)) break;
+    }
+  } catch (const zmq::error_t& e) {
+    return Unavailable(std::string("fetching an artifact: ") + e.what());
+  }
+  if (Sha256Hex(bytes) != sha) return DataLoss("fetched artifact does not match " + sha);
+  RETURN_IF_ERROR(WriteFileAtomic(path, bytes));
+  return path;
 }
 
 void Worker::Impl::SendResult(Slot& s) {

@@ -1,0 +1,187 @@
+// The scheduler's loop in-process on loopback with an in-process worker:
+// chunked uploads under credit, malformed traffic, cancel of a running job.
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "common/ids.h"
+#include "common/sha256.h"
+#include "scheduler/client.h"
+#include "scheduler/scheduler.h"
+#include "storage/store.h"
+#include "worker/worker.h"
+
+namespace fleetcal::scheduler {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+class LoopTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-loop-" + RandomHex(4));
+    fs::create_directories(dir_);
+    SchedulerOptions o;
+    o.db = (dir_ / "t.db").string();
+    o.bind = "tcp://127.0.0.1:0";
+    o.heartbeat_ms = 100;
+    o.lease_ms = 2000;
+    o.credit_chunks = 2;
+    auto s = Scheduler::Create(o, &clock_);
+    ASSERT_TRUE(s.ok()) << s.status();
+    scheduler_ = std::move(*s);
+    thread_ = std::thread([this] { (void)scheduler_->Run(stop_); });
+  }
+  void TearDown() override {
+    stop_workers_ = true;
+    for (auto& t : worker_threads_) t.join();
+    workers_.clear();
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    scheduler_.reset();
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  void StartWorker(const HandlerRegistry* reg) {
+    worker::WorkerOptions wo;
+    wo.connect = scheduler_->endpoint();
+    wo.id = "w" + std::to_string(workers_.size());
+    wo.heartbeat_ms = 100;
+    wo.scratch_root = (dir_ / wo.id).string();
+    workers_.push_back(std::make_unique<worker::Worker>(wo, reg));
+    worker::Worker* w = workers_.back().get();
+    worker_threads_.emplace_back([this, w] { (void)w->Run(stop_workers_); });
+  }
+  StatusOr<protocol::Message> Ask(protocol::Type t, json body) {
+    ASSIGN_OR_RETURN(auto c, Client::Connect(scheduler_->endpoint(), 5000));
+    return c->Request(protocol::Make(t, std::move(body)));
+  }
+  std::string Submit(const std::string& kind, int n) {
+    json segs = json::array();
+    for (int i = 0; i < n; ++i) segs.push_back({{"scene", "s" + std::to_string(i)}, {"path", "/x"}});
+    auto r = Ask(protocol::Type::kSubmit,
+                 {{"segments", segs}, {"kinds", {{"calibrate", kind}, {"evaluate", ""}}}});
+    EXPECT_TRUE(r.ok()) << r.status();
+    return r.ok() ? r->body["run"].get<std::string>() : "";
+  }
+  json WaitRun(const std::string& run) {
+    json b;
+    for (int i = 0; i < 300; ++i) {
+      auto r = Ask(protocol::Type::kStatus, {{"run", run}});
+      if (r.ok()) {
+        b = r->body;
+        if (b["state"] != "active") return b;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return b;
+  }
+
+  SystemClock clock_;
+  fs::path dir_;
+  std::unique_ptr<Scheduler> scheduler_;
+  std::atomic<bool> stop_{false}, stop_workers_{false};
+  std::thread thread_;
+  std::vector<std::unique_ptr<worker::Worker>> workers_;
+  std::vector<std::thread> worker_threads_;
+};
+
+TEST_F(LoopTest, LargeArtifactTravelsInChunksAndIsStoredIntact) {
+  // 1.3 MB from a file (chunked) and a small one in memory (inline).
+  std::string big;
+  for (uint32_t i = 0; i < 1300000u; ++i) big.push_back(static_cast<char>((i * 7919u) >> 3));
+  HandlerRegistry reg;
+  reg.Register("big", [&big](const JobSpec& spec, JobContext& ctx) -> StatusOr<JobResult> {
+    std::string path = ctx.scratch_dir() + "/adapter.safetensors";
+    std::ofstream(path, std::ios::binary) << big;
+    JobResult r;
+    r.artifacts.push_back({"adapter", "adapter.safetensors", "", path, spec.scenes});
+    r.artifacts.push_back({"diagnostics", "diag.json", "{\"ok\":true}", "", {}});
+    r.metrics.push_back({spec.scenes[0], "calibrated", "ate_m", 0.25});
+    return r;
+  });
+  StartWorker(&reg);
+  std::string run = Submit("big", 2);
+  json b = WaitRun(run);
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  auto pulled = Ask(protocol::Type::kPull, {{"scene", "s1"}});
+  ASSERT_TRUE(pulled.ok()) << pulled.status();
+  EXPECT_EQ(pulled->body["artifact"]["sha256"], Sha256Hex(big));
+  EXPECT_EQ(pulled->body["artifact"]["bytes"], big.size());
+  // The first chunk of the pull is the file's beginning.
+  EXPECT_EQ(pulled->frames[0], big.substr(0, pulled->frames[0].size()));
+}
+
+TEST_F(LoopTest, MalformedTrafficIsAnsweredAndChangesNothing) {
+  zmq::context_t ctx;
+  zmq::socket_t s(ctx, zmq::socket_type::dealer);
+  s.set(zmq::sockopt::linger, 0);
+  s.connect(scheduler_->endpoint());
+  const std::vector<std::vector<std::string>> bad = {
+      {"garbage"},
+      {"fleetcal/9", "HELLO", "{}"},
+      {"fleetcal/1", "HELLO", "{not json"},
+      {"fleetcal/1", "RESULT", R"({"job":1})"},
+      {"fleetcal/1", "NOPE", "{}"},
+  };
+  for (const auto& frames : bad) {
+    for (size_t i = 0; i < frames.size(); ++i) {
+      s.send(zmq::buffer(frames[i]),
+             i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+    }
+    zmq::pollitem_t item{static_cast<void*>(s), 0, ZMQ_POLLIN, 0};
+    ASSERT_EQ(zmq::poll(&item, 1, std::chrono::milliseconds(3000)), 1);
+    auto reply = protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler);
+    ASSERT_TRUE(reply.ok()) << reply.status();
+    EXPECT_EQ(reply->type, protocol::Type::kError);
+  }
+  // Still serving, and nothing was stored.
+  auto st = Ask(protocol::Type::kStatus, json::object());
+  ASSERT_TRUE(st.ok()) << st.status();
+  EXPECT_TRUE(st->body["runs"].empty());
+  EXPECT_FALSE(Ask(protocol::Type::kStatus, {{"run", "run-none"}}).ok());
+}
+
+TEST_F(LoopTest, CancelStopsARunningJobAndItsResultIsDropped) {
+  std::atomic<bool> saw_cancel{false};
+  HandlerRegistry reg;
+  reg.Register("slow", [&](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
+    for (int i = 0; i < 500 && !ctx.cancelled(); ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    saw_cancel = ctx.cancelled();
+    return JobResult{};  // a late "success" after the cancel
+  });
+  StartWorker(&reg);
+  std::string run = Submit("slow", 1);
+  for (int i = 0; i < 100; ++i) {
+    auto r = Ask(protocol::Type::kStatus, {{"run", run}});
+    if (r.ok() && r->body["counts"]["running"] == 1) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  auto c = Ask(protocol::Type::kCancel, {{"id", run}});
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->body["cancelled"], 1);
+  json b = WaitRun(run);
+  EXPECT_EQ(b["state"], "cancelled");
+  for (int i = 0; i < 100 && !saw_cancel; ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_TRUE(saw_cancel.load());
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  b = WaitRun(run);
+  EXPECT_EQ(b["jobs"][0]["state"], "cancelled");
+  // Retry brings it back with a fresh attempt.
+  auto rt = Ask(protocol::Type::kRetry, {{"id", b["jobs"][0]["id"]}});
+  ASSERT_TRUE(rt.ok()) << rt.status();
+  EXPECT_EQ(rt->body["retried"], 1);
+  // And a second cancel ends it for good (the handler returns promptly).
+  ASSERT_TRUE(Ask(protocol::Type::kCancel, {{"id", run}}).ok());
+  EXPECT_EQ(WaitRun(run)["state"], "cancelled");
+}
+
+}  // namespace
+}  // namespace fleetcal::scheduler
