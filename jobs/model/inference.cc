@@ -166,8 +166,12 @@ StatusOr<std::vector<PairPrediction>> InferPairs(Dust3rImpl& model,
       k = end;
     }
   } catch (const c10::Error& e) {
-    // Out of memory on a GPU is the usual cause: retryable elsewhere.
-    return ResourceExhausted(std::string("inference: ") + e.what_without_backtrace());
+    std::string what = e.what_without_backtrace();
+    // Out of memory (on a GPU, usually) may succeed elsewhere; anything else is a bug.
+    if (what.find("out of memory") != std::string::npos) {
+      return ResourceExhausted("inference: " + what);
+    }
+    return Internal("inference: " + what);
   }
   return out;
 }

@@ -154,7 +154,11 @@ StatusOr<double> TrainStep(model::Dust3rImpl& model, torch::optim::Optimizer& op
     optimizer.step();
     return value;
   } catch (const c10::Error& e) {
-    return ResourceExhausted(std::string("training step: ") + e.what_without_backtrace());
+    std::string what = e.what_without_backtrace();
+    if (what.find("out of memory") != std::string::npos) {
+      return ResourceExhausted("training step: " + what);  // retryable on another worker
+    }
+    return Internal("training step: " + what);
   }
 }
 
