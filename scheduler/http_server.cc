@@ -61,6 +61,7 @@ struct HttpServer::Impl {
   std::thread thread;
   std::mutex store_mu;  // the Store is not thread-safe; handlers share it
   std::unique_ptr<storage::Store> store;  // GUARDED_BY(store_mu)
+  web::RunCounts run_counts;              // GUARDED_BY(store_mu)
 
   void Routes();
   void Html(httplib::Response& res, const StatusOr<std::string>& page);
@@ -149,13 +150,20 @@ std::string HttpServer::Impl::ScrapeMetrics() {
   s.jobs_ready = live->ready;
   {
     std::lock_guard<std::mutex> l(store_mu);
-    auto jobs = store->ListJobsInStates(
-        {storage::JobState::kPending, storage::JobState::kQueued, storage::JobState::kRunning,
-         storage::JobState::kSucceeded, storage::JobState::kFailed, storage::JobState::kCancelled});
-    if (jobs.ok()) {
-      for (const auto& j : *jobs) ++s.jobs[{j.kind, storage::JobStateName(j.state)}];
+    // Per run, so that succeeded runs come from the cache: a scrape reads
+    // the jobs of unfinished (and failed or cancelled) runs only.
+    auto runs = store->ListRuns("", 0);
+    if (runs.ok()) {
+      for (const auto& r : *runs) {
+        auto c = run_counts.Get(*store, r);
+        if (!c.ok()) {
+          spdlog::warn("http: /metrics: run {}: {}", r.id, c.status().ToString());
+          continue;
+        }
+        for (const auto& [key, n] : *c) s.jobs[key] += n;
+      }
     } else {
-      spdlog::warn("http: /metrics: jobs: {}", jobs.status().ToString());
+      spdlog::warn("http: /metrics: runs: {}", runs.status().ToString());
     }
     auto bytes = store->ArtifactBytes();
     if (bytes.ok()) s.artifact_bytes = *bytes;
@@ -168,7 +176,7 @@ void HttpServer::Impl::Routes() {
   server.Get("/", [this, refresh](const httplib::Request&, httplib::Response& res) {
     auto live = board->Get();
     std::lock_guard<std::mutex> l(store_mu);
-    auto runs = web::RunsView(*store, *live, options.runs_on_page);
+    auto runs = web::RunsView(*store, *live, options.runs_on_page, &run_counts);
     if (!runs.ok()) return Html(res, runs.status());
     auto trends = web::TrendsView(*store, 60);
     if (!trends.ok()) return Html(res, trends.status());
@@ -202,7 +210,7 @@ void HttpServer::Impl::Routes() {
   server.Get("/api/runs", [this](const httplib::Request&, httplib::Response& res) {
     auto live = board->Get();
     std::lock_guard<std::mutex> l(store_mu);
-    Json(res, web::RunsView(*store, *live, options.runs_on_page));
+    Json(res, web::RunsView(*store, *live, options.runs_on_page, &run_counts));
   });
   server.Get(R"(/api/runs/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
     auto live = board->Get();

@@ -279,6 +279,18 @@ TEST_F(HttpServerTest, MetricsParseAndCountTheStoreAndSnapshot) {
   EXPECT_NE(r->body.find("# TYPE fleetcal_dispatch_latency_seconds histogram"),
             std::string::npos);
 
+  // Unfinished runs are read again at every scrape.
+  auto eval = store_->GetJob("run-b-eval");
+  ASSERT_TRUE(eval.ok());
+  eval->state = JobState::kFailed;
+  eval->lease_owner.clear();
+  ASSERT_TRUE(store_->UpdateJob(*eval, "failed").ok());
+  m = ParsePrometheusText(Get("/metrics")->body);
+  ASSERT_TRUE(m.ok());
+  EXPECT_EQ((*m)["fleetcal_jobs{kind=\"evaluate\",state=\"running\"}"], 1);
+  EXPECT_EQ((*m)["fleetcal_jobs{kind=\"evaluate\",state=\"failed\"}"], 1);
+  EXPECT_EQ(GetJson("/api/runs")["runs"][0]["counts"]["failed"], 1);  // newest first
+
   // The nightly run shows in the trends.
   json trends = GetJson("/api/trends");
   ASSERT_EQ(trends["runs"].size(), 1u);

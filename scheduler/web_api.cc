@@ -68,17 +68,34 @@ json WorkersView(const Snapshot& live) {
   return out;
 }
 
-StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit) {
+StatusOr<RunCounts::Counts> RunCounts::Get(storage::Store& store, const storage::RunRecord& run) {
+  if (auto it = succeeded_.find(run.id); it != succeeded_.end()) return it->second;
+  ASSIGN_OR_RETURN(auto jobs, store.ListJobs(run.id));
+  Counts c;
+  for (const auto& j : jobs) ++c[{j.kind, storage::JobStateName(j.state)}];
+  // The run's status turns succeeded only after its last job row is written.
+  if (run.status == "succeeded") succeeded_[run.id] = c;
+  return c;
+}
+
+StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
+                        RunCounts* counts) {
   ASSIGN_OR_RETURN(auto runs, store.ListRuns("", limit));
   json list = json::array();
   for (const auto& r : runs) {
-    ASSIGN_OR_RETURN(auto jobs, store.ListJobs(r.id));
+    ASSIGN_OR_RETURN(auto c, counts->Get(store, r));
+    json by_state = CountsOf({});
+    int64_t total = 0;
+    for (const auto& [key, n] : c) {
+      by_state[key.second] = by_state[key.second].get<int64_t>() + n;
+      total += n;
+    }
     list.push_back({{"run", r.id},
                     {"created", r.created_ms},
                     {"tag", r.tag},
                     {"state", r.status},
-                    {"counts", CountsOf(jobs)},
-                    {"jobs_total", jobs.size()}});
+                    {"counts", by_state},
+                    {"jobs_total", total}});
   }
   return json{{"runs", list}, {"workers", WorkersView(live)}};
 }

@@ -16,7 +16,10 @@
 //              last_heartbeat_age_s, jobs}]
 #pragma once
 
+#include <cstdint>
+#include <map>
 #include <string>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 
@@ -29,8 +32,22 @@ namespace fleetcal::scheduler::web {
 using nlohmann::json;
 
 // --- JSON views (web_api.cc) -----------------------------------------------
+// Job counts of runs by (kind, state), for the run list and /metrics. A
+// succeeded run never changes again (a retry needs a failed or cancelled
+// job), so its counts are read once; other runs are read each time. Not
+// thread-safe: used under the lock of the store it reads.
+class RunCounts {
+ public:
+  using Counts = std::map<std::pair<std::string, std::string>, int64_t>;  // (kind, state)
+  StatusOr<Counts> Get(storage::Store& store, const storage::RunRecord& run);
+
+ private:
+  std::map<std::string, Counts> succeeded_;  // run id -> counts
+};
+
 json WorkersView(const Snapshot& live);
-StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit);
+StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
+                        RunCounts* counts);
 StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& run);
 // Logs: the newest `max_log_lines` lines over all attempts.
 StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& job,
