@@ -1,0 +1,271 @@
+// `fleetcal bench scheduler [--jobs N] [--workers W] [--json] [--fleet]`: the
+// real scheduler (persisting to a temporary SQLite store) and W in-process
+// workers on loopback, with a no-op kind registered for this run only.
+//
+// Throughput: N no-op jobs; each makes two persisted transitions (queued ->
+// running at dispatch, running -> succeeded at commit), so transitions/s is
+// 2N / wall time from submit to the last commit.
+// Dispatch latency: on a single-slot worker, from sending a RESULT to
+// receiving the next ASSIGN while work is waiting: the whole scheduler turn
+// (receive, commit, dispatch, persist, send).
+// --fleet: 500 calibrate jobs (a fixed sleep) each followed by its evaluate
+// job (a fifth of it) on 16 single-slot workers; makespan as % of the ideal
+// (total work / workers).
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <mutex>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "common/ids.h"
+#include "common/job.h"
+#include "scheduler/client.h"
+#include "scheduler/scheduler.h"
+#include "tools/command.h"
+#include "worker/worker.h"
+
+namespace fleetcal::tools {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using nlohmann::json;
+
+struct BenchOptions {
+  int jobs = 2000;
+  int workers = 4;
+  bool json = false;
+  bool fleet = false;
+  int fleet_segments = 500;
+  int fleet_workers = 16;
+  int fleet_sleep_ms = 200;
+};
+
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  size_t i = static_cast<size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
+  return v[std::min(i, v.size() - 1)];
+}
+
+// A scheduler on a free loopback port in a thread, and workers in threads.
+class Harness {
+ public:
+  Status Start(int workers, const HandlerRegistry* registry,
+               std::function<void(worker::WorkerOptions&, int)> tune) {
+    dir_ = std::filesystem::temp_directory_path() / ("fleetcal-bench-" + RandomHex(4));
+    std::filesystem::create_directories(dir_);
+    scheduler::SchedulerOptions so;
+    so.db = (dir_ / "bench.db").string();
+    so.bind = "tcp://127.0.0.1:0";
+    so.heartbeat_ms = 500;
+    so.lease_ms = 10'000;
+    auto s = scheduler::Scheduler::Create(so, &clock_);
+    if (!s.ok()) return s.status();
+    scheduler_ = std::move(*s);
+    endpoint_ = scheduler_->endpoint();
+    sched_thread_ = std::thread([this] { (void)scheduler_->Run(stop_sched_); });
+    for (int i = 0; i < workers; ++i) {
+      worker::WorkerOptions wo;
+      wo.connect = endpoint_;
+      wo.id = "bench-w" + std::to_string(i);
+      wo.slots = 1;
+      wo.heartbeat_ms = 500;
+      wo.scratch_root = (dir_ / wo.id).string();
+      tune(wo, i);
+      workers_.push_back(std::make_unique<worker::Worker>(wo, registry));
+    }
+    for (auto& w : workers_) {
+      worker::Worker* p = w.get();
+      threads_.emplace_back([this, p] { (void)p->Run(stop_workers_); });
+    }
+    return Status::Ok();
+  }
+  // Submits `segments` fake scenes with the given kinds; returns the run id.
+  StatusOr<std::string> Submit(int segments, const std::string& cal, const std::string& eval) {
+    json body = {{"segments", json::array()}, {"tag", "bench"},
+                 {"kinds", {{"calibrate", cal}, {"evaluate", eval}}}};
+    for (int i = 0; i < segments; ++i) {
+      body["segments"].push_back({{"scene", "s" + std::to_string(i)}, {"path", "/bench/none"}});
+    }
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000));
+    ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kSubmit, body)));
+    return reply.body["run"].get<std::string>();
+  }
+  // Polls the run summary (cheap: no per-job JSON) until the run ends.
+  Status Wait(const std::string& run, int timeout_s) {
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000));
+    auto end = Clock::now() + std::chrono::seconds(timeout_s);
+    while (Clock::now() < end) {
+      ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kStatus,
+                                                                  {{"limit", 1}})));
+      for (const auto& r : reply.body["runs"]) {
+        if (r["run"] == run && r["state"] != "active") {
+          if (r["state"] != "succeeded") return Internal("bench run ended " + r["state"].dump());
+          return Status::Ok();
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return DeadlineExceeded("bench run did not finish in time");
+  }
+  ~Harness() {
+    stop_workers_ = true;
+    for (auto& t : threads_) t.join();
+    stop_sched_ = true;
+    if (sched_thread_.joinable()) sched_thread_.join();
+    scheduler_.reset();
+    std::error_code ec;
+    if (!dir_.empty()) std::filesystem::remove_all(dir_, ec);
+  }
+
+ private:
+  scheduler::SystemClock clock_;
+  std::filesystem::path dir_;
+  std::string endpoint_;
+  std::unique_ptr<scheduler::Scheduler> scheduler_;
+  std::atomic<bool> stop_sched_{false};
+  std::atomic<bool> stop_workers_{false};
+  std::thread sched_thread_;
+  std::vector<std::unique_ptr<worker::Worker>> workers_;
+  std::vector<std::thread> threads_;
+};
+
+int RunThroughput(const BenchOptions& o) {
+  HandlerRegistry registry;
+  registry.Register("noop", [](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    return JobResult{};
+  });
+  // Per worker: when it last sent a result; the next ASSIGN closes the sample.
+  std::mutex mu;
+  std::vector<Clock::time_point> sent(o.workers);
+  std::vector<bool> waiting(o.workers, false);
+  std::vector<double> latencies_ms;
+  Harness h;
+  Status st = h.Start(o.workers, &registry, [&](worker::WorkerOptions& wo, int i) {
+    wo.on_result_sent = [&, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu);
+      sent[i] = Clock::now();
+      waiting[i] = true;
+    };
+    wo.on_assign = [&, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu);
+      if (waiting[i]) {
+        latencies_ms.push_back(
+            std::chrono::duration<double, std::milli>(Clock::now() - sent[i]).count());
+        waiting[i] = false;
+      }
+    };
+  });
+  if (!st.ok()) {
+    std::cerr << "bench scheduler: " << st.ToString() << "\n";
+    return kExitFailed;
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // workers say HELLO
+  auto t0 = Clock::now();
+  auto run = h.Submit(o.jobs, "noop", "");
+  if (!run.ok()) {
+    std::cerr << "bench scheduler: " << run.status().ToString() << "\n";
+    return kExitFailed;
+  }
+  auto t_submitted = Clock::now();
+  st = h.Wait(*run, 600);
+  auto t1 = Clock::now();
+  if (!st.ok()) {
+    std::cerr << "bench scheduler: " << st.ToString() << "\n";
+    return kExitFailed;
+  }
+  double secs = std::chrono::duration<double>(t1 - t_submitted).count();
+  double tps = 2.0 * o.jobs / secs;
+  std::lock_guard<std::mutex> l(mu);
+  double p50 = Percentile(latencies_ms, 0.50), p99 = Percentile(latencies_ms, 0.99);
+  if (o.json) {
+    std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50},
+                      {"dispatch_p99_ms", p99}, {"jobs", o.jobs}, {"workers", o.workers},
+                      {"submit_s", std::chrono::duration<double>(t_submitted - t0).count()},
+                      {"run_s", secs}, {"latency_samples", latencies_ms.size()}}
+                     .dump()
+              << "\n";
+  } else {
+    std::printf("bench scheduler: %d no-op jobs, %d single-slot workers, persisted store\n",
+                o.jobs, o.workers);
+    std::printf("  submit (one transaction):   %.3f s\n",
+                std::chrono::duration<double>(t_submitted - t0).count());
+    std::printf("  run:                        %.3f s\n", secs);
+    std::printf("  persisted transitions/s:    %.0f  (goal >= 5000; Slurm: 500 jobs/s)\n", tps);
+    std::printf("  dispatch latency p50 / p99: %.3f / %.3f ms  (goal p99 <= 5 ms; %zu samples)\n",
+                p50, p99, latencies_ms.size());
+  }
+  return kExitOk;
+}
+
+int RunFleet(const BenchOptions& o) {
+  HandlerRegistry registry;
+  auto sleeper = [](int ms) {
+    return [ms](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+      std::this_thread::sleep_for(std::chrono::milliseconds(ms));
+      return JobResult{};
+    };
+  };
+  const int cal_ms = o.fleet_sleep_ms, eval_ms = o.fleet_sleep_ms / 5;
+  registry.Register("fleet_calibrate", sleeper(cal_ms));
+  registry.Register("fleet_evaluate", sleeper(eval_ms));
+  Harness h;
+  Status st = h.Start(o.fleet_workers, &registry, [](worker::WorkerOptions&, int) {});
+  if (!st.ok()) {
+    std::cerr << "bench scheduler --fleet: " << st.ToString() << "\n";
+    return kExitFailed;
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  auto t0 = Clock::now();
+  auto run = h.Submit(o.fleet_segments, "fleet_calibrate", "fleet_evaluate");
+  if (run.ok()) st = h.Wait(*run, 600);
+  auto t1 = Clock::now();
+  if (!run.ok() || !st.ok()) {
+    std::cerr << "bench scheduler --fleet: " << (run.ok() ? st : run.status()).ToString() << "\n";
+    return kExitFailed;
+  }
+  double makespan = std::chrono::duration<double>(t1 - t0).count();
+  double ideal = o.fleet_segments * (cal_ms + eval_ms) / 1000.0 / o.fleet_workers;
+  double pct = 100.0 * ideal / makespan;
+  if (o.json) {
+    std::cout << json{{"makespan_s", makespan}, {"ideal_s", ideal}, {"makespan_pct_of_ideal", pct},
+                      {"segments", o.fleet_segments}, {"workers", o.fleet_workers},
+                      {"calibrate_ms", cal_ms}, {"evaluate_ms", eval_ms}}
+                     .dump()
+              << "\n";
+  } else {
+    std::printf("bench scheduler --fleet: %d segments (calibrate %d ms -> evaluate %d ms), "
+                "%d single-slot workers\n",
+                o.fleet_segments, cal_ms, eval_ms, o.fleet_workers);
+    std::printf("  makespan %.3f s, ideal %.3f s: %.1f %% of ideal (goal >= 98 %%)\n", makespan,
+                ideal, pct);
+  }
+  return kExitOk;
+}
+
+Command kBenchScheduler("bench scheduler",
+                        "Scheduler throughput and dispatch latency (--fleet: a fleet night)",
+                        [](CLI::App* app) -> RunFn {
+  auto o = std::make_shared<BenchOptions>();
+  app->add_option("--jobs", o->jobs, "no-op jobs")->capture_default_str();
+  app->add_option("--workers", o->workers, "in-process single-slot workers")
+      ->capture_default_str();
+  app->add_flag("--json", o->json, "print one JSON object");
+  app->add_flag("--fleet", o->fleet, "simulate a fleet night instead");
+  app->add_option("--fleet-segments", o->fleet_segments, "segments for --fleet")
+      ->capture_default_str();
+  app->add_option("--fleet-workers", o->fleet_workers, "workers for --fleet")
+      ->capture_default_str();
+  app->add_option("--fleet-sleep-ms", o->fleet_sleep_ms, "calibrate job length for --fleet")
+      ->capture_default_str();
+  return [o] {
+    spdlog::set_level(spdlog::level::warn);
+    return o->fleet ? RunFleet(*o) : RunThroughput(*o);
+  };
+});
+
+}  // namespace
+}  // namespace fleetcal::tools

@@ -1,0 +1,57 @@
+// `fleetcal scheduler`: the broker process.
+#include <csignal>
+
+#include <spdlog/spdlog.h>
+
+#include "scheduler/scheduler.h"
+#include "tools/command.h"
+
+namespace fleetcal::tools {
+namespace {
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop = true; }
+
+int RunScheduler(const scheduler::SchedulerOptions& o) {
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  scheduler::SystemClock clock;
+  auto s = scheduler::Scheduler::Create(o, &clock);
+  if (!s.ok()) {
+    spdlog::error("{}", s.status().ToString());
+    return s.status().code() == StatusCode::kInvalidArgument ? kExitUsage : kExitFailed;
+  }
+  Status st = (*s)->Run(g_stop);
+  if (!st.ok()) {
+    spdlog::error("{}", st.ToString());
+    return kExitFailed;
+  }
+  return kExitOk;
+}
+
+Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite store)",
+                   [](CLI::App* app) -> RunFn {
+  auto o = std::make_shared<scheduler::SchedulerOptions>();
+  app->add_option("--db", o->db, "SQLite database (blobs go beside it)")->capture_default_str();
+  app->add_option("--bind", o->bind, "endpoint to listen on (port 0: any free port)")
+      ->capture_default_str();
+  app->add_option("--http", o->http, "web page, JSON API, /metrics (HOST:PORT; PORT: loopback)");
+  app->add_flag("--insecure", o->insecure, "allow a non-loopback bind without CURVE keys");
+  app->add_option("--heartbeat-ms", o->heartbeat_ms, "worker heartbeat interval")
+      ->capture_default_str();
+  app->add_option("--lease-ms", o->lease_ms, "a worker silent this long loses its jobs")
+      ->capture_default_str();
+  app->add_option("--max-attempts", o->max_attempts, "attempts per job unless the run says")
+      ->capture_default_str();
+  app->add_option("--backoff-ms", o->backoff_base_ms, "first retry delay (doubles, jittered)")
+      ->capture_default_str();
+  app->add_option("--backoff-max-ms", o->backoff_max_ms, "longest retry delay")
+      ->capture_default_str();
+  app->add_option("--credit", o->credit_chunks, "upload chunks in flight per artifact")
+      ->capture_default_str();
+  app->add_option("--endpoint-file", o->endpoint_file, "write the bound endpoint to this file");
+  return [o] { return RunScheduler(*o); };
+});
+
+}  // namespace
+}  // namespace fleetcal::tools

@@ -1,0 +1,131 @@
+// `fleetcal status [RUN] [--watch] [--json] [--wait]`.
+#include <chrono>
+#include <cstdio>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "tools/client_cli.h"
+
+namespace fleetcal::tools {
+namespace {
+
+using nlohmann::json;
+
+struct StatusOptions {
+  std::string run;
+  bool json = false;
+  bool watch = false;
+  bool wait = false;
+  double interval_s = 1.0;
+  std::string connect;
+};
+
+std::string Str(const json& v) { return v.is_string() ? v.get<std::string>() : ""; }
+
+// The documented shape: {run, state, counts, jobs:[{id, kind, scenes, state,
+// attempt, worker, error}]} (plus tag), stable for scripts.
+json RunJson(const json& body) {
+  json jobs = json::array();
+  for (const auto& j : body["jobs"]) {
+    json o = {{"id", j["id"]},           {"kind", j["kind"]},       {"scenes", j["scenes"]},
+              {"state", j["state"]},     {"attempt", j["attempt"]}, {"worker", j["worker"]},
+              {"error", j["error"]}};
+    if (j.contains("stage")) {
+      o["stage"] = j["stage"];
+      o["progress"] = j["progress"];
+    }
+    jobs.push_back(o);
+  }
+  return {{"run", body["run"]}, {"tag", body.value("tag", "")}, {"state", body["state"]},
+          {"counts", body["counts"]}, {"jobs", jobs}};
+}
+
+std::string CountsLine(const json& c) {
+  std::string out;
+  for (const char* s : {"pending", "queued", "running", "succeeded", "failed", "cancelled"}) {
+    int n = c.value(s, 0);
+    if (n == 0) continue;
+    if (!out.empty()) out += " ";
+    out += std::string(s) + "=" + std::to_string(n);
+  }
+  return out.empty() ? "-" : out;
+}
+
+void PrintRun(const json& b) {
+  std::printf("run %s  %s  tag '%s'  %s\n", Str(b["run"]).c_str(), Str(b["state"]).c_str(),
+              b.value("tag", "").c_str(), CountsLine(b["counts"]).c_str());
+  std::printf("%-34s %-10s %-10s %3s %-24s %s\n", "JOB", "KIND", "STATE", "TRY", "WORKER",
+              "PROGRESS / ERROR");
+  for (const auto& j : b["jobs"]) {
+    std::string detail;
+    if (j.contains("stage")) {
+      char buf[64];
+      std::snprintf(buf, sizeof(buf), "%s %3.0f%%", Str(j["stage"]).c_str(),
+                    100.0 * j["progress"].get<double>());
+      detail = buf;
+    } else if (j["error"].is_string()) {
+      detail = Str(j["error"]).substr(0, 60);
+    }
+    std::printf("%-34s %-10s %-10s %3d %-24s %s\n", Str(j["id"]).c_str(), Str(j["kind"]).c_str(),
+                Str(j["state"]).c_str(), j["attempt"].get<int>(), Str(j["worker"]).c_str(),
+                detail.c_str());
+  }
+}
+
+void PrintRuns(const json& b) {
+  std::printf("%-34s %-10s %-16s %s\n", "RUN", "STATE", "TAG", "JOBS");
+  for (const auto& r : b["runs"]) {
+    std::printf("%-34s %-10s %-16s %s\n", Str(r["run"]).c_str(), Str(r["state"]).c_str(),
+                r.value("tag", "").c_str(), CountsLine(r["counts"]).c_str());
+  }
+  std::printf("\n%-34s %-8s %5s %7s\n", "WORKER", "DEVICE", "SLOTS", "RUNNING");
+  for (const auto& w : b["workers"]) {
+    std::printf("%-34s %-8s %5d %7d%s\n", Str(w["id"]).c_str(), Str(w["device"]).c_str(),
+                w["slots"].get<int>(), w["running"].get<int>(),
+                w.value("draining", false) ? " draining" : "");
+  }
+}
+
+int RunStatus(const StatusOptions& o) {
+  json req = json::object();
+  if (!o.run.empty()) req["run"] = o.run;
+  while (true) {
+    auto reply = Ask(o.connect, protocol::Make(protocol::Type::kStatus, req));
+    if (!reply.ok()) return ExitFor(reply.status(), "status");
+    const json& b = reply->body;
+    bool finished = !o.run.empty() && b["state"] != "active";
+    if (!(o.wait && !finished && !o.watch)) {
+      if (o.watch) std::printf("\033[H\033[2J");
+      if (o.json) {
+        std::printf("%s\n", (o.run.empty() ? b : RunJson(b)).dump().c_str());
+      } else if (o.run.empty()) {
+        PrintRuns(b);
+      } else {
+        PrintRun(b);
+      }
+      std::fflush(stdout);
+    }
+    if (o.run.empty() ? !o.watch : (finished || (!o.watch && !o.wait))) {
+      if (o.run.empty()) return kExitOk;
+      return b["state"] == "failed" || (o.wait && b["state"] != "succeeded") ? kExitFailed
+                                                                              : kExitOk;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(static_cast<int>(o.interval_s * 1000)));
+  }
+}
+
+Command kStatus("status", "Show runs, or one run's jobs ([RUN] --watch --json --wait)",
+                [](CLI::App* app) -> RunFn {
+  auto o = std::make_shared<StatusOptions>();
+  app->add_option("run", o->run, "run id (none: the list of runs and workers)");
+  app->add_flag("--json", o->json, "print JSON");
+  app->add_flag("--watch", o->watch, "redraw until the run ends (Ctrl-C to stop)");
+  app->add_flag("--wait", o->wait, "block until the run ends; exit 0 only if it succeeded");
+  app->add_option("--interval", o->interval_s, "seconds between redraws")->capture_default_str();
+  AddConnectOption(app, &o->connect);
+  return [o] { return RunStatus(*o); };
+});
+
+}  // namespace
+}  // namespace fleetcal::tools

@@ -1,0 +1,69 @@
+// `fleetcal worker`: runs calibrate/evaluate jobs from the scheduler.
+#include <csignal>
+
+#include <torch/torch.h>
+#include <spdlog/spdlog.h>
+
+#include "common/job.h"
+#include "jobs/handlers/handlers.h"
+#include "tools/command.h"
+#include "worker/worker.h"
+
+namespace fleetcal::tools {
+namespace {
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop = true; }
+
+int RunWorker(worker::WorkerOptions o, double drain_s) {
+  if (o.device == "auto") o.device = torch::cuda::is_available() ? "cuda:0" : "cpu";
+  if (o.device != "cpu" && o.device.rfind("cuda", 0) != 0) {
+    spdlog::error("worker: --device must be auto, cpu or cuda[:N], not '{}'", o.device);
+    return kExitUsage;
+  }
+  o.drain_timeout_ms = static_cast<int64_t>(drain_s * 1000);
+  if (Status st = o.Check(); !st.ok()) {
+    spdlog::error("{}", st.message());
+    return kExitUsage;
+  }
+  // SIGTERM drains: no new work, finish (or hand back) what runs, then exit.
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  jobs::RegisterJobHandlers(ProductHandlers());
+  worker::Worker w(o, &ProductHandlers());
+  Status st = w.Run(g_stop);
+  if (!st.ok()) {
+    spdlog::error("{}", st.ToString());
+    return kExitFailed;
+  }
+  return kExitOk;
+}
+
+Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
+                [](CLI::App* app) -> RunFn {
+  auto o = std::make_shared<worker::WorkerOptions>();
+  auto drain_s = std::make_shared<double>(600);
+  o->connect = "";
+  app->add_option("--connect", o->connect,
+                  "scheduler endpoint (default: $FLEETCAL_SCHEDULER or tcp://127.0.0.1:5555)");
+  app->add_option("--device", o->device, "auto, cpu or cuda:N")->capture_default_str();
+  app->add_option("--slots", o->slots, "jobs run at once")->capture_default_str();
+  app->add_option("--id", o->id, "worker name (default host-pid-random)");
+  app->add_option("--heartbeat-ms", o->heartbeat_ms, "heartbeat interval")->capture_default_str();
+  app->add_option("--liveness", o->liveness, "silent heartbeats before reconnecting")
+      ->capture_default_str();
+  app->add_option("--drain-timeout", *drain_s, "seconds to finish jobs after SIGTERM")
+      ->capture_default_str();
+  app->add_option("--scratch", o->scratch_root, "scratch folder root");
+  return [o, drain_s] {
+    worker::WorkerOptions opts = *o;
+    if (opts.connect.empty()) {
+      const char* env = std::getenv("FLEETCAL_SCHEDULER");
+      opts.connect = env && *env ? env : "tcp://127.0.0.1:5555";
+    }
+    return RunWorker(opts, *drain_s);
+  };
+});
+
+}  // namespace
+}  // namespace fleetcal::tools
