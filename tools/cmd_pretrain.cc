@@ -204,6 +204,8 @@ std::string CommandLine(const PretrainOptions& o) {
     << " --warmup " << o.warmup << " --size " << o.width << "x" << o.height << " --max-gap " << o.max_gap
     << " --seed " << o.seed << " --threads " << o.threads << " --enc " << o.enc_dim << "/" << o.enc_depth << "/"
     << o.enc_heads << " --dec " << o.dec_dim << "/" << o.dec_depth << "/" << o.dec_heads;
+  if (o.max_frames > 0) s << " --max-frames " << o.max_frames;
+  s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every;
   if (!o.init.empty()) s << " --init " << o.init;
   if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
   return s.str();
