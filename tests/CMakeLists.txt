@@ -1,5 +1,19 @@
 # integration tests and end-to-end scripts.
 
+# A worker process with a test-only "sleep" kind (the product binary has none).
+add_executable(fleetcal_test_worker test_worker_main.cc)
+target_link_libraries(fleetcal_test_worker PRIVATE fleetcal_worker CLI11::CLI11)
+
+# Scheduler + workers + CLI as real processes on loopback.
+fleetcal_add_test(integration_test
+  SOURCES integration_test.cc
+  LIBS fleetcal_storage
+  TIMEOUT 600)
+target_compile_definitions(integration_test PRIVATE
+  FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
+  TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
+add_dependencies(integration_test fleetcal fleetcal_test_worker)
+
 # The web page (headless Chromium), /metrics and `fleetcal logs` (issue 8).
 if(TARGET fleetcal_test_worker)
   fleetcal_add_test(web_test
@@ -11,3 +25,7 @@ if(TARGET fleetcal_test_worker)
     TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
   add_dependencies(web_test fleetcal fleetcal_test_worker)
 endif()
+
+# Issue 6 end to end: real calibrate and evaluate jobs over real processes.
+add_test(NAME e2e_calibrate COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_calibrate.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_calibrate PROPERTIES TIMEOUT 900 LABELS e2e)

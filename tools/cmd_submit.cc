@@ -55,13 +55,16 @@ int RunSubmit(const SubmitOptions& o) {
   }
   // Every method setting is validated before anything is queued; the run
   // stores the canonical form (defaults filled), whose hash is the lineage.
-  auto run_config = jobs::RunConfig::FromJson(body["config"]);
-  if (!run_config.ok()) {
-    std::cerr << "fleetcal submit: " << (o.config.empty() ? std::string("run config") : o.config) << ": "
-              << run_config.status().message() << "\n";
-    return kExitUsage;
+  // Test kinds (--job-kinds) take a free-form config of their own.
+  if (o.job_kinds.empty()) {
+    auto run_config = jobs::RunConfig::FromJson(body["config"]);
+    if (!run_config.ok()) {
+      std::cerr << "fleetcal submit: " << (o.config.empty() ? std::string("run config") : o.config)
+                << ": " << run_config.status().message() << "\n";
+      return kExitUsage;
+    }
+    body["config"] = run_config->ToJson();
   }
-  body["config"] = run_config->ToJson();
   if (o.max_attempts > 0) body["max_attempts"] = o.max_attempts;
   if (!o.job_kinds.empty()) {
     size_t comma = o.job_kinds.find(',');

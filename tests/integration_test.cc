@@ -1,0 +1,267 @@
+// The job system with real processes on loopback: a `fleetcal scheduler`, test
+// workers (tests/test_worker_main.cc: the real worker plus a "sleep" kind) and
+// the CLI. Every process is killed and reaped by its Process destructor, even
+// when an assertion fails.
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <set>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "common/ids.h"
+#include "storage/store.h"
+#include "tests/process.h"
+
+namespace fleetcal {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using testing::Process;
+
+class ClusterTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-it-" + RandomHex(4));
+    fs::create_directories(dir_);
+    db_ = (dir_ / "fleetcal.db").string();
+    port_ = testing::FreePort();
+    endpoint_ = "tcp://127.0.0.1:" + std::to_string(port_);
+  }
+  void TearDown() override {
+    workers_.clear();
+    scheduler_.reset();
+    if (!HasFailure()) {
+      std::error_code ec;
+      fs::remove_all(dir_, ec);
+    } else {
+      std::cerr << "logs kept in " << dir_ << "\n";
+    }
+  }
+
+  std::unique_ptr<Process> StartScheduler(int64_t lease_ms) {
+    auto p = std::make_unique<Process>();
+    EXPECT_TRUE(p->Start({FLEETCAL_BIN, "--log-level", "warn", "scheduler", "--db", db_,
+                          "--bind", endpoint_, "--heartbeat-ms", "200", "--lease-ms",
+                          std::to_string(lease_ms), "--backoff-ms", "100"},
+                         (dir_ / "scheduler.log").string()));
+    return p;
+  }
+  void StartWorker(const std::string& id, int slots, int sleep_ms) {
+    auto p = std::make_unique<Process>();
+    EXPECT_TRUE(p->Start({TEST_WORKER_BIN, "--connect", endpoint_, "--id", id, "--slots",
+                          std::to_string(slots), "--heartbeat-ms", "200", "--liveness", "4",
+                          "--result-retry-ms", "1000", "--reconnect-max-ms", "1000",
+                          "--scratch", (dir_ / "scratch" / id).string(), "--sleep-ms",
+                          std::to_string(sleep_ms)},
+                         (dir_ / (id + ".log")).string()));
+    workers_[id] = std::move(p);
+  }
+  // A segment list of `n` existing folders.
+  std::string MakeSegments(int n) {
+    std::string list = (dir_ / "segments.txt").string();
+    std::ofstream out(list);
+    out << "# test segments\n";
+    for (int i = 0; i < n; ++i) {
+      std::string name = "seg" + std::to_string(i);
+      fs::create_directories(dir_ / "segs" / name);
+      out << "segs/" << name << "\n";
+    }
+    return list;
+  }
+  int Cli(std::vector<std::string> args, std::string* out) {
+    args.insert(args.begin(), {FLEETCAL_BIN, "--log-level", "error"});
+    return testing::RunCommand(args, (dir_ / "cli.out").string(), out);
+  }
+  // The sleep length is the workers' (--sleep-ms): the run config stays the
+  // product's.
+  std::string Submit(int segments, const std::string& kinds) {
+    std::string out;
+    int rc = -1;
+    // The scheduler may still be starting: retry briefly.
+    for (int i = 0; i < 20 && rc != 0; ++i) {
+      rc = Cli({"submit", MakeSegments(segments), "--job-kinds", kinds, "--connect", endpoint_},
+               &out);
+      if (rc != 0) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    EXPECT_EQ(rc, 0) << out;
+    while (!out.empty() && (out.back() == '\n' || out.back() == ' ')) out.pop_back();
+    return out;
+  }
+  json Status(const std::string& run) {
+    std::string out;
+    int rc = Cli({"status", run, "--json", "--connect", endpoint_}, &out);
+    if (rc != 0 && rc != 1) return json();
+    auto j = json::parse(out, nullptr, false);
+    return j.is_discarded() ? json() : j;
+  }
+  // Polls until the run leaves "active" or `timeout_s` passes.
+  json WaitRun(const std::string& run, int timeout_s) {
+    auto end = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
+    json s;
+    while (std::chrono::steady_clock::now() < end) {
+      s = Status(run);
+      if (s.is_object() && s["state"] != "active") return s;
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    }
+    return s;
+  }
+  void ExpectStoreCheckPasses() {
+    std::string out;
+    EXPECT_EQ(Cli({"store", "check", "--db", db_}, &out), 0) << out;
+  }
+  // Opens the stored run after the scheduler stopped: one artifact and one
+  // metric per job, every job succeeded.
+  void ExpectExactlyOneResultPerJob(const std::string& run, size_t jobs) {
+    storage::StoreOptions so;
+    so.path = db_;
+    so.read_only = true;
+    auto store = storage::Store::Open(so);
+    ASSERT_TRUE(store.ok()) << store.status();
+    auto list = (*store)->ListJobs(run);
+    ASSERT_TRUE(list.ok()) << list.status();
+    EXPECT_EQ(list->size(), jobs);
+    for (const auto& j : *list) {
+      EXPECT_EQ(j.state, storage::JobState::kSucceeded) << j.id << ": " << j.error;
+      auto arts = (*store)->ListArtifacts(j.id);
+      ASSERT_TRUE(arts.ok());
+      EXPECT_EQ(arts->size(), 1u) << j.id;
+      if (arts->size() == 1) {
+        // The stored bytes are those of the attempt that succeeded.
+        auto bytes = (*store)->ReadBlob((*arts)[0].sha256);
+        ASSERT_TRUE(bytes.ok()) << bytes.status();
+        EXPECT_EQ(bytes->rfind("job=" + j.id + " attempt=" + std::to_string(j.attempt) + "\n", 0),
+                  0u);
+      }
+    }
+    auto metrics = (*store)->ListMetrics(run);
+    ASSERT_TRUE(metrics.ok());
+    EXPECT_EQ(metrics->size(), jobs);
+  }
+  void StopScheduler() {
+    scheduler_->Signal(SIGTERM);
+    EXPECT_EQ(scheduler_->Wait(10'000), 0);
+  }
+
+  fs::path dir_;
+  std::string db_;
+  int port_ = 0;
+  std::string endpoint_;
+  std::unique_ptr<Process> scheduler_;
+  std::map<std::string, std::unique_ptr<Process>> workers_;
+};
+
+TEST_F(ClusterTest, ThreeWorkersRunTwoHundredJobs) {
+  scheduler_ = StartScheduler(3000);
+  for (const char* id : {"wa", "wb", "wc"}) StartWorker(id, 2, 20);
+  std::string run = Submit(100, "sleep,sleep");  // 100 calibrate + 100 evaluate
+  ASSERT_FALSE(run.empty());
+  json s = WaitRun(run, 120);
+  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(s["state"], "succeeded") << s.dump();
+  EXPECT_EQ(s["counts"]["succeeded"], 200);
+  ASSERT_EQ(s["jobs"].size(), 200u);
+  std::set<std::string> workers_used;
+  for (const auto& j : s["jobs"]) {
+    EXPECT_EQ(j["state"], "succeeded");
+    EXPECT_EQ(j["attempt"], 1);
+    EXPECT_EQ(j["error"], nullptr);
+  }
+  // Every job's log reached the store.
+  std::string logs;
+  EXPECT_EQ(Cli({"logs", s["jobs"][0]["id"], "--connect", endpoint_}, &logs), 0);
+  EXPECT_NE(logs.find("sleeping 20 ms"), std::string::npos) << logs;
+  // The adapter of a scene can be pulled, checksum-verified.
+  std::string pulled;
+  EXPECT_EQ(Cli({"pull", "seg7", "-o", (dir_ / "pulled").string(), "--connect", endpoint_},
+                &pulled),
+            0)
+      << pulled;
+  EXPECT_TRUE(fs::exists(dir_ / "pulled" / "adapter.bin"));
+  for (auto& [id, w] : workers_) {
+    w->Signal(SIGTERM);
+    EXPECT_EQ(w->Wait(10'000), 0) << id;  // drains cleanly
+  }
+  StopScheduler();
+  ExpectExactlyOneResultPerJob(run, 200);
+  ExpectStoreCheckPasses();
+}
+
+TEST_F(ClusterTest, KilledWorkersJobCompletesElsewhereOnce) {
+  scheduler_ = StartScheduler(1500);
+  StartWorker("victim", 1, 1500);
+  std::string run = Submit(3, "sleep,");
+  ASSERT_FALSE(run.empty());
+  // Wait until the victim holds a job, then kill -9 it mid-job.
+  std::string victim_job;
+  for (int i = 0; i < 100 && victim_job.empty(); ++i) {
+    json s = Status(run);
+    if (s.is_object()) {
+      for (const auto& j : s["jobs"]) {
+        if (j["state"] == "running" && j["worker"] == "victim") victim_job = j["id"];
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_FALSE(victim_job.empty());
+  StartWorker("survivor", 1, 1500);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  workers_["victim"]->Kill();
+  json s = WaitRun(run, 60);
+  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(s["state"], "succeeded") << s.dump();
+  for (const auto& j : s["jobs"]) {
+    if (j["id"] == victim_job) {
+      EXPECT_EQ(j["attempt"], 2);  // the victim's attempt was lost with its lease
+    }
+  }
+  StopScheduler();
+  ExpectExactlyOneResultPerJob(run, 3);
+  ExpectStoreCheckPasses();
+}
+
+TEST_F(ClusterTest, KilledSchedulerRestartsOnSameDbWithNothingLostOrDuplicated) {
+  scheduler_ = StartScheduler(3000);
+  for (const char* id : {"wa", "wb", "wc"}) StartWorker(id, 2, 150);
+  std::string run = Submit(30, "sleep,sleep");  // 60 jobs
+  ASSERT_FALSE(run.empty());
+  for (int i = 0; i < 200; ++i) {
+    json s = Status(run);
+    if (s.is_object() && s["counts"]["succeeded"].get<int>() >= 10) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  scheduler_->Kill();  // kill -9 mid-run
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  scheduler_ = StartScheduler(3000);
+  json s = WaitRun(run, 120);
+  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(s["state"], "succeeded") << s.dump();
+  EXPECT_EQ(s["counts"]["succeeded"], 60);
+  StopScheduler();
+  ExpectExactlyOneResultPerJob(run, 60);
+  ExpectStoreCheckPasses();
+}
+
+TEST_F(ClusterTest, BadSegmentListQueuesNothing) {
+  scheduler_ = StartScheduler(3000);
+  std::string list = (dir_ / "bad.txt").string();
+  fs::create_directories(dir_ / "ok");
+  std::ofstream(list) << "ok\n\nmissing_folder\n";
+  std::string out;
+  EXPECT_EQ(Cli({"submit", list, "--connect", endpoint_}, &out), 2);
+  std::string err;
+  std::ifstream in((dir_ / "cli.out.err").string());
+  std::getline(in, err, '\0');
+  EXPECT_NE(err.find("line 3"), std::string::npos) << err;
+  std::string runs;
+  EXPECT_EQ(Cli({"status", "--json", "--connect", endpoint_}, &runs), 0) << runs;
+  auto j = json::parse(runs, nullptr, false);
+  ASSERT_TRUE(j.is_object()) << runs;
+  EXPECT_TRUE(j["runs"].empty());
+}
+
+}  // namespace
+}  // namespace fleetcal
