@@ -251,6 +251,8 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
     case Type::kStatus:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.May("run", Kind::kString));
+      RETURN_IF_ERROR(f.May("tag", Kind::kString));       // run list: only runs with this tag
+      RETURN_IF_ERROR(f.May("metrics", Kind::kBool));     // with a run: its metrics too
       return f.May("limit", Kind::kInt);
     case Type::kPull:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));

@@ -20,7 +20,12 @@ struct AlignConfig {
   int iterations = 300;        // Adam steps of the official schedule (or solver iterations)
   double lr = 0.01;
   int reweight_every = 10;     // Eq. 9 weights replaced every k-th step
-  double mu = 0.01;            // Eq. 9 robustness scale, relative to the scene scale
+  // Eq. 9 robustness scale, relative to each pair's own size (residuals are
+  // divided by pair scale x mean point distance, Eq. 12). The paper's 0.01 is
+  // in the official optimizer's units (pair scales averaging ~0.5), about 0.02
+  // relative; 0.04 keeps 34 % of the pixels at 0.009 % outliers on the
+  // reference benchmark (jobs/align/align.h has the sweep).
+  double mu = 0.04;
   double exclude_below = 0.5;  // weight 0 below this (transformed) confidence
   std::string conf_transform = "log";  // "log" (official conf_trf) or "none"
   bool robust = true;          // false: the plain aligner (weights = confidence)

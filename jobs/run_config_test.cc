@@ -12,7 +12,7 @@ TEST(RunConfigTest, DefaultsAreThePapers) {
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_EQ(c->calib_images, 10);
   EXPECT_EQ(c->align.iterations, 300);
-  EXPECT_DOUBLE_EQ(c->align.mu, 0.01);
+  EXPECT_DOUBLE_EQ(c->align.mu, 0.04);
   EXPECT_DOUBLE_EQ(c->pseudo.cutoff, 1.5);
   EXPECT_EQ(c->lora.rank, 16);
   EXPECT_EQ(c->train.epochs, 10);

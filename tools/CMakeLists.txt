@@ -9,9 +9,20 @@ foreach(lib fleetcal_storage fleetcal_scheduler fleetcal_worker)
   endif()
 endforeach()
 fleetcal_use_torch(fleetcal)
+# Only the subcommands that include torch headers pay for the torch PCH; the
+# rest (client commands, scheduler, store) compile without it.
+foreach(src ${FLEETCAL_CMD_SOURCES})
+  file(STRINGS ${src} torch_includes REGEX "#include [<\"](torch/|jobs/model/|jobs/train/|jobs/handlers/pipeline)")
+  if(NOT torch_includes)
+    set_source_files_properties(${src} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+  endif()
+endforeach()
+set_source_files_properties(main.cc run_client.cc local_cluster.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
 # Pieces of subcommands that are tested on their own.
 add_library(fleetcal_tools_report STATIC nightly_report.cc)
+# Run-driving helpers of demo, nightly and artifacts.
+target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
 target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)

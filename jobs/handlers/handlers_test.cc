@@ -1,0 +1,243 @@
+// The calibrate and evaluate handlers end to end in-process, on a synthetic
+// segment with a tiny randomly initialised model of the official architecture:
+// what they produce must be consistent (adapter loads on its base, stored ATE
+// equals the ATE recomputed from the stored trajectory), and bad input fails
+// with a clear, permanent error.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+
+#include "common/fs.h"
+#include "common/safetensors.h"
+#include "jobs/data/synth.h"
+#include "jobs/eval/export.h"
+#include "jobs/eval/metrics.h"
+#include "jobs/handlers/handlers.h"
+#include "jobs/run_config.h"
+#include "jobs/model/dust3r.h"
+#include "jobs/model/lora.h"
+#include "jobs/handlers/pipeline.h"
+#include "jobs/train/finetune.h"
+#include "jobs/data/segment.h"
+
+namespace fleetcal::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+
+class TestContext : public JobContext {
+ public:
+  explicit TestContext(std::string dir) : dir_(std::move(dir)) { (void)MakeDirs(dir_); }
+  void Progress(const std::string& stage, double f) override {
+    std::lock_guard<std::mutex> l(mu_);
+    stages.push_back(stage);
+    last_fraction = f;
+  }
+  void Log(const std::string& line) override {
+    std::lock_guard<std::mutex> l(mu_);
+    logs.push_back(line);
+  }
+  bool cancelled() const override { return cancel; }
+  const std::string& scratch_dir() const override { return dir_; }
+  std::vector<std::string> stages, logs;
+  double last_fraction = 0;
+  bool cancel = false;
+
+ private:
+  std::mutex mu_;
+  std::string dir_;
+};
+
+class HandlersTest : public testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = testing::TempDir() + "/handlers_test";
+    fs::remove_all(root_);
+    ASSERT_TRUE(MakeDirs(root_).ok());
+    setenv("FLEETCAL_CACHE_DIR", (root_ + "/cache").c_str(), 1);
+    data::SynthOptions so;
+    so.frames = 40;
+    so.width = 64;
+    so.height = 48;
+    so.moving_cars = 0;
+    ASSERT_TRUE(data::WriteSynthSegment(root_ + "/seg", "seg", 7, so).ok());
+    // A tiny model of the official architecture (linear head), random weights.
+    model::Dust3rConfig c;
+    c.img_size_h = c.img_size_w = 64;
+    c.enc_embed_dim = 32;
+    c.enc_depth = 1;
+    c.enc_num_heads = 2;
+    c.dec_embed_dim = 32;
+    c.dec_depth = 1;
+    c.dec_num_heads = 2;
+    ASSERT_TRUE(c.Check().ok());
+    torch::manual_seed(0);
+    auto net = std::make_shared<model::Dust3rImpl>(c);
+    // A few hundred steps of full training on ground-truth point maps of the
+    // segment, so the model predicts geometry (a random one does not: its
+    // points do not even spread with the pixel position).
+    auto seg = data::ReadSegment(root_ + "/seg");
+    ASSERT_TRUE(seg.ok()) << seg.status();
+    std::vector<int> frames;
+    for (int k = 0; k < 40; k += 2) frames.push_back(k);
+    auto views = LoadViews(*seg, frames, 64, 16);
+    ASSERT_TRUE(views.ok()) << views.status();
+    auto gt_points = [&](int i, int j) {
+      const auto& v = *views;
+      Eigen::Matrix4d m = v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j];
+      torch::Tensor pts = torch::zeros({v.height, v.width, 3});
+      torch::Tensor mask = torch::zeros({v.height, v.width}, torch::kBool);
+      for (int y = 0; y < v.height; ++y)
+        for (int x = 0; x < v.width; ++x) {
+          float d = v.gt_depth[j].at<float>(y, x);
+          if (!(d > 0)) continue;
+          Eigen::Vector3d p = m.topLeftCorner<3, 3>() * align::BackProject(x, y, d, v.gt_focal[j], v.width, v.height) +
+                              m.topRightCorner<3, 1>();
+          for (int a = 0; a < 3; ++a) pts[y][x][a] = static_cast<float>(p[a]);
+          mask[y][x] = true;
+        }
+      return std::make_pair(pts, mask);
+    };
+    std::vector<train::PairSample> samples;
+    for (size_t k = 0; k + 1 < frames.size(); ++k) {
+      for (auto [i, j] : {std::pair<int, int>(k, k + 1), std::pair<int, int>(k + 1, k)}) {
+        train::PairSample s;
+        s.img1 = views->images[i];
+        s.img2 = views->images[j];
+        std::tie(s.pts1, s.mask1) = gt_points(i, i);
+        std::tie(s.pts2, s.mask2) = gt_points(i, j);
+        samples.push_back(s);
+      }
+    }
+    train::FinetuneOptions fo;
+    fo.trainable = train::Trainable::kAll;
+    fo.epochs = 12;
+    fo.batch_size = 4;
+    fo.lr = 2e-3;
+    fo.lr_min = 1e-4;
+    auto trained = train::Finetune(*net, samples, fo);
+    ASSERT_TRUE(trained.ok()) << trained.status();
+    net->eval();
+    ASSERT_TRUE(model::SaveCheckpoint(*net, root_ + "/tiny.safetensors", {{"dust3r_config", c.ToJson()}}).ok());
+    std::ofstream(root_ + "/tiny.json") << c.ToJson();
+  }
+
+  nlohmann::json Config() const {
+    return {{"model", root_ + "/tiny.safetensors"},
+            {"model_config", root_ + "/tiny.json"},
+            {"calib_split", 20},
+            {"calib_images", 4},
+            {"threads", 2},
+            {"device", "cpu"},
+            {"lora", {{"rank", 2}, {"alpha", 2}}},
+            {"train", {{"epochs", 1}}},
+            {"eval", {{"every", 4}, {"max_frames", 4}}}};
+  }
+
+  JobSpec Spec(const std::string& kind, const std::string& id) const {
+    JobSpec s;
+    s.job = id;
+    s.attempt = 1;
+    s.kind = kind;
+    s.scenes = {"seg"};
+    s.spec = {{"run", "r1"}, {"segments", {{{"scene", "seg"}, {"path", root_ + "/seg"}}}}, {"config", Config()}};
+    return s;
+  }
+
+  static std::string root_;
+};
+std::string HandlersTest::root_;
+
+const JobArtifact* Find(const JobResult& r, const std::string& name) {
+  for (const auto& a : r.artifacts)
+    if (a.name == name) return &a;
+  return nullptr;
+}
+
+TEST_F(HandlersTest, CalibrateThenEvaluateAreConsistent) {
+  TestContext cctx(root_ + "/scratch_cal");
+  auto cal = RunCalibrate(Spec("calibrate", "j.c"), cctx);
+  ASSERT_TRUE(cal.ok()) << cal.status();
+  const JobArtifact* adapter = Find(*cal, "adapter.safetensors");
+  ASSERT_NE(adapter, nullptr);
+  EXPECT_EQ(adapter->scenes, std::vector<std::string>{"seg"});
+  // The adapter carries its lineage and loads on its own base model only.
+  auto file = SafetensorsFile::Open(adapter->path);
+  ASSERT_TRUE(file.ok()) << file.status();
+  auto cfg = RunConfig::FromJson(Config());
+  EXPECT_EQ((*file)->metadata().at("run_config_sha256"), cfg->Hash());
+  EXPECT_NE(std::find(cctx.stages.begin(), cctx.stages.end(), "train"), cctx.stages.end());
+  bool has_coverage = false;
+  for (const auto& m : cal->metrics)
+    if (m.name == "pseudo_coverage") {
+      has_coverage = true;
+      EXPECT_GE(m.value, 0.0);
+      EXPECT_LE(m.value, 1.0);
+    }
+  EXPECT_TRUE(has_coverage);
+
+  JobSpec ev = Spec("evaluate", "j.e");
+  ev.spec["calibrate_job"] = "j.c";
+  ev.spec["inputs"] = {{"adapter", {{"path", adapter->path}}}};
+  TestContext ectx(root_ + "/scratch_ev");
+  auto res = RunEvaluate(ev, ectx);
+  ASSERT_TRUE(res.ok()) << res.status();
+  std::map<std::string, double> pre, calib;
+  for (const auto& m : res->metrics) (m.variant == "pretrained" ? pre : calib)[m.name] = m.value;
+  ASSERT_TRUE(calib.count("ate_m") && pre.count("ate_m") && calib.count("afe_pct") && calib.count("point_err"));
+  // The stored ATE equals the one recomputed from the stored trajectory and GT.
+  const JobArtifact* traj = Find(*res, "trajectory_calibrated.txt");
+  const JobArtifact* gt = Find(*res, "trajectory_gt.txt");
+  ASSERT_TRUE(traj && gt);
+  auto est = eval::ParseTumTrajectory(traj->bytes);
+  auto truth = eval::ParseTumTrajectory(gt->bytes);
+  ASSERT_TRUE(est.ok() && truth.ok());
+  std::vector<Eigen::Matrix4d> a, b;
+  for (const auto& p : *est) a.push_back(p.world_from_cam);
+  for (const auto& p : *truth) b.push_back(p.world_from_cam);
+  auto ate = eval::ComputeAteFromPoses(a, b);
+  ASSERT_TRUE(ate.ok());
+  EXPECT_NEAR(ate->rmse, calib["ate_m"], 1e-6 + 1e-6 * calib["ate_m"]);
+
+  // A rerun takes the pretrained result from the cache, with the same numbers.
+  TestContext ectx2(root_ + "/scratch_ev2");
+  auto again = RunEvaluate(ev, ectx2);
+  ASSERT_TRUE(again.ok()) << again.status();
+  bool from_cache = false;
+  for (const auto& l : ectx2.logs) from_cache |= l.find("from cache") != std::string::npos;
+  EXPECT_TRUE(from_cache);
+  for (const auto& m : again->metrics)
+    if (m.variant == "pretrained") EXPECT_DOUBLE_EQ(m.value, pre[m.name]) << m.name;
+}
+
+TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {
+  TestContext ctx(root_ + "/scratch_bad");
+  JobSpec s = Spec("calibrate", "j.bad");
+  s.spec["segments"] = {{{"scene", "nope"}, {"path", root_ + "/does-not-exist"}}};
+  auto r = RunCalibrate(s, ctx);
+  ASSERT_FALSE(r.ok());
+  EXPECT_FALSE(r.status().retryable());
+  EXPECT_NE(r.status().message().find("nope"), std::string::npos) << r.status();
+
+  JobSpec c = Spec("calibrate", "j.cfg");
+  c.spec["config"]["lora"]["rank"] = -3;
+  auto rc = RunCalibrate(c, ctx);
+  ASSERT_FALSE(rc.ok());
+  EXPECT_NE(rc.status().message().find("lora.rank"), std::string::npos);
+
+  JobSpec e = Spec("evaluate", "j.noadapter");
+  auto re = RunEvaluate(e, ctx);
+  ASSERT_FALSE(re.ok());
+  EXPECT_NE(re.status().message().find("adapter"), std::string::npos);
+
+  TestContext cancelled(root_ + "/scratch_cancel");
+  cancelled.cancel = true;
+  auto rx = RunCalibrate(Spec("calibrate", "j.x"), cancelled);
+  ASSERT_FALSE(rx.ok());
+  EXPECT_EQ(rx.status().code(), StatusCode::kCancelled);
+}
+
+}  // namespace
+}  // namespace fleetcal::jobs

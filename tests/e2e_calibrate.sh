@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# End to end on loopback (issue 6): a scheduler, two worker processes, three
+# synthetic segments, the real calibrate and evaluate jobs with a tiny model.
+# Checks: every job succeeds; each scene has an adapter whose checksum verifies
+# on pull; metrics of both variants are in the store; the stored ATE of each
+# evaluate job equals the ATE recomputed from its stored trajectory and the
+# ground truth; `fleetcal store check` passes; a group submit (--group-size 3)
+# gives one adapter for the three scenes.
+#   tests/e2e_calibrate.sh BUILD_DIR
+set -euo pipefail
+fleetcal=$(cd "${1:-build}" && pwd)/fleetcal
+root=$(cd "$(dirname "$0")/.." && pwd)
+work=$(mktemp -d /tmp/fleetcal-e2e.XXXXXX)
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  sleep 1
+  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
+  if [[ ${KEEP:-0} != 1 ]]; then rm -rf "$work"; fi
+}
+trap cleanup EXIT
+fail() { echo "e2e FAILED: $*" >&2; for f in "$work"/*.log; do echo "--- $f"; tail -20 "$f"; done >&2; exit 1; }
+
+export FLEETCAL_CACHE_DIR=$work/cache
+"$fleetcal" synth --out "$work/segs" --segments 3 --frames 60 --size 96x72 --domain dusk --seed 5 >/dev/null
+
+# The base model: the shipped tiny model, else a minute of the project's own
+# pretraining on a day segment (same code path, smaller).
+model=$(ls "$root"/jobs/model/weights/*.safetensors 2>/dev/null | head -1 || true)
+config_extra=""
+if [[ -z $model ]]; then
+  "$fleetcal" synth --out "$work/train" --segments 1 --frames 60 --size 64x48 --domain day --seed 9 >/dev/null
+  "$fleetcal" pretrain --train "$work/train/segments.txt" --out "$work/mini" --steps 300 --batch 4 \
+    --size 64x48 --enc 32/1/2 --dec 32/1/2 --threads 2 --eval-every 1000 > "$work/pretrain.log" 2>&1 \
+    || fail "pretrain"
+  model=$work/mini.safetensors
+fi
+cat > "$work/run.json" <<JSON
+{"model": "$model", "calib_split": 30, "calib_images": 5, "threads": 1,
+ "train": {"epochs": 2}, "eval": {"every": 3, "max_frames": 5}}
+JSON
+
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+ep=tcp://127.0.0.1:$port
+"$fleetcal" scheduler --db "$work/db" --bind "$ep" > "$work/scheduler.log" 2>&1 &
+pids+=($!)
+for w in 1 2; do
+  "$fleetcal" worker --connect "$ep" --device cpu --slots 1 > "$work/worker$w.log" 2>&1 &
+  pids+=($!)
+done
+export FLEETCAL_SCHEDULER=$ep
+
+wait_run() {  # RUN -> prints final status JSON
+  for _ in $(seq 1 600); do
+    st=$("$fleetcal" status "$1" --json 2>/dev/null || true)
+    if [[ -n $st ]] && python3 -c 'import json,sys; c=json.loads(sys.argv[1])["counts"]; sys.exit(0 if c["pending"]+c["queued"]+c["running"]==0 else 1)' "$st"; then
+      echo "$st"; return 0
+    fi
+    sleep 1
+  done
+  return 1
+}
+
+sleep 1
+run=$("$fleetcal" submit "$work/segs/segments.txt" --config "$work/run.json" --tag e2e) || fail "submit"
+st=$(wait_run "$run") || fail "run $run did not finish"
+python3 - "$st" <<'PY' || fail "not every job succeeded"
+import json, sys
+s = json.loads(sys.argv[1])
+bad = [j for j in s["jobs"] if j["state"] != "succeeded"]
+assert not bad, bad
+assert len(s["jobs"]) == 6, len(s["jobs"])
+PY
+
+scenes=$(cut -f1 "$work/segs/segments.txt")
+for scene in $scenes; do
+  "$fleetcal" pull "$scene" -o "$work/pull/$scene" >/dev/null || fail "pull $scene"
+  ls "$work/pull/$scene"/adapter.safetensors >/dev/null || fail "no adapter for $scene"
+  n=$(sqlite3 "$work/db" "select count(distinct variant) from metrics where scene='$scene' and name='ate_m' and variant in ('pretrained','calibrated')")
+  [[ $n == 2 ]] || fail "metrics of $scene: $n variants"
+done
+
+# Stored ATE == ATE recomputed from the stored trajectory and the ground truth.
+for job in $(python3 -c 'import json,sys; print(" ".join(j["id"] for j in json.loads(sys.argv[1])["jobs"] if j["kind"]=="evaluate"))' "$st"); do
+  "$fleetcal" artifacts "$job" -o "$work/art/$job" >/dev/null || fail "artifacts $job"
+  recomputed=$("$fleetcal" ate "$work/art/$job/trajectory_calibrated.txt" "$work/art/$job/trajectory_gt.txt" --json)
+  stored=$(sqlite3 "$work/db" "select value from metrics where job='$job' and variant='calibrated' and name='ate_m'")
+  python3 -c 'import json,sys; a=json.loads(sys.argv[1])["ate_m"]; b=float(sys.argv[2]); assert abs(a-b) <= 1e-6+1e-5*abs(b), (a,b)' \
+    "$recomputed" "$stored" || fail "ATE of $job: stored $stored, recomputed $recomputed"
+  for f in calibrated.ply evaluate_diagnostics.json trajectory_pretrained.txt; do
+    [[ -s $work/art/$job/$f ]] || fail "$job lacks $f"
+  done
+done
+
+# Multi-scene concurrent calibration: one adapter for the group, an evaluate per scene.
+grun=$("$fleetcal" submit "$work/segs/segments.txt" --config "$work/run.json" --group-size 3 --tag group) || fail "group submit"
+gst=$(wait_run "$grun") || fail "group run did not finish"
+python3 - "$gst" <<'PY' || fail "group run"
+import json, sys
+s = json.loads(sys.argv[1])
+cal = [j for j in s["jobs"] if j["kind"] == "calibrate"]
+ev = [j for j in s["jobs"] if j["kind"] == "evaluate"]
+assert len(cal) == 1 and len(cal[0]["scenes"]) == 3, cal
+assert len(ev) == 3 and all(j["state"] == "succeeded" for j in s["jobs"]), s["jobs"]
+PY
+for scene in $scenes; do
+  "$fleetcal" pull "$scene" --run "$grun" -o "$work/gpull/$scene" >/dev/null || fail "group pull $scene"
+done
+# The same adapter for every scene of the group.
+[[ $(sha256sum "$work"/gpull/*/adapter.safetensors | cut -d' ' -f1 | sort -u | wc -l) == 1 ]] || fail "group adapters differ"
+
+"$fleetcal" store check --db "$work/db" >/dev/null || fail "store check"
+echo "e2e ok: run $run and group run $grun"

@@ -1,0 +1,223 @@
+// `fleetcal nightly --suite suite.txt [--report report.html]`: submits the suite
+// as a run tagged "nightly", waits, compares each scene's calibrated metrics
+// with the last successful nightly (and shows them against the pretrained
+// model), writes an HTML report with inline SVG plots and a JSON summary, and
+// exits 1 on a regression.
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+
+#include "common/fs.h"
+#include "common/segment_list.h"
+#include "jobs/eval/export.h"
+#include "jobs/eval/metrics.h"
+#include "tools/command.h"
+#include "tools/nightly_report.h"
+#include "tools/run_client.h"
+
+namespace fleetcal::tools {
+namespace {
+
+using nlohmann::json;
+
+struct NightlyOptions {
+  std::string suite;
+  std::string report;
+  std::string summary;  // JSON summary file (default: beside the report)
+  std::string config;
+  std::string tag = "nightly";
+  std::string connect;
+  double timeout_min = 120;
+  int history = 14;
+  RegressionThresholds thresholds;
+  bool fail_on_pretrained = false;
+  bool json_out = false;
+};
+
+NightlySnapshot SnapshotOf(const json& status) {
+  NightlySnapshot s;
+  s.run = status.value("run", std::string());
+  s.created_ms = status.value("created", int64_t{0});
+  std::map<std::string, SceneResult> by_scene;
+  for (const auto& m : status.value("metrics", json::array())) {
+    std::string scene = m.value("scene", std::string());
+    std::string variant = m.value("variant", std::string());
+    auto& sr = by_scene[scene];
+    sr.scene = scene;
+    if (variant == "pretrained") sr.pretrained[m["name"]] = m["value"].get<double>();
+    if (variant == "calibrated") sr.calibrated[m["name"]] = m["value"].get<double>();
+  }
+  for (auto& [k, v] : by_scene)
+    if (!v.pretrained.empty() || !v.calibrated.empty()) s.scenes.push_back(v);
+  return s;
+}
+
+// Ground-plane (x, z) trajectories of a scene's evaluate job: the calibrated
+// estimate put onto the ground truth by the ATE similarity.
+void AttachTrajectories(scheduler::Client& client, const json& status, NightlySnapshot* snap) {
+  for (const auto& j : status["jobs"]) {
+    if (j["kind"] != "evaluate" || j["state"] != "succeeded" || j["scenes"].empty()) continue;
+    std::string scene = j["scenes"][0].get<std::string>();
+    SceneResult* sr = nullptr;
+    for (auto& s : snap->scenes)
+      if (s.scene == scene) sr = &s;
+    if (!sr) continue;
+    auto arts = ListJobArtifacts(client, j["id"].get<std::string>());
+    if (!arts.ok()) continue;
+    std::vector<eval::TimedPose> est, gt;
+    for (const auto& a : *arts) {
+      std::string name = a["name"].get<std::string>();
+      if (name != "trajectory_calibrated.txt" && name != "trajectory_gt.txt") continue;
+      auto bytes = PullBytes(client, {{"job", j["id"]}, {"artifact", a["id"]}}, nullptr);
+      if (!bytes.ok()) continue;
+      auto t = eval::ParseTumTrajectory(*bytes);
+      if (t.ok()) (name == "trajectory_gt.txt" ? gt : est) = *t;
+    }
+    if (est.size() != gt.size() || est.size() < 3) continue;
+    std::vector<Eigen::Vector3d> e, g;
+    for (size_t k = 0; k < est.size(); ++k) {
+      e.push_back(est[k].world_from_cam.topRightCorner<3, 1>());
+      g.push_back(gt[k].world_from_cam.topRightCorner<3, 1>());
+    }
+    auto ate = eval::ComputeAte(e, g);
+    if (!ate.ok()) continue;
+    for (size_t k = 0; k < e.size(); ++k) {
+      Eigen::Vector3d p = ate->gt_from_est * e[k];
+      sr->trajectory_est.push_back({p.x(), p.z()});
+      sr->trajectory_gt.push_back({g[k].x(), g[k].z()});
+    }
+  }
+}
+
+int RunNightly(const NightlyOptions& o) {
+  auto segments = ReadSegmentList(o.suite);
+  if (!segments.ok()) {
+    std::cerr << "fleetcal nightly: " << segments.status().message() << "\n";
+    return kExitUsage;
+  }
+  json config = json::object();
+  if (!o.config.empty()) {
+    auto text = ReadFile(o.config);
+    config = text.ok() ? json::parse(*text, nullptr, false) : json();
+    if (!config.is_object()) {
+      std::cerr << "fleetcal nightly: run config " << o.config << " is not a readable JSON object\n";
+      return kExitUsage;
+    }
+  }
+  auto client = scheduler::Client::Connect(scheduler::SchedulerEndpoint(o.connect), 30'000);
+  if (!client.ok()) {
+    std::cerr << "fleetcal nightly: " << client.status().message() << "\n";
+    return kExitFailed;
+  }
+  // The nightlies so far, newest first; the last one whose jobs all succeeded is the reference.
+  std::vector<NightlySnapshot> history;
+  std::optional<NightlySnapshot> previous;
+  auto runs = ListRuns(**client, o.tag, o.history);
+  if (!runs.ok()) {
+    std::cerr << "fleetcal nightly: " << runs.status().message() << "\n";
+    return kExitFailed;
+  }
+  for (const auto& r : *runs) {
+    if (r.value("state", std::string()) != "succeeded") continue;
+    auto st = RunStatus(**client, r["run"].get<std::string>(), true);
+    if (!st.ok()) continue;
+    NightlySnapshot snap = SnapshotOf(*st);
+    if (!previous) {
+      AttachTrajectories(**client, *st, &snap);
+      previous = snap;
+    }
+    history.insert(history.begin(), snap);
+  }
+
+  SubmitRequest req;
+  req.segments = *segments;
+  req.config = config;
+  req.tag = o.tag;
+  auto run = SubmitRun(**client, req);
+  if (!run.ok()) {
+    std::cerr << "fleetcal nightly: " << run.status().message() << "\n";
+    return run.status().code() == StatusCode::kInvalidArgument ? kExitUsage : kExitFailed;
+  }
+  std::cerr << "nightly: run " << *run << " submitted (" << segments->size() << " scenes)";
+  if (previous) std::cerr << ", comparing with " << previous->run;
+  std::cerr << "\n";
+  auto final_status = WaitForRun(**client, *run, o.timeout_min * 60);
+  if (!final_status.ok()) {
+    std::cerr << "fleetcal nightly: " << final_status.status().message() << "\n";
+    return kExitFailed;
+  }
+  NightlySnapshot current = SnapshotOf(*final_status);
+  AttachTrajectories(**client, *final_status, &current);
+
+  RegressionThresholds vs_nightly = o.thresholds;
+  vs_nightly.versus_pretrained = false;
+  std::vector<Finding> findings = FindRegressions(current, previous ? &*previous : nullptr, vs_nightly);
+  // Against the pretrained model: shown in the report, failing only when asked.
+  std::vector<Finding> vs_pre;
+  for (const auto& f : FindRegressions(current, nullptr, o.thresholds))
+    if (f.versus == "pretrained") vs_pre.push_back(f);
+  std::vector<Finding> shown = findings;
+  shown.insert(shown.end(), vs_pre.begin(), vs_pre.end());
+  if (o.fail_on_pretrained) findings = shown;
+
+  std::vector<std::string> failed_jobs;
+  for (const auto& j : (*final_status)["jobs"])
+    if (j["state"] != "succeeded")
+      failed_jobs.push_back(j["id"].get<std::string>() + " (" + j["state"].get<std::string>() + ")");
+
+  json summary = NightlySummaryJson(current, previous ? &*previous : nullptr, findings);
+  summary["versus_pretrained"] = json::array();
+  for (const auto& f : vs_pre)
+    summary["versus_pretrained"].push_back({{"scene", f.scene}, {"metric", f.metric}, {"before", f.before}, {"now", f.now}});
+  summary["failed_jobs"] = failed_jobs;
+  summary["thresholds"] = {{"relative", o.thresholds.relative}, {"abs_ate_m", o.thresholds.abs_ate_m},
+                           {"abs_afe_pct", o.thresholds.abs_afe_pct}};
+  if (!o.report.empty()) {
+    std::string html = RenderNightlyHtml(current, previous ? &*previous : nullptr, history, shown);
+    if (Status st = WriteFileAtomic(o.report, html); !st.ok()) {
+      std::cerr << "fleetcal nightly: " << st.message() << "\n";
+      return kExitFailed;
+    }
+    std::cerr << "nightly: report " << o.report << "\n";
+  }
+  std::string summary_path = o.summary;
+  if (summary_path.empty() && !o.report.empty())
+    summary_path = std::filesystem::path(o.report).replace_extension(".json").string();
+  if (!summary_path.empty()) (void)WriteFileAtomic(summary_path, summary.dump(2) + "\n");
+  if (o.json_out) std::cout << summary.dump() << "\n";
+
+  for (const auto& f : findings) std::cout << "REGRESSION " << f.ToString() << "\n";
+  for (const auto& f : vs_pre)
+    if (!o.fail_on_pretrained) std::cout << "note: " << f.ToString() << "\n";
+  for (const auto& j : failed_jobs) std::cout << "FAILED job " << j << "\n";
+  if (findings.empty() && failed_jobs.empty()) {
+    std::cout << "nightly " << *run << ": no regression over " << current.scenes.size() << " scenes"
+              << (previous ? " (vs " + previous->run + ")" : std::string(" (first nightly)")) << "\n";
+    return kExitOk;
+  }
+  return kExitFailed;
+}
+
+Command kNightly("nightly", "Run the nightly suite, compare with the last nightly, report, exit 1 on a regression",
+                 [](CLI::App* app) -> RunFn {
+                   auto o = std::make_shared<NightlyOptions>();
+                   app->add_option("--suite", o->suite, "segment list of the suite")->required();
+                   app->add_option("--report", o->report, "HTML report to write");
+                   app->add_option("--summary", o->summary, "JSON summary to write (default: report with .json)");
+                   app->add_option("--config", o->config, "run config JSON");
+                   app->add_option("--tag", o->tag, "run tag that marks nightlies")->capture_default_str();
+                   app->add_option("--timeout-min", o->timeout_min, "give up after this long")->capture_default_str();
+                   app->add_option("--rel", o->thresholds.relative, "relative worsening that counts")->capture_default_str();
+                   app->add_option("--abs-ate", o->thresholds.abs_ate_m, "absolute ATE worsening that counts (m)")
+                       ->capture_default_str();
+                   app->add_option("--abs-afe", o->thresholds.abs_afe_pct, "absolute AFE worsening that counts (%)")
+                       ->capture_default_str();
+                   app->add_flag("--fail-on-pretrained", o->fail_on_pretrained,
+                                 "also fail when calibrated is worse than pretrained");
+                   app->add_flag("--json", o->json_out, "print the JSON summary");
+                   app->add_option("--connect", o->connect, "scheduler endpoint");
+                   return [o] { return RunNightly(*o); };
+                 });
+
+}  // namespace
+}  // namespace fleetcal::tools

@@ -1,0 +1,45 @@
+// Client-side steps shared by the commands that drive whole runs (demo,
+// nightly, artifacts): submit, wait, read metrics, download artifacts.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "common/segment_list.h"
+#include "common/status.h"
+#include "scheduler/client.h"
+
+namespace fleetcal::tools {
+
+struct SubmitRequest {
+  std::vector<SegmentEntry> segments;
+  nlohmann::json config = nlohmann::json::object();  // validated and made canonical here
+  std::string tag;
+  int group_size = 1;
+  int priority = 0;
+};
+// Validates the run config (jobs::RunConfig) before anything is queued.
+StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& request);
+
+// STATUS of a run; with_metrics adds its metrics.
+StatusOr<nlohmann::json> RunStatus(scheduler::Client& client, const std::string& run, bool with_metrics);
+
+// Polls until the run leaves "active" (every job terminal) or `timeout_s`
+// passes (DeadlineExceeded). on_update sees every status.
+StatusOr<nlohmann::json> WaitForRun(scheduler::Client& client, const std::string& run, double timeout_s,
+                                    const std::function<void(const nlohmann::json&)>& on_update = {});
+
+// Runs with this tag, newest first.
+StatusOr<std::vector<nlohmann::json>> ListRuns(scheduler::Client& client, const std::string& tag, int limit = 50);
+
+// Downloads one artifact by PULL request (scene, job+artifact, ...), chunk by
+// chunk, and verifies its checksum. `artifact_out` gets its description.
+StatusOr<std::string> PullBytes(scheduler::Client& client, nlohmann::json request, nlohmann::json* artifact_out);
+
+// The artifacts of a job: [{id, kind, name, sha256, bytes, ...}].
+StatusOr<std::vector<nlohmann::json>> ListJobArtifacts(scheduler::Client& client, const std::string& job);
+
+}  // namespace fleetcal::tools
