@@ -72,7 +72,7 @@ assert not bad, bad
 assert len(s["jobs"]) == 6, len(s["jobs"])
 PY
 
-scenes=$(cut -f1 "$work/segs/segments.txt")
+scenes=$(grep -v '^#' "$work/segs/segments.txt" | cut -f1)
 for scene in $scenes; do
   "$fleetcal" pull "$scene" -o "$work/pull/$scene" >/dev/null || fail "pull $scene"
   ls "$work/pull/$scene"/adapter.safetensors >/dev/null || fail "no adapter for $scene"
