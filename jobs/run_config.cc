@@ -106,6 +106,7 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
     ObjectReader a(o, w);
     a.Field("cutoff", &c.pseudo.cutoff);
     a.Field("select", &c.pseudo.select);
+    a.Field("keep_fraction", &c.pseudo.keep_fraction);
     return a.Finish();
   });
   r.Object("lora", [&](const json& o, const std::string& w) {
@@ -174,6 +175,8 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(pseudo.cutoff >= 0, "pseudo.cutoff must be >= 0"));
   RETURN_IF_ERROR(Require(pseudo.select == "calibrated" || pseudo.select == "raw",
                           "pseudo.select must be \"calibrated\" or \"raw\""));
+  RETURN_IF_ERROR(Require(pseudo.keep_fraction >= 0 && pseudo.keep_fraction <= 1,
+                          "pseudo.keep_fraction must be in [0, 1]"));
   RETURN_IF_ERROR(Require(lora.rank >= 1 && lora.rank <= 1024, "lora.rank must be in [1, 1024]"));
   RETURN_IF_ERROR(Require(lora.alpha > 0, "lora.alpha must be > 0"));
   RETURN_IF_ERROR(Require(lora.targets == "attn", "lora.targets must be \"attn\" (every attention linear)"));
@@ -204,7 +207,7 @@ nlohmann::json RunConfig::ToJson() const {
                 {"reweight_every", align.reweight_every}, {"mu", align.mu},
                 {"exclude_below", align.exclude_below}, {"conf_transform", align.conf_transform},
                 {"robust", align.robust}};
-  j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}};
+  j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}, {"keep_fraction", pseudo.keep_fraction}};
   j["lora"] = {{"rank", lora.rank}, {"alpha", lora.alpha}, {"targets", lora.targets}, {"dtype", lora.dtype}};
   j["train"] = {{"epochs", train.epochs}, {"batch", train.batch}, {"lr", train.lr},
                 {"lr_min", train.lr_min}, {"weight_decay", train.weight_decay},

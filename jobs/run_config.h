@@ -34,6 +34,11 @@ struct AlignConfig {
 struct PseudoLabelConfig {
   double cutoff = 1.5;                // keep pixels whose weight exceeds this (Eq. 10)
   std::string select = "calibrated";  // "calibrated" or "raw" (the Fig. 7 ablation)
+  // 0: the absolute cutoff above (the paper's). > 0: keep this top fraction of
+  // each scene's pixels by the selecting score instead, for models whose
+  // confidence scale is not DUSt3R's (the shipped tiny model's log-confidence
+  // sits near 0.06, so an absolute 1.5 keeps nothing).
+  double keep_fraction = 0;
 };
 
 struct LoraConfig {

@@ -73,6 +73,13 @@ int RunDemo(const DemoOptions& o) {
       return kExitUsage;
     }
   }
+  if (o.config.empty()) {
+    // The shipped tiny model's confidences sit just above 1 (log C ~ 0.06), far
+    // below DUSt3R's: the paper's absolute thresholds (exclude < 0.5, keep > 1.5
+    // on log C) would exclude every pixel. Keep the ranking, make it relative.
+    config["align"] = {{"exclude_below", 0.0}};
+    config["pseudo"] = {{"keep_fraction", 0.3}};
+  }
   // Two workers share the machine: one torch thread each unless told otherwise.
   if (!config.contains("threads")) config["threads"] = std::max(1u, std::thread::hardware_concurrency() / std::max(1, o.workers));
 

@@ -3,6 +3,7 @@
 // from the calibrated confidence, LoRA fine-tuning on the pooled labels of the
 // job's scenes (one scene, or a group: App. A.8), the adapter as the artifact.
 #include <chrono>
+#include <algorithm>
 #include <cmath>
 
 #include <spdlog/spdlog.h>
@@ -43,6 +44,7 @@ struct SceneDiag {
   double pseudo_coverage = 0;   // fraction of predicted pixels kept
   double conf_mean_raw = 0;     // transformed raw confidence, mean
   double weight_mean = 0;       // calibrated weight, mean
+  double pseudo_cutoff = 0;     // the score cutoff used
   double seconds_load = 0, seconds_predict = 0, seconds_align = 0;
 };
 
@@ -101,21 +103,37 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     ctx.Progress("align" + stage_suffix, 1);
 
     // Eq. 10: pseudo-labels where the calibrated weight passes the cutoff (or,
-    // for the Fig. 7 ablation, where the raw confidence does).
+    // for the Fig. 7 ablation, where the raw confidence does). With
+    // keep_fraction, the cutoff is the score that keeps that share of pixels.
     const int64_t h = views.height, w = views.width, hw = h * w;
+    const bool raw = cfg.pseudo.select == "raw";
+    auto score = [&](size_t e, int which, int64_t p) -> double {
+      const auto& pred = problem.edges[e];
+      const auto& pair = aligned->pairs[e];
+      if (raw) return ConfTransformed(which ? pred.conf_j[p] : pred.conf_i[p], cfg);
+      return which ? pair.weight_j[p] : pair.weight_i[p];
+    };
+    double cutoff = cfg.pseudo.cutoff;
+    if (cfg.pseudo.keep_fraction > 0) {
+      std::vector<double> all;
+      all.reserve(problem.edges.size() * 2 * hw);
+      for (size_t e = 0; e < problem.edges.size(); ++e)
+        for (int which = 0; which < 2; ++which)
+          for (int64_t p = 0; p < hw; ++p) all.push_back(score(e, which, p));
+      size_t k = std::min(all.size() - 1, static_cast<size_t>((1.0 - cfg.pseudo.keep_fraction) * all.size()));
+      std::nth_element(all.begin(), all.begin() + k, all.end());
+      cutoff = all[k];
+    }
     double kept = 0, total = 0, conf_sum = 0, weight_sum = 0;
     for (size_t e = 0; e < problem.edges.size(); ++e) {
       const auto& pred = problem.edges[e];
       const auto& pair = aligned->pairs[e];
-      std::vector<uint8_t> valid_i = pair.valid_i, valid_j = pair.valid_j;
+      std::vector<uint8_t> valid_i(hw), valid_j(hw);
       for (int64_t p = 0; p < hw; ++p) {
-        double ci = ConfTransformed(pred.conf_i[p], cfg), cj = ConfTransformed(pred.conf_j[p], cfg);
-        conf_sum += ci + cj;
+        conf_sum += ConfTransformed(pred.conf_i[p], cfg) + ConfTransformed(pred.conf_j[p], cfg);
         weight_sum += pair.weight_i[p] + pair.weight_j[p];
-        if (cfg.pseudo.select == "raw") {
-          valid_i[p] = ci > cfg.pseudo.cutoff;
-          valid_j[p] = cj > cfg.pseudo.cutoff;
-        }
+        valid_i[p] = score(e, 0, p) > cutoff;
+        valid_j[p] = score(e, 1, p) > cutoff;
         kept += valid_i[p] + valid_j[p];
       }
       total += 2.0 * hw;
@@ -128,6 +146,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       s.mask2 = ToMask(valid_j, {h, w});
       samples.push_back(std::move(s));
     }
+    d.pseudo_cutoff = cutoff;
     d.pseudo_coverage = total > 0 ? kept / total : 0;
     d.conf_mean_raw = total > 0 ? conf_sum / total : 0;
     d.weight_mean = total > 0 ? weight_sum / total : 0;
@@ -211,6 +230,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                                                      {"align_loss", d.align_loss},
                                                      {"conf_mean_before", d.conf_mean_raw},
                                                      {"weight_mean_after", d.weight_mean},
+                                                     {"pseudo_cutoff", d.pseudo_cutoff},
                                                      {"seconds_predict", d.seconds_predict},
                                                      {"seconds_align", d.seconds_align}})
       result.metrics.push_back({d.scene, "calibration", name, value});

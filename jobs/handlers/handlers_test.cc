@@ -5,6 +5,8 @@
 // with a clear, permanent error.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -53,7 +55,8 @@ class TestContext : public JobContext {
 class HandlersTest : public testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = testing::TempDir() + "/handlers_test";
+    // Per process: ctest runs the cases of this suite in parallel processes.
+    root_ = testing::TempDir() + "/handlers_test." + std::to_string(getpid());
     fs::remove_all(root_);
     ASSERT_TRUE(MakeDirs(root_).ok());
     setenv("FLEETCAL_CACHE_DIR", (root_ + "/cache").c_str(), 1);
