@@ -81,12 +81,14 @@ class ClusterTest : public ::testing::Test {
   std::string Submit(int segments, const std::string& kinds) {
     std::string out;
     int rc = -1;
-    // The scheduler may still be starting: retry briefly.
-    for (int i = 0; i < 20 && rc != 0; ++i) {
-      rc = Cli({"submit", MakeSegments(segments), "--job-kinds", kinds, "--connect", endpoint_},
-               &out);
-      if (rc != 0) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    // The scheduler may still be starting: wait until `status` answers, then
+    // submit once (a retried submit whose reply was slow would queue twice).
+    for (int i = 0; i < 50; ++i) {
+      std::string ignored;
+      if (Cli({"status", "--json", "--connect", endpoint_}, &ignored) == 0) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
+    rc = Cli({"submit", MakeSegments(segments), "--job-kinds", kinds, "--connect", endpoint_}, &out);
     EXPECT_EQ(rc, 0) << out;
     while (!out.empty() && (out.back() == '\n' || out.back() == ' ')) out.pop_back();
     return out;
@@ -192,7 +194,8 @@ TEST_F(ClusterTest, ThreeWorkersRunTwoHundredJobs) {
 
 TEST_F(ClusterTest, KilledWorkersJobCompletesElsewhereOnce) {
   scheduler_ = StartScheduler(1500);
-  StartWorker("victim", 1, 1500);
+  // The victim sleeps far longer than the test waits: it is always killed mid-job.
+  StartWorker("victim", 1, 60000);
   std::string run = Submit(3, "sleep,");
   ASSERT_FALSE(run.empty());
   // Wait until the victim holds a job, then kill -9 it mid-job.

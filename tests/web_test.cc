@@ -100,15 +100,23 @@ class WebTest : public ::testing::Test {
           {{"scene", "seg" + std::to_string(i)},
            {"path", (dir_ / "segs" / ("seg" + std::to_string(i))).string()}});
     }
-    for (int i = 0; i < 50; ++i) {  // the scheduler may still be starting
-      auto client = scheduler::Client::Connect(endpoint_, 1000);
-      if (client.ok()) {
-        auto reply = (*client)->Request(protocol::Make(protocol::Type::kSubmit, body));
-        if (reply.ok()) return reply->body["run"].get<std::string>();
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    // The scheduler may still be starting: wait until it answers an idempotent
+    // STATUS, then submit exactly once. Retrying SUBMIT itself could queue the
+    // run twice when a slow reply times out.
+    bool up = false;
+    for (int i = 0; i < 100 && !up; ++i) {
+      auto probe = scheduler::Client::Connect(endpoint_, 1000);
+      up = probe.ok() && (*probe)->Request(protocol::Make(protocol::Type::kStatus, {{"limit", 1}})).ok();
+      if (!up) std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
-    ADD_FAILURE() << "submit failed";
+    auto client = scheduler::Client::Connect(endpoint_, 30'000);
+    if (up && client.ok()) {
+      auto reply = (*client)->Request(protocol::Make(protocol::Type::kSubmit, body));
+      if (reply.ok()) return reply->body["run"].get<std::string>();
+      ADD_FAILURE() << "submit failed: " << reply.status();
+      return "";
+    }
+    ADD_FAILURE() << "the scheduler did not answer";
     return "";
   }
   int Cli(std::vector<std::string> args, std::string* out) {
