@@ -222,12 +222,10 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
   };
 
   OptimizerReport report;
-  bool robust_phase = false;
-  int phase_iterations = 0;
-  double prev_loss = -1.0;
+  SolveSchedule schedule(options);
   int it = 0;
   for (; it < options.max_iterations; ++it) {
-    const bool reweight = robust_phase && (phase_iterations % options.reweight_period == 0);
+    const bool reweight = schedule.Reweight();
     ParallelFor(n_views, options.threads, compute_chi);
     ParallelFor(n_edges, options.threads, [&](int e) {
       residual_pass(e, reweight);
@@ -284,23 +282,9 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
                 &state->focal[v], &state->depth[v]);
     });
 
-    ++phase_iterations;
-    const bool small_change = prev_loss > 0.0 && std::abs(prev_loss - loss) <= options.tolerance * loss;
-    prev_loss = loss;
-    const bool phase_done = (small_change && phase_iterations >= 2) ||
-                            (options.robust && !robust_phase &&
-                             phase_iterations >= options.robust_warmup_iterations);
-    if (phase_done) {
-      if (options.robust && !robust_phase) {
-        robust_phase = true;
-        report.robust_start_iteration = it + 1;
-        phase_iterations = 0;
-        prev_loss = -1.0;
-      } else if (small_change) {
-        report.converged = true;
-        ++it;
-        break;
-      }
+    if (schedule.Finish(it, loss, &report)) {
+      ++it;
+      break;
     }
   }
   report.iterations = it;

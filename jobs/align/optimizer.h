@@ -51,6 +51,41 @@ struct OptimizerReport {
   int robust_start_iteration = -1;
 };
 
+// The outer-iteration schedule both solvers share: plain iterations until the
+// loss settles (or robust_warmup_iterations pass), then, when robust, Eq. 9
+// re-weighting every reweight_period-th iteration until it settles again.
+class SolveSchedule {
+ public:
+  explicit SolveSchedule(const AlignOptions& options) : options_(options) {}
+  // Whether this iteration replaces the weights by Eq. 9.
+  bool Reweight() const { return robust_phase_ && phase_iterations_ % options_.reweight_period == 0; }
+  // Records iteration `it`'s loss; true once the solve has converged.
+  bool Finish(int it, double loss, OptimizerReport* report) {
+    ++phase_iterations_;
+    const bool small_change = prev_loss_ > 0.0 && std::abs(prev_loss_ - loss) <= options_.tolerance * loss;
+    prev_loss_ = loss;
+    const bool phase_done = (small_change && phase_iterations_ >= 2) ||
+                            (options_.robust && !robust_phase_ &&
+                             phase_iterations_ >= options_.robust_warmup_iterations);
+    if (!phase_done) return false;
+    if (options_.robust && !robust_phase_) {
+      robust_phase_ = true;
+      report->robust_start_iteration = it + 1;
+      phase_iterations_ = 0;
+      prev_loss_ = -1.0;
+      return false;
+    }
+    if (small_change) report->converged = true;
+    return small_change;
+  }
+
+ private:
+  const AlignOptions& options_;
+  bool robust_phase_ = false;
+  int phase_iterations_ = 0;
+  double prev_loss_ = -1.0;
+};
+
 // Per edge, the final weights w of both views ([H, W] each).
 struct PairWeights {
   std::vector<float> weight_i;

@@ -152,13 +152,11 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
     };
 
     OptimizerReport report;
-    bool robust_phase = false;
-    int phase_iterations = 0;
-    double prev_loss = -1.0;
+    SolveSchedule schedule(options);
     int it = 0;
     const auto eye3 = torch::eye(3, f64);
     for (; it < options.max_iterations; ++it) {
-      const bool reweight = robust_phase && (phase_iterations % options.reweight_period == 0);
+      const bool reweight = schedule.Reweight();
       const double loss = residual_pass(reweight, /*solve_pairs=*/true);
       if (!std::isfinite(loss))
         return FailedPrecondition("global alignment diverged (non-finite loss at iteration " +
@@ -201,23 +199,9 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
       auto Dn = torch::maximum((a2 * q).sum(-1) / a2.pow(2).sum(-1), min_depth);
       D = torch::where(has, Dn, D);
 
-      ++phase_iterations;
-      const bool small_change = prev_loss > 0.0 && std::abs(prev_loss - loss) <= options.tolerance * loss;
-      prev_loss = loss;
-      const bool phase_done = (small_change && phase_iterations >= 2) ||
-                              (options.robust && !robust_phase &&
-                               phase_iterations >= options.robust_warmup_iterations);
-      if (phase_done) {
-        if (options.robust && !robust_phase) {
-          robust_phase = true;
-          report.robust_start_iteration = it + 1;
-          phase_iterations = 0;
-          prev_loss = -1.0;
-        } else if (small_change) {
-          report.converged = true;
-          ++it;
-          break;
-        }
+      if (schedule.Finish(it, loss, &report)) {
+        ++it;
+        break;
       }
     }
     report.iterations = it;
