@@ -2,8 +2,8 @@
 #include <filesystem>
 
 #include "common/fs.h"
-#include "common/sha256.h"
 #include "tools/client_cli.h"
+#include "tools/run_client.h"
 
 namespace fleetcal::tools {
 namespace {
@@ -21,31 +21,11 @@ int RunPull(const PullOptions& o) {
   if (!client.ok()) return ExitFor(client.status(), "pull");
   nlohmann::json req = {{"scene", o.scene}};
   if (!o.run.empty()) req["run"] = o.run;
-  std::string bytes;
   nlohmann::json art;
-  // One chunk per request until done: the scheduler never queues more than
-  // one chunk for us.
-  while (true) {
-    req["offset"] = static_cast<int64_t>(bytes.size());
-    auto reply = (*client)->Request(protocol::Make(protocol::Type::kPull, req));
-    if (!reply.ok()) return ExitFor(reply.status(), "pull");
-    if (reply->frames.size() != 1 || !reply->body.contains("artifact")) {
-      std::cerr << "fleetcal pull: unexpected reply\n";
-      return kExitFailed;
-    }
-    art = reply->body["artifact"];
-    if (reply->body["offset"].get<int64_t>() != static_cast<int64_t>(bytes.size())) {
-      std::cerr << "fleetcal pull: reply out of order\n";
-      return kExitFailed;
-    }
-    bytes += reply->frames[0];
-    req["artifact"] = art["id"];  // the same artifact even if a newer one lands
-    if (reply->body["done"].get<bool>()) break;
-  }
-  if (Sha256Hex(bytes) != art["sha256"].get<std::string>()) {
-    std::cerr << "fleetcal pull: checksum mismatch for artifact " << art["id"] << "\n";
-    return kExitFailed;
-  }
+  // Chunk by chunk, pinned to one artifact, checksum-verified.
+  auto bytes_or = PullBytes(**client, req, &art);
+  if (!bytes_or.ok()) return ExitFor(bytes_or.status(), "pull");
+  const std::string& bytes = *bytes_or;
   if (Status st = MakeDirs(o.out); !st.ok()) return ExitFor(st, "pull");
   std::string path = (std::filesystem::path(o.out) / art["name"].get<std::string>()).string();
   if (Status st = WriteFileAtomic(path, bytes); !st.ok()) return ExitFor(st, "pull");
