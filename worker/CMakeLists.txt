@@ -2,5 +2,6 @@
 # fleetcal_common only (fleetcal_jobs registers the product kinds from tools/).
 add_library(fleetcal_worker STATIC
   worker.cc
+  worker_transfer.cc
 )
 target_link_libraries(fleetcal_worker PUBLIC fleetcal_common cppzmq)

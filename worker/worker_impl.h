@@ -1,0 +1,156 @@
+// Internals of the worker shared by its source files: the job context a
+// handler reports through, the per-attempt slots, and Worker::Impl.
+#pragma once
+
+#include "worker/worker.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+#include <zmq.hpp>
+
+#include "common/fs.h"
+#include "common/ids.h"
+#include "common/protocol.h"
+#include "common/sha256.h"
+
+namespace fleetcal::worker {
+
+using nlohmann::json;
+using protocol::Message;
+using protocol::Type;
+
+namespace internal {
+
+inline std::string Key(const std::string& job, int attempt) {
+  return job + "#" + std::to_string(attempt);
+}
+
+inline int64_t NowMs() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+// What a running handler reports; read by the I/O thread for heartbeats.
+class Context : public JobContext {
+ public:
+  explicit Context(std::string scratch) : scratch_(std::move(scratch)) {}
+  void Progress(const std::string& stage, double fraction) override {
+    std::lock_guard<std::mutex> l(mu_);
+    stage_ = stage;
+    fraction_ = fraction;
+  }
+  void Log(const std::string& line) override {
+    std::lock_guard<std::mutex> l(mu_);
+    if (lines_.size() < 10'000) lines_.push_back(line);
+  }
+  bool cancelled() const override { return cancelled_.load(); }
+  const std::string& scratch_dir() const override { return scratch_; }
+  void Cancel() { cancelled_ = true; }
+  std::pair<std::string, double> Snapshot() {
+    std::lock_guard<std::mutex> l(mu_);
+    return {stage_, fraction_};
+  }
+  std::vector<std::string> TakeLines() {
+    std::lock_guard<std::mutex> l(mu_);
+    std::vector<std::string> out;
+    out.swap(lines_);
+    return out;
+  }
+
+ private:
+  std::string scratch_;
+  std::atomic<bool> cancelled_{false};
+  std::mutex mu_;
+  std::string stage_ = "start";
+  double fraction_ = 0;
+  std::vector<std::string> lines_;
+};
+
+// One artifact of a finished job, ready to upload.
+struct OutArtifact {
+  JobArtifact art;
+  std::string sha256;
+  int64_t bytes = 0;
+  bool chunked = false;
+  int64_t sent_up_to = 0;  // chunked: bytes sent so far under credit
+};
+
+struct Slot {
+  JobSpec spec;
+  std::shared_ptr<Context> ctx;
+  std::thread thread;
+  bool finished = false;  // the handler returned (guarded by Impl::mu)
+  bool dropped = false;   // cancelled: its result is not sent
+  Status status;          // when the handler failed
+  std::vector<JobMetric> metrics;
+  std::vector<OutArtifact> artifacts;
+  // Upload state (I/O thread only).
+  bool result_sent = false;
+  int64_t last_sent_ms = 0;
+};
+
+// Reads [offset, offset + len) of an artifact file being uploaded.
+StatusOr<std::string> ReadRange(const std::string& path, int64_t offset, int64_t len);
+
+}  // namespace internal
+using namespace internal;
+
+struct Worker::Impl {
+  Impl(WorkerOptions o, const HandlerRegistry* r) : options(std::move(o)), registry(r) {
+    if (options.id.empty()) options.id = DefaultWorkerId();
+    if (options.scratch_root.empty()) {
+      const char* tmp = std::getenv("TMPDIR");
+      options.scratch_root = std::string(tmp && *tmp ? tmp : "/tmp") + "/fleetcal-" + options.id;
+    }
+  }
+
+  Status Run(const std::atomic<bool>& stop);
+  Status Connect();
+  void SendHello();
+  void SendHeartbeat();
+  void Send(const Message& m);
+  void HandleMessage(const Message& m);
+  void StartJob(const Message& m);
+  void RunJob(const std::string& job);  // compute thread
+  // Inputs of a job (an evaluate job's adapter): fetched by artifact id over a
+  // connection of the compute thread, checksum-verified, cached by SHA-256.
+  Status FetchInputs(JobSpec& spec);
+  StatusOr<std::string> Fetch(const json& input);
+  void Pump();                           // finished jobs -> results, logs
+  void SendResult(Slot& s);
+  void SendChunks(Slot& s, const json& credit);
+  void Finish(const std::string& job);  // join, clean, forget
+  void Wake();
+  json RunningList();
+
+  WorkerOptions options;
+  const HandlerRegistry* registry;
+  zmq::context_t context;
+  std::unique_ptr<zmq::socket_t> socket;
+  int wake_pipe[2] = {-1, -1};
+  std::mt19937_64 rng{std::random_device{}()};
+
+  // Keyed by Key(job, attempt): a newer attempt of a job may arrive while a
+  // stale one still winds down. The map itself changes on the I/O thread only;
+  // mu guards the slots' fields that compute threads write.
+  std::mutex mu;
+  std::map<std::string, Slot> slots;
+
+  bool draining = false;
+  int64_t last_heard_ms = 0;
+  int64_t next_beat_ms = 0;
+  int64_t backoff_ms = 0;
+};
+
+}  // namespace fleetcal::worker
