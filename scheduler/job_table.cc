@@ -38,6 +38,7 @@ void JobTable::Insert(const JobRecord& rec) {
   for (const auto& d : rec.depends_on) dependents_[d].push_back(rec.id);
   RunInfo& run = runs_[rec.run];
   run.jobs.push_back(rec.id);
+  ++run.counts[static_cast<size_t>(rec.state)];
   if (!Terminal(rec.state)) ++run.unfinished;
   jobs_.emplace(rec.id, std::move(e));
 }
@@ -55,9 +56,11 @@ void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool wri
     case JobState::kCancelled: e.rec.timings["finished"] = now; break;
     default: break;
   }
-  if (write) writes_.emplace_back(e.rec, event);
-  if (Terminal(before) == Terminal(s)) return;
+  if (write) PushWrite(e.rec, event);
   RunInfo& run = runs_[e.rec.run];
+  --run.counts[static_cast<size_t>(before)];
+  ++run.counts[static_cast<size_t>(s)];
+  if (Terminal(before) == Terminal(s)) return;
   if (Terminal(s)) {
     progress_.erase(e.rec.id);
     if (--run.unfinished == 0) finished_runs_.emplace_back(e.rec.run, FinalRunState(run));
@@ -67,13 +70,27 @@ void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool wri
 }
 
 std::string JobTable::FinalRunState(const RunInfo& run) const {
-  bool failed = false, cancelled = false;
-  for (const auto& id : run.jobs) {
-    JobState s = jobs_.at(id).rec.state;
-    failed |= s == JobState::kFailed;
-    cancelled |= s == JobState::kCancelled;
-  }
-  return failed ? "failed" : cancelled ? "cancelled" : "succeeded";
+  if (run.counts[static_cast<size_t>(JobState::kFailed)] > 0) return "failed";
+  if (run.counts[static_cast<size_t>(JobState::kCancelled)] > 0) return "cancelled";
+  return "succeeded";
+}
+
+void JobTable::PushWrite(const JobRecord& rec, const std::string& event) {
+  // The store writes only the mutable fields: leave the spec (a run config,
+  // kilobytes per job) out of the copy.
+  JobRecord w;
+  w.id = rec.id;
+  w.run = rec.run;
+  w.state = rec.state;
+  w.attempt = rec.attempt;
+  w.max_attempts = rec.max_attempts;
+  w.lease_owner = rec.lease_owner;
+  w.lease_expires_ms = rec.lease_expires_ms;
+  w.not_before_ms = rec.not_before_ms;
+  w.timings = rec.timings;
+  w.error = rec.error;
+  w.error_retryable = rec.error_retryable;
+  writes_.emplace_back(std::move(w), event);
 }
 
 std::string JobTable::RunState(const std::string& run) const {
@@ -82,21 +99,36 @@ std::string JobTable::RunState(const std::string& run) const {
   return it->second.unfinished > 0 ? "active" : FinalRunState(it->second);
 }
 
-std::vector<std::string> JobTable::JobsOfRun(const std::string& run) const {
+const std::vector<std::string>& JobTable::JobsOfRun(const std::string& run) const {
+  static const std::vector<std::string> kNone;
   auto it = runs_.find(run);
-  return it == runs_.end() ? std::vector<std::string>{} : it->second.jobs;
+  return it == runs_.end() ? kNone : it->second.jobs;
+}
+
+JobTable::StateCounts JobTable::RunCounts(const std::string& run) const {
+  auto it = runs_.find(run);
+  return it == runs_.end() ? StateCounts{} : it->second.counts;
+}
+
+JobTable::ReadyKey JobTable::KeyOf(const Entry& e) const {
+  // Within a priority, jobs that others wait on go first (critical path
+  // first: a calibrate job before the evaluate jobs of finished scenes, so
+  // the short jobs fill the end of a run instead of the long ones), then FIFO.
+  auto it = dependents_.find(e.rec.id);
+  int unblocks = it == dependents_.end() ? 0 : static_cast<int>(it->second.size());
+  return {-e.rec.priority, -unblocks, e.order, e.rec.id};
 }
 
 void JobTable::MakeReady(Entry& e) {
   if (e.rec.not_before_ms > clock_->NowMs()) {
     delayed_.emplace(e.rec.not_before_ms, e.rec.id);
   } else {
-    ready_.emplace(-e.rec.priority, e.order, e.rec.id);
+    ready_.insert(KeyOf(e));
   }
 }
 
 void JobTable::Unready(const Entry& e) {
-  ready_.erase({-e.rec.priority, e.order, e.rec.id});
+  ready_.erase(KeyOf(e));
   delayed_.erase({e.rec.not_before_ms, e.rec.id});
 }
 
@@ -246,7 +278,7 @@ JobTable::HeartbeatVerdict JobTable::Heartbeat(const std::string& worker,
     // scheduler knows which leases are still alive without a write per beat.
     if (e.rec.lease_expires_ms - e.persisted_lease_ms >= policy_.lease_ms / 2) {
       e.persisted_lease_ms = e.rec.lease_expires_ms;
-      writes_.emplace_back(e.rec, "");
+      PushWrite(e.rec, "");
     }
     Progress& p = progress_[r.job];
     p.stage = r.stage;
@@ -288,7 +320,7 @@ std::vector<Assignment> JobTable::Dispatch() {
   std::vector<WorkerInfo*> chosen_workers;
   for (const auto& key : ready_) {
     if (total_free == 0) break;
-    const std::string& id = std::get<2>(key);
+    const std::string& id = std::get<3>(key);
     const Entry& e = jobs_.at(id);
     // The worker with most free slots, then the one assigned to longest ago:
     // spreads work evenly over single-slot workers.
@@ -542,7 +574,7 @@ void JobTable::Tick() {
     std::string id = delayed_.begin()->second;
     delayed_.erase(delayed_.begin());
     const Entry& e = jobs_.at(id);
-    if (e.rec.state == JobState::kQueued) ready_.emplace(-e.rec.priority, e.order, id);
+    if (e.rec.state == JobState::kQueued) ready_.insert(KeyOf(e));
   }
   std::vector<std::string> expired;
   for (const auto& id : running_) {

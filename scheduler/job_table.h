@@ -10,6 +10,8 @@
 // job's attempt and comes from the lease owner while the job runs.
 #pragma once
 
+#include <array>
+
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -99,7 +101,8 @@ class JobTable {
   bool IsWorkerKnown(const std::string& worker) const;
 
   // --- dispatch ----------------------------------------------------------
-  // Matches free slots to ready jobs: higher priority first, FIFO within.
+  // Matches free slots to ready jobs: higher priority first; within a
+  // priority, jobs that other jobs depend on first; then FIFO.
   std::vector<Assignment> Dispatch();
 
   // --- results -----------------------------------------------------------
@@ -143,7 +146,11 @@ class JobTable {
   size_t ReadyCount() const { return ready_.size(); }
   size_t RunningCount() const { return running_.size(); }
   int64_t BackoffMs(int attempt);  // the delay after failed attempt `attempt`
-  std::vector<std::string> JobsOfRun(const std::string& run) const;
+  const std::vector<std::string>& JobsOfRun(const std::string& run) const;
+  // Jobs of a run by state (indexed by storage::JobState), kept up to date by
+  // every transition, so a STATUS poll costs no walk over the run's jobs.
+  using StateCounts = std::array<int, 6>;
+  StateCounts RunCounts(const std::string& run) const;
   bool HasRun(const std::string& run) const { return runs_.count(run) > 0; }
   // "active" while a job is unfinished, else "succeeded" | "failed" | "cancelled".
   std::string RunState(const std::string& run) const;
@@ -157,14 +164,18 @@ class JobTable {
   struct RunInfo {
     std::vector<std::string> jobs;
     int unfinished = 0;
+    StateCounts counts{};
   };
-  using ReadyKey = std::tuple<int, int64_t, std::string>;  // -priority, order, id
+  // -priority, -(jobs that depend on it), order, id
+  using ReadyKey = std::tuple<int, int, int64_t, std::string>;
+  ReadyKey KeyOf(const Entry& e) const;
 
   void Insert(const JobRecord& rec);
   // write=false: the row was written elsewhere (CommitResult).
   void SetState(Entry& e, JobState s, const std::string& event, bool write = true);
   void CancelOne(Entry& e, std::vector<std::pair<std::string, std::string>>* worker_cancels);
   std::string FinalRunState(const RunInfo& run) const;
+  void PushWrite(const JobRecord& rec, const std::string& event);
   void MakeReady(Entry& e);         // queued: into ready_ or delayed_
   void Unready(const Entry& e);     // out of ready_/delayed_
   void Release(Entry& e);           // out of running_ and its worker

@@ -208,6 +208,47 @@ TEST_F(JobTableTest, EvaluateWaitsOnlyForItsOwnCalibrate) {
   EXPECT_EQ(DispatchIds(), std::vector<std::string>{"e1"});
 }
 
+TEST_F(JobTableTest, JobsOthersWaitOnGoBeforeFinishedScenesEvaluates) {
+  // Three scenes, one slot: once c1 is done, e1 is ready, but c2 and c3
+  // (each unblocking an evaluate) go first; then FIFO: the short evaluates
+  // fill the end.
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"}), Job("c2"), Job("e2", "r1", 0, {"c2"}),
+                  Job("c3"), Job("e3", "r1", 0, {"c3"}), Job("solo")});
+  table_.Hello(Worker("w1", 1), {});
+  std::vector<std::string> order;
+  for (int i = 0; i < 7; ++i) {
+    auto a = DispatchIds();
+    ASSERT_EQ(a.size(), 1u) << i;
+    order.push_back(a[0]);
+    table_.ApplySucceeded(table_.SucceededRecord(a[0]));
+  }
+  EXPECT_EQ(order, (std::vector<std::string>{"c1", "c2", "c3", "e1", "e2", "e3", "solo"}));
+  // Priority still comes first.
+  table_.AddJobs({Job("c4", "r2"), Job("e4", "r2", 0, {"c4"}), Job("urgent", "r2", 9)});
+  EXPECT_EQ(DispatchIds(), std::vector<std::string>{"urgent"});
+}
+
+TEST_F(JobTableTest, RunCountsFollowEveryTransition) {
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"}), Job("x")});
+  auto at = [&](JobState s) { return table_.RunCounts("r1")[static_cast<size_t>(s)]; };
+  EXPECT_EQ(at(JobState::kQueued), 2);
+  EXPECT_EQ(at(JobState::kPending), 1);
+  table_.Hello(Worker("w1", 2), {});
+  ASSERT_EQ(DispatchIds().size(), 2u);
+  EXPECT_EQ(at(JobState::kRunning), 2);
+  EXPECT_EQ(at(JobState::kQueued), 0);
+  table_.ApplySucceeded(table_.SucceededRecord("c1"));
+  table_.ApplyFailed("x", "bad", false);
+  EXPECT_EQ(at(JobState::kSucceeded), 1);
+  EXPECT_EQ(at(JobState::kFailed), 1);
+  EXPECT_EQ(at(JobState::kQueued), 1);  // e1
+  EXPECT_EQ(at(JobState::kPending), 0);
+  int total = 0;
+  for (int n : table_.RunCounts("r1")) total += n;
+  EXPECT_EQ(total, 3);
+  for (int n : table_.RunCounts("unknown")) EXPECT_EQ(n, 0);
+}
+
 TEST_F(JobTableTest, FailedCalibrateFailsItsEvaluateAndTheRun) {
   table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"})});
   table_.Hello(Worker("w1", 1), {});

@@ -59,6 +59,7 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   auto impl = std::make_unique<Impl>(options, clock, policy);
   storage::StoreOptions so;
   so.path = options.db;
+  so.background_checkpoint = true;  // the loop never waits for a checkpoint's fsync
   ASSIGN_OR_RETURN(impl->store, storage::Store::Open(so));
   RETURN_IF_ERROR(impl->Recover());
   RETURN_IF_ERROR(impl->Bind());
@@ -386,6 +387,10 @@ void Scheduler::Impl::HandleLog(const Message& m) {
 void Scheduler::Impl::CommitReady() {
   std::vector<std::string> jobs;
   jobs.swap(ready_to_commit);
+  // Every complete result of this iteration goes to the store in one
+  // transaction; the acknowledgements go out after it.
+  std::vector<storage::Store::ResultInput> batch;
+  std::vector<Message> acks;  // acks[i] answers batch[i]
   for (const auto& job : jobs) {
     auto it = uploads.find(job);
     if (it == uploads.end() || !it->second.Complete()) continue;
@@ -422,19 +427,28 @@ void Scheduler::Impl::CommitReady() {
       r.value = mt["value"].get<double>();
       metrics.push_back(std::move(r));
     }
-    JobRecord done = table.SucceededRecord(job);
-    Status st = store->CommitResult(done, std::move(artifacts), metrics);
+    batch.push_back({table.SucceededRecord(job), std::move(artifacts), std::move(metrics)});
+    acks.push_back(std::move(reply));
+  }
+  if (batch.empty()) return;
+  std::vector<JobRecord> done;
+  done.reserve(batch.size());
+  for (const auto& r : batch) done.push_back(r.job);
+  std::vector<Status> results = store->CommitResults(std::move(batch));
+  for (size_t i = 0; i < done.size(); ++i) {
+    const Status& st = results[i];
+    const std::string& job = done[i].id;
     if (st.ok()) {
-      table.ApplySucceeded(done);
-      ops->OnSucceeded(done);
+      table.ApplySucceeded(done[i]);
+      ops->OnSucceeded(done[i]);
     } else if (st.code() == StatusCode::kFailedPrecondition) {
-      spdlog::error("scheduler: store refused result of {} attempt {}: {}", job, p.attempt,
-                    st.ToString());
+      spdlog::error("scheduler: store refused result of {} attempt {}: {}", job,
+                    done[i].attempt, st.ToString());
     } else {
       spdlog::error("scheduler: storing result of {} failed: {}", job, st.ToString());
       table.ApplyFailed(job, "storing the result failed: " + st.message(), true);
     }
-    Send(std::move(reply));
+    Send(std::move(acks[i]));
   }
 }
 

@@ -30,12 +30,12 @@ const char* ErrorCode(const Status& st) {
   }
 }
 
-json Counts(const std::vector<JobRecord>& jobs) {
+template <typename Counts>
+json CountsJson(const Counts& by_state) {
   json c = json::object();
-  for (const char* s : {"pending", "queued", "running", "succeeded", "failed", "cancelled"}) {
-    c[s] = 0;
+  for (size_t i = 0; i < by_state.size(); ++i) {
+    c[storage::JobStateName(static_cast<JobState>(i))] = by_state[i];
   }
-  for (const auto& j : jobs) c[storage::JobStateName(j.state)] = c[storage::JobStateName(j.state)].get<int>() + 1;
   return c;
 }
 
@@ -88,17 +88,20 @@ json Scheduler::Impl::JobJson(const JobRecord& j) const {
 
 json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
   json o = {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag}};
-  std::vector<JobRecord> jobs;
+  std::array<int64_t, 6> counts{};
   if (table.HasRun(run.id)) {
-    for (const auto& id : table.JobsOfRun(run.id)) jobs.push_back(*table.Find(id));
+    auto live = table.RunCounts(run.id);
+    std::copy(live.begin(), live.end(), counts.begin());
     o["state"] = table.RunState(run.id);
   } else {
-    auto stored = store->ListJobs(run.id);
-    if (stored.ok()) jobs = std::move(*stored);
+    auto stored = store->CountJobs(run.id);
+    if (stored.ok()) counts = *stored;
     o["state"] = run.status;
   }
-  o["counts"] = Counts(jobs);
-  o["jobs_total"] = jobs.size();
+  o["counts"] = CountsJson(counts);
+  int64_t total = 0;
+  for (int64_t n : counts) total += n;
+  o["jobs_total"] = total;
   return o;
 }
 
@@ -138,20 +141,25 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   const std::string id = m.body["run"].get<std::string>();
   auto run = store->GetRun(id);
   if (!run.ok()) return ReplyError(m, ErrorCode(run.status()), run.status().message());
-  std::vector<JobRecord> jobs;
   std::string state = run->status;
+  json list = json::array();
+  json counts;
   if (table.HasRun(id)) {
-    for (const auto& j : table.JobsOfRun(id)) jobs.push_back(*table.Find(j));
+    for (const auto& j : table.JobsOfRun(id)) list.push_back(JobJson(*table.Find(j)));
     state = table.RunState(id);
+    counts = CountsJson(table.RunCounts(id));
   } else {
     auto stored = store->ListJobs(id);
     if (!stored.ok()) return ReplyError(m, ErrorCode(stored.status()), stored.status().message());
-    jobs = std::move(*stored);
+    std::array<int64_t, 6> by_state{};
+    for (const auto& j : *stored) {
+      list.push_back(JobJson(j));
+      ++by_state[static_cast<size_t>(j.state)];
+    }
+    counts = CountsJson(by_state);
   }
-  json list = json::array();
-  for (const auto& j : jobs) list.push_back(JobJson(j));
   json reply = {{"run", id},          {"tag", run->tag},   {"created", run->created_ms},
-                {"state", state},     {"counts", Counts(jobs)}, {"jobs", list},
+                {"state", state},     {"counts", counts},  {"jobs", list},
                 {"workers", workers}};
   if (m.body.value("metrics", false)) {
     // Per-scene metrics of the run (nightly comparisons, the demo's table).

@@ -44,6 +44,10 @@ bool IsTerminal(JobState state) {
 
 Status StoreOptions::Check() const {
   if (path.empty()) return InvalidArgument("store: the database path is empty (--db)");
+  if (background_checkpoint && checkpoint_interval_ms <= 0) {
+    return InvalidArgument("store: checkpoint_interval_ms must be positive, got " +
+                           std::to_string(checkpoint_interval_ms));
+  }
   if (busy_timeout_ms < 0) {
     return InvalidArgument("store: busy_timeout_ms must be >= 0, got " +
                            std::to_string(busy_timeout_ms));
@@ -121,7 +125,8 @@ Status InsertEvent(Db& db, const std::string& job, const std::string& what, int6
 Status WriteJobUpdate(Db& db, const JobRecord& job, const std::string& event, int64_t now_ms) {
   ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(
       "UPDATE jobs SET state = ?, attempt = ?, lease_owner = ?, lease_expires_ms = ?, "
-      "not_before_ms = ?, timings = ?, error = ?, error_retryable = ? WHERE id = ?"));
+      "not_before_ms = ?, timings = ?, error = ?, error_retryable = ?, max_attempts = ? "
+      "WHERE id = ?"));
   RETURN_IF_ERROR(stmt.Bind(1, JobStateName(job.state))
                       .Bind(2, job.attempt)
                       .Bind(3, job.lease_owner)
@@ -130,7 +135,8 @@ Status WriteJobUpdate(Db& db, const JobRecord& job, const std::string& event, in
                       .Bind(6, JsonText(job.timings))
                       .Bind(7, job.error)
                       .Bind(8, job.error_retryable ? 1 : 0)
-                      .Bind(9, job.id)
+                      .Bind(9, job.max_attempts)
+                      .Bind(10, job.id)
                       .Run());
   if (db.Changes() == 0) return NotFound("job " + job.id + " is not in the store");
   if (event.empty()) return Status::Ok();
@@ -141,6 +147,46 @@ Status WriteJobUpdate(Db& db, const JobRecord& job, const std::string& event, in
 
 Store::Store(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 Store::~Store() = default;
+
+Store::Impl::~Impl() { StopCheckpointer(); }
+
+void Store::Impl::StopCheckpointer() {
+  {
+    std::lock_guard<std::mutex> l(checkpoint_mu);
+    checkpoint_stop = true;
+  }
+  checkpoint_cv.notify_all();
+  if (checkpointer.joinable()) checkpointer.join();
+}
+
+// A PASSIVE checkpoint copies what it can of the WAL into the database
+// without taking the write lock and without waiting for readers; once it has
+// copied everything, the next commit starts the WAL from its beginning.
+Status Store::Impl::StartCheckpointer() {
+  auto conn = std::make_shared<Db>();
+  RETURN_IF_ERROR(conn->Open(options.path, SQLITE_OPEN_READWRITE));
+  // A connection learns the journal mode on its first read; before that its
+  // checkpoints are no-ops.
+  ASSIGN_OR_RETURN(std::string mode, conn->QueryText("PRAGMA journal_mode"));
+  if (mode != "wal") return Internal("store: checkpointer sees journal mode " + mode);
+  RETURN_IF_ERROR(db.Exec("PRAGMA wal_autocheckpoint = 0"));
+  checkpointer = std::thread([this, conn] {
+    std::unique_lock<std::mutex> l(checkpoint_mu);
+    while (!checkpoint_stop) {
+      checkpoint_cv.wait_for(l, std::chrono::milliseconds(options.checkpoint_interval_ms));
+      if (checkpoint_stop) break;
+      l.unlock();
+      int wal_frames = 0, copied = 0;
+      int rc = sqlite3_wal_checkpoint_v2(conn->raw(), nullptr, SQLITE_CHECKPOINT_PASSIVE,
+                                         &wal_frames, &copied);
+      if (rc == SQLITE_OK && wal_frames > 0) checkpoints.fetch_add(1);
+      l.lock();
+    }
+  });
+  return Status::Ok();
+}
+
+int64_t Store::BackgroundCheckpoints() const { return impl_->checkpoints.load(); }
 
 int Store::LatestSchemaVersion() { return LatestMigrationVersion(); }
 int Store::SchemaVersion() const { return impl_->schema_version; }
@@ -189,6 +235,7 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
   if (!options.read_only) {
     RETURN_IF_ERROR(MigrateTo(db).WithContext("store: migrating " + path));
     RETURN_IF_ERROR(MakeDirs(impl->blobs.root()));
+    if (options.background_checkpoint) RETURN_IF_ERROR(impl->StartCheckpointer());
   }
   ASSIGN_OR_RETURN(impl->schema_version, ReadSchemaVersion(db));
   if (impl->schema_version != LatestMigrationVersion()) {
@@ -381,6 +428,20 @@ StatusOr<std::vector<JobRecord>> Store::ListJobs(const std::string& run) {
                                                 " FROM jobs WHERE run = ? ORDER BY seq"));
   stmt.Bind(1, run);
   return CollectJobs(stmt);
+}
+
+StatusOr<std::array<int64_t, 6>> Store::CountJobs(const std::string& run) {
+  ASSIGN_OR_RETURN(Stmt stmt, impl_->db.Prepare(
+      "SELECT state, COUNT(*) FROM jobs WHERE run = ? GROUP BY state"));
+  stmt.Bind(1, run);
+  std::array<int64_t, 6> counts{};
+  while (true) {
+    ASSIGN_OR_RETURN(bool row, stmt.Step());
+    if (!row) break;
+    ASSIGN_OR_RETURN(JobState state, ParseJobState(stmt.Text(0)));
+    counts[static_cast<size_t>(state)] = stmt.Int(1);
+  }
+  return counts;
 }
 
 StatusOr<std::vector<JobRecord>> Store::ListJobsInStates(const std::vector<JobState>& states) {

@@ -10,6 +10,7 @@
 // Store per thread (the scheduler has one writer; readers may open their own).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -111,6 +112,11 @@ struct StoreOptions {
   // synchronous=NORMAL in WAL mode is durable against process crashes (the
   // failure the scheduler is built for); FULL adds power-loss durability.
   bool synchronous_full = false;
+  // WAL checkpoints (which fsync the database) run on a thread of the store's
+  // own, with its own connection, instead of inside whichever commit crosses
+  // SQLite's auto-checkpoint size: the scheduler's loop never waits for them.
+  bool background_checkpoint = false;
+  int checkpoint_interval_ms = 200;
   // Tests only: called at named points inside writes (see kFaultResultBlobsDurable);
   // a non-ok Status aborts the write there, as a crash at that point would.
   std::function<Status(const std::string& point)> fault_hook;
@@ -151,6 +157,9 @@ class Store {
 
   StatusOr<JobRecord> GetJob(const std::string& id);
   StatusOr<std::vector<JobRecord>> ListJobs(const std::string& run);
+  // How many jobs of `run` are in each state (index: JobState), by one
+  // aggregate query rather than reading every row.
+  StatusOr<std::array<int64_t, 6>> CountJobs(const std::string& run);
   // Every job in one of `states`, in (priority desc, seq asc) order.
   StatusOr<std::vector<JobRecord>> ListJobsInStates(const std::vector<JobState>& states);
 
@@ -169,6 +178,17 @@ class Store {
   // is running with the same attempt: a stale or duplicate result stores nothing.
   Status CommitResult(const JobRecord& job, std::vector<ArtifactInput> artifacts,
                       const std::vector<MetricRecord>& metrics);
+  // Several results in one transaction (the scheduler commits every result
+  // of a loop iteration at once). Each is checked and stored exactly as
+  // CommitResult would, inside its own savepoint: one refused result (stale,
+  // corrupt) changes nothing and leaves the others to commit. Returns one
+  // Status per result, in order.
+  struct ResultInput {
+    JobRecord job;
+    std::vector<ArtifactInput> artifacts;
+    std::vector<MetricRecord> metrics;
+  };
+  std::vector<Status> CommitResults(std::vector<ResultInput> results);
 
   // --- artifacts and blobs -------------------------------------------------
   // Content-addressed put: returns the sha256; idempotent.
@@ -176,6 +196,8 @@ class Store {
   // Moves a finished file into the blob folder (for chunked uploads that were
   // spooled to disk); verifies it has `sha256`.
   Status PutBlobFile(const std::string& file, const std::string& sha256);
+  // WAL checkpoints done by the background thread (tests, metrics).
+  int64_t BackgroundCheckpoints() const;
   // Reads and verifies: DataLoss when the bytes do not match their name.
   StatusOr<std::string> ReadBlob(const std::string& sha256);
   std::string BlobPath(const std::string& sha256) const;

@@ -3,7 +3,11 @@
 // artifacts, metrics, events, logs, check) share.
 #pragma once
 
+#include <atomic>
+#include <condition_variable>
+#include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -16,10 +20,19 @@ namespace fleetcal::storage {
 
 struct Store::Impl {
   explicit Impl(const StoreOptions& o) : options(o), blobs(o.path + ".blobs") {}
+  ~Impl();
   StoreOptions options;
   Db db;
   BlobStore blobs;
   int schema_version = 0;
+  // The background checkpointer (StoreOptions::background_checkpoint).
+  std::thread checkpointer;
+  std::mutex checkpoint_mu;
+  std::condition_variable checkpoint_cv;
+  bool checkpoint_stop = false;
+  std::atomic<int64_t> checkpoints{0};
+  Status StartCheckpointer();
+  void StopCheckpointer();
 
   Status CheckWritable() const {
     if (options.read_only) {

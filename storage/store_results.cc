@@ -69,23 +69,21 @@ StatusOr<std::vector<MetricRecord>> CollectMetrics(Stmt& stmt) {
 
 }  // namespace
 
-Status Store::CommitResult(const JobRecord& job, std::vector<ArtifactInput> artifacts,
-                           const std::vector<MetricRecord>& metrics) {
-  RETURN_IF_ERROR(impl_->CheckWritable());
-  Db& db = impl_->db;
-  // Checked before the blobs too, so a stale result does not even write bytes.
-  RETURN_IF_ERROR(CheckCurrentAttempt(db, job));
+namespace {
 
-  // 1. Every artifact's bytes durable and verified before any row exists.
-  std::vector<int64_t> sizes;
-  for (ArtifactInput& a : artifacts) {
+// Step 1 of a result: every artifact's bytes durable and verified before any
+// row exists. Fills `sizes`; releases the bytes it has written.
+Status MakeResultBlobsDurable(BlobStore& blobs, Store::ResultInput& r,
+                              std::vector<int64_t>* sizes) {
+  const JobRecord& job = r.job;
+  for (ArtifactInput& a : r.artifacts) {
     if (a.kind.empty() || a.name.empty()) {
       return InvalidArgument("job " + job.id + ": an artifact has no kind or name");
     }
-    bool spooled = a.bytes.empty() && !a.sha256.empty() && impl_->blobs.Size(a.sha256).ok();
+    bool spooled = a.bytes.empty() && !a.sha256.empty() && blobs.Size(a.sha256).ok();
     if (spooled) {  // uploaded earlier through PutBlobFile
-      ASSIGN_OR_RETURN(int64_t size, impl_->blobs.Size(a.sha256));
-      sizes.push_back(size);
+      ASSIGN_OR_RETURN(int64_t size, blobs.Size(a.sha256));
+      sizes->push_back(size);
       continue;
     }
     std::string actual = Sha256Hex(a.bytes);
@@ -94,19 +92,20 @@ Status Store::CommitResult(const JobRecord& job, std::vector<ArtifactInput> arti
                       ", the worker claimed " + a.sha256 + " (corrupt upload; nothing stored)");
     }
     a.sha256 = actual;
-    RETURN_IF_ERROR(impl_->blobs.PutHashed(a.bytes, actual));
-    sizes.push_back(static_cast<int64_t>(a.bytes.size()));
+    RETURN_IF_ERROR(blobs.PutHashed(a.bytes, actual));
+    sizes->push_back(static_cast<int64_t>(a.bytes.size()));
     std::string().swap(a.bytes);  // adapters are ~20 MB: don't hold them longer
   }
+  return Status::Ok();
+}
 
-  // 2. One transaction for every row. A crash before COMMIT leaves at most
-  // orphan blobs, which no row refers to and nothing shows.
-  int64_t now = NowMs();
-  Transaction txn(&db);
-  RETURN_IF_ERROR(txn.Begin());
+// Step 2, inside the batch's transaction: the rows of one result.
+Status InsertResultRows(Db& db, const Store::ResultInput& r, const std::vector<int64_t>& sizes,
+                        int64_t now) {
+  const JobRecord& job = r.job;
   RETURN_IF_ERROR(CheckCurrentAttempt(db, job));
-  for (size_t i = 0; i < artifacts.size(); ++i) {
-    const ArtifactInput& a = artifacts[i];
+  for (size_t i = 0; i < r.artifacts.size(); ++i) {
+    const ArtifactInput& a = r.artifacts[i];
     ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(
         "INSERT INTO artifacts (job, attempt, kind, name, sha256, bytes, created_ms) "
         "VALUES (?, ?, ?, ?, ?, ?, ?)"));
@@ -122,12 +121,12 @@ Status Store::CommitResult(const JobRecord& job, std::vector<ArtifactInput> arti
     std::vector<std::string> scenes = a.scenes;
     if (scenes.empty() && a.kind == "adapter") scenes = job.scenes;
     for (const std::string& scene : scenes) {
-      ASSIGN_OR_RETURN(Stmt s, db.Prepare(
+      ASSIGN_OR_RETURN(Stmt st, db.Prepare(
           "INSERT OR IGNORE INTO adapter_scenes (artifact, scene) VALUES (?, ?)"));
-      RETURN_IF_ERROR(s.Bind(1, artifact_id).Bind(2, scene).Run());
+      RETURN_IF_ERROR(st.Bind(1, artifact_id).Bind(2, scene).Run());
     }
   }
-  for (const MetricRecord& m : metrics) {
+  for (const MetricRecord& m : r.metrics) {
     ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(
         "INSERT INTO metrics (run, job, scene, variant, name, value) VALUES (?, ?, ?, ?, ?, ?)"));
     RETURN_IF_ERROR(stmt.Bind(1, m.run.empty() ? job.run : m.run)
@@ -138,13 +137,67 @@ Status Store::CommitResult(const JobRecord& job, std::vector<ArtifactInput> arti
                         .Bind(6, m.value)
                         .Run());
   }
-  RETURN_IF_ERROR(WriteJobUpdate(db, job,
-                                 std::string(JobStateName(job.state)) + " attempt " +
-                                     std::to_string(job.attempt) + " (" +
-                                     std::to_string(artifacts.size()) + " artifacts)",
-                                 now));
-  RETURN_IF_ERROR(impl_->Fault(kFaultResultBlobsDurable));
-  return txn.Commit();
+  return WriteJobUpdate(db, job,
+                        std::string(JobStateName(job.state)) + " attempt " +
+                            std::to_string(job.attempt) + " (" +
+                            std::to_string(r.artifacts.size()) + " artifacts)",
+                        now);
+}
+
+}  // namespace
+
+Status Store::CommitResult(const JobRecord& job, std::vector<ArtifactInput> artifacts,
+                           const std::vector<MetricRecord>& metrics) {
+  std::vector<ResultInput> one(1);
+  one[0].job = job;
+  one[0].artifacts = std::move(artifacts);
+  one[0].metrics = metrics;
+  return CommitResults(std::move(one))[0];
+}
+
+std::vector<Status> Store::CommitResults(std::vector<ResultInput> results) {
+  std::vector<Status> out(results.size());
+  if (results.empty()) return out;
+  Status writable = impl_->CheckWritable();
+  if (!writable.ok()) return std::vector<Status>(results.size(), writable);
+  Db& db = impl_->db;
+  // 1. Blobs, per result. Checked before the blobs too, so a stale result
+  // does not even write bytes.
+  std::vector<std::vector<int64_t>> sizes(results.size());
+  for (size_t i = 0; i < results.size(); ++i) {
+    out[i] = CheckCurrentAttempt(db, results[i].job);
+    if (out[i].ok()) out[i] = MakeResultBlobsDurable(impl_->blobs, results[i], &sizes[i]);
+  }
+  // 2. One transaction for every row, one savepoint per result. A crash
+  // before COMMIT leaves at most orphan blobs, which no row refers to.
+  int64_t now = NowMs();
+  Transaction txn(&db);
+  Status st = txn.Begin();
+  if (!st.ok()) return std::vector<Status>(results.size(), st);
+  bool any = false;
+  for (size_t i = 0; i < results.size(); ++i) {
+    if (!out[i].ok()) continue;
+    st = db.Exec("SAVEPOINT result");
+    if (!st.ok()) return std::vector<Status>(results.size(), st);
+    out[i] = InsertResultRows(db, results[i], sizes[i], now);
+    if (!out[i].ok()) {
+      st = db.Exec("ROLLBACK TO result");
+      if (!st.ok()) return std::vector<Status>(results.size(), st);
+    } else {
+      any = true;
+    }
+    st = db.Exec("RELEASE result");
+    if (!st.ok()) return std::vector<Status>(results.size(), st);
+  }
+  if (!any) return out;  // nothing to commit: the transaction rolls back empty
+  st = impl_->Fault(kFaultResultBlobsDurable);
+  if (st.ok()) st = txn.Commit();
+  if (!st.ok()) {
+    for (auto& o : out) {
+      if (o.ok()) o = st;
+    }
+  }
+  return out;
 }
 
 // --- blobs and artifacts --------------------------------------------------------

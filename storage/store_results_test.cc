@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <fstream>
+#include <thread>
 
 #include "common/sha256.h"
 #include "storage/store.h"
@@ -252,6 +253,84 @@ TEST_F(ResultTest, PutBlobIsIdempotentAndLeavesNoTemporaries) {
     }
   }
   EXPECT_EQ(files, 1u);
+}
+
+TEST_F(ResultTest, BatchCommitsEachResultOrRefusesItAlone) {
+  MakeRun(*store_, "b", 3);
+  StartJob(*store_, "b-j0", 1);
+  StartJob(*store_, "b-j1", 2);  // requeued: attempt 1's result is stale
+  StartJob(*store_, "b-j2", 1);
+  ArtifactInput corrupt = Adapter("real bytes");
+  corrupt.sha256 = Sha256Hex("claimed bytes");
+  std::vector<Store::ResultInput> batch(4);
+  batch[0] = {Succeeded("b-j0", 1), {Adapter("a0")}, Metrics("scene-b-j0")};
+  batch[1] = {Succeeded("b-j1", 1), {Adapter("stale")}, Metrics("scene-b-j1")};
+  batch[2] = {Succeeded("b-j2", 1), {corrupt}, Metrics("scene-b-j2")};
+  batch[3] = {Succeeded("r-j0", 1), {Adapter("r0")}, {}};
+  std::vector<Status> st = store_->CommitResults(std::move(batch));
+  ASSERT_EQ(st.size(), 4u);
+  EXPECT_TRUE(st[0].ok()) << st[0];
+  EXPECT_EQ(st[1].code(), StatusCode::kFailedPrecondition) << st[1];
+  EXPECT_EQ(st[2].code(), StatusCode::kDataLoss) << st[2];
+  EXPECT_TRUE(st[3].ok()) << st[3];
+  EXPECT_EQ(store_->GetJob("b-j0")->state, JobState::kSucceeded);
+  EXPECT_EQ(store_->GetJob("r-j0")->state, JobState::kSucceeded);
+  EXPECT_EQ(store_->GetJob("b-j1")->state, JobState::kRunning);
+  EXPECT_EQ(store_->GetJob("b-j1")->attempt, 2);
+  EXPECT_EQ(store_->GetJob("b-j2")->state, JobState::kRunning);
+  EXPECT_EQ(store_->ListArtifacts("b-j0")->size(), 1u);
+  EXPECT_TRUE(store_->ListArtifacts("b-j1")->empty());
+  EXPECT_TRUE(store_->ListArtifacts("b-j2")->empty());
+  EXPECT_FALSE(std::filesystem::exists(store_->BlobPath(Sha256Hex("stale"))));
+  EXPECT_EQ(store_->ListMetrics("b")->size(), 2u);  // b-j0's two only
+  EXPECT_TRUE(store_->Check()->ok());
+}
+
+TEST_F(ResultTest, FaultInABatchLeavesNoneOfItsResultsVisible) {
+  store_.reset();
+  StoreOptions o;
+  o.fault_hook = [](const std::string& point) {
+    return point == kFaultResultBlobsDurable ? IoError("crash") : Status::Ok();
+  };
+  store_ = OpenStore(o);
+  StartJob(*store_, "r-j1", 1);
+  std::vector<Store::ResultInput> batch(2);
+  batch[0] = {Succeeded("r-j0", 1), {Adapter("x0")}, Metrics("s0")};
+  batch[1] = {Succeeded("r-j1", 1), {Adapter("x1")}, Metrics("s1")};
+  std::vector<Status> st = store_->CommitResults(std::move(batch));
+  EXPECT_FALSE(st[0].ok());
+  EXPECT_FALSE(st[1].ok());
+  for (const char* id : {"r-j0", "r-j1"}) {
+    EXPECT_EQ(store_->GetJob(id)->state, JobState::kRunning) << id;
+    EXPECT_TRUE(store_->ListArtifacts(id)->empty()) << id;
+  }
+  EXPECT_TRUE(store_->ListMetrics("r")->empty());
+}
+
+TEST_F(ResultTest, BackgroundCheckpointerKeepsTheWalFromGrowing) {
+  store_.reset();
+  StoreOptions o;
+  o.background_checkpoint = true;
+  o.checkpoint_interval_ms = 10;
+  store_ = OpenStore(o);
+  // Autocheckpoint is off on the writer: only the background thread copies
+  // the WAL back. Write well past SQLite's 1000-page default, in rounds.
+  MakeRun(*store_, "big", 200);
+  for (int round = 0; round < 50 && store_->BackgroundCheckpoints() == 0; ++round) {
+    for (int i = 0; i < 200; ++i) StartJob(*store_, "big-j" + std::to_string(i), round + 1);
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_GT(store_->BackgroundCheckpoints(), 0);
+  // What was written is all there, read through a second connection too.
+  StoreOptions ro;
+  ro.read_only = true;
+  auto reader = OpenStore(ro);
+  ASSERT_TRUE(reader);
+  EXPECT_EQ(reader->GetJob("big-j7")->state, JobState::kRunning);
+  EXPECT_TRUE(store_->Check()->ok());
+  o.checkpoint_interval_ms = 0;
+  o.path = db_path_ + "-other";
+  EXPECT_EQ(Store::Open(o).status().code(), StatusCode::kInvalidArgument);
 }
 
 }  // namespace

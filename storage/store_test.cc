@@ -164,9 +164,11 @@ TEST_F(StoreTest, UpdateJobsWritesFieldsAndEventsAtomically) {
   a.error = "lost worker \xff";  // invalid UTF-8 must not break the JSON or the row
   a.error_retryable = true;
   a.timings["queued"] = 42;
+  a.max_attempts = 7;  // `fleetcal retry` raises it
   ASSERT_TRUE(store->UpdateJobs({{a, "requeued"}}).ok());
   JobRecord got = *store->GetJob("r-j0");
   EXPECT_EQ(got.attempt, 2);
+  EXPECT_EQ(got.max_attempts, 7);
   EXPECT_EQ(got.not_before_ms, 999);
   EXPECT_TRUE(got.error_retryable);
   EXPECT_EQ(got.error, a.error);
@@ -183,6 +185,23 @@ TEST_F(StoreTest, UpdateJobsWritesFieldsAndEventsAtomically) {
   EXPECT_EQ(store->UpdateJobs({{b, "assigned"}, {ghost, "x"}}).code(), StatusCode::kNotFound);
   EXPECT_EQ(store->GetJob("r-j1")->state, JobState::kQueued);
   EXPECT_EQ(store->ListEvents("r-j1")->size(), 1u);
+}
+
+TEST_F(StoreTest, CountJobsCountsByState) {
+  auto store = OpenStore();
+  MakeRun(*store, "r", 3);
+  MakeRun(*store, "other", 2);
+  JobRecord a = *store->GetJob("r-j0");
+  a.state = JobState::kFailed;
+  ASSERT_TRUE(store->UpdateJob(a, "failed").ok());
+  auto c = store->CountJobs("r");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ((*c)[static_cast<size_t>(JobState::kQueued)], 2);
+  EXPECT_EQ((*c)[static_cast<size_t>(JobState::kFailed)], 1);
+  EXPECT_EQ((*c)[static_cast<size_t>(JobState::kRunning)], 0);
+  auto none = store->CountJobs("no-such-run");
+  ASSERT_TRUE(none.ok());
+  for (int64_t n : *none) EXPECT_EQ(n, 0);
 }
 
 TEST_F(StoreTest, RunsListNewestFirstWithTagAndLimit) {

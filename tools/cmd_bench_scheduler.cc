@@ -50,6 +50,37 @@ double Percentile(std::vector<double> v, double p) {
   return v[std::min(i, v.size() - 1)];
 }
 
+// Per worker: when it last sent a result; its next ASSIGN closes the sample.
+class LatencyProbe {
+ public:
+  explicit LatencyProbe(int workers) : sent_(workers), waiting_(workers, false) {}
+  void Attach(worker::WorkerOptions& wo, int i) {
+    wo.on_result_sent = [this, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu_);
+      sent_[i] = Clock::now();
+      waiting_[i] = true;
+    };
+    wo.on_assign = [this, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu_);
+      if (waiting_[i]) {
+        samples_.push_back(
+            std::chrono::duration<double, std::milli>(Clock::now() - sent_[i]).count());
+        waiting_[i] = false;
+      }
+    };
+  }
+  std::vector<double> Samples() {
+    std::lock_guard<std::mutex> l(mu_);
+    return samples_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::vector<Clock::time_point> sent_;
+  std::vector<bool> waiting_;
+  std::vector<double> samples_;
+};
+
 // A scheduler on a free loopback port in a thread, and workers in threads.
 class Harness {
  public:
@@ -94,7 +125,8 @@ class Harness {
     ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kSubmit, body)));
     return reply.body["run"].get<std::string>();
   }
-  // Polls the run summary (cheap: no per-job JSON) until the run ends.
+  // Polls the run summary (cheap: counts kept by the table) every 5 ms until
+  // the run ends.
   Status Wait(const std::string& run, int timeout_s) {
     ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000));
     auto end = Clock::now() + std::chrono::seconds(timeout_s);
@@ -107,7 +139,7 @@ class Harness {
           return Status::Ok();
         }
       }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
     }
     return DeadlineExceeded("bench run did not finish in time");
   }
@@ -138,27 +170,10 @@ int RunThroughput(const BenchOptions& o) {
   registry.Register("noop", [](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
     return JobResult{};
   });
-  // Per worker: when it last sent a result; the next ASSIGN closes the sample.
-  std::mutex mu;
-  std::vector<Clock::time_point> sent(o.workers);
-  std::vector<bool> waiting(o.workers, false);
-  std::vector<double> latencies_ms;
+  LatencyProbe probe(o.workers);
   Harness h;
-  Status st = h.Start(o.workers, &registry, [&](worker::WorkerOptions& wo, int i) {
-    wo.on_result_sent = [&, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu);
-      sent[i] = Clock::now();
-      waiting[i] = true;
-    };
-    wo.on_assign = [&, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu);
-      if (waiting[i]) {
-        latencies_ms.push_back(
-            std::chrono::duration<double, std::milli>(Clock::now() - sent[i]).count());
-        waiting[i] = false;
-      }
-    };
-  });
+  Status st = h.Start(o.workers, &registry,
+                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); });
   if (!st.ok()) {
     std::cerr << "bench scheduler: " << st.ToString() << "\n";
     return kExitFailed;
@@ -179,7 +194,7 @@ int RunThroughput(const BenchOptions& o) {
   }
   double secs = std::chrono::duration<double>(t1 - t_submitted).count();
   double tps = 2.0 * o.jobs / secs;
-  std::lock_guard<std::mutex> l(mu);
+  std::vector<double> latencies_ms = probe.Samples();
   double p50 = Percentile(latencies_ms, 0.50), p99 = Percentile(latencies_ms, 0.99);
   if (o.json) {
     std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50},
@@ -212,8 +227,10 @@ int RunFleet(const BenchOptions& o) {
   const int cal_ms = o.fleet_sleep_ms, eval_ms = o.fleet_sleep_ms / 5;
   registry.Register("fleet_calibrate", sleeper(cal_ms));
   registry.Register("fleet_evaluate", sleeper(eval_ms));
+  LatencyProbe probe(o.fleet_workers);
   Harness h;
-  Status st = h.Start(o.fleet_workers, &registry, [](worker::WorkerOptions&, int) {});
+  Status st = h.Start(o.fleet_workers, &registry,
+                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); });
   if (!st.ok()) {
     std::cerr << "bench scheduler --fleet: " << st.ToString() << "\n";
     return kExitFailed;
@@ -230,8 +247,11 @@ int RunFleet(const BenchOptions& o) {
   double makespan = std::chrono::duration<double>(t1 - t0).count();
   double ideal = o.fleet_segments * (cal_ms + eval_ms) / 1000.0 / o.fleet_workers;
   double pct = 100.0 * ideal / makespan;
+  std::vector<double> gaps = probe.Samples();
+  double gap_p50 = Percentile(gaps, 0.50), gap_p99 = Percentile(gaps, 0.99);
   if (o.json) {
     std::cout << json{{"makespan_s", makespan}, {"ideal_s", ideal}, {"makespan_pct_of_ideal", pct},
+                      {"dispatch_p50_ms", gap_p50}, {"dispatch_p99_ms", gap_p99},
                       {"segments", o.fleet_segments}, {"workers", o.fleet_workers},
                       {"calibrate_ms", cal_ms}, {"evaluate_ms", eval_ms}}
                      .dump()
@@ -242,6 +262,7 @@ int RunFleet(const BenchOptions& o) {
                 o.fleet_segments, cal_ms, eval_ms, o.fleet_workers);
     std::printf("  makespan %.3f s, ideal %.3f s: %.1f %% of ideal (goal >= 98 %%)\n", makespan,
                 ideal, pct);
+    std::printf("  result -> next assignment p50 / p99: %.3f / %.3f ms\n", gap_p50, gap_p99);
   }
   return kExitOk;
 }
