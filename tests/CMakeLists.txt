@@ -29,3 +29,17 @@ endif()
 # Issue 6 end to end: real calibrate and evaluate jobs over real processes.
 add_test(NAME e2e_calibrate COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_calibrate.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_calibrate PROPERTIES TIMEOUT 900 LABELS e2e)
+
+# Issue 7: graceful drain of workers and the scheduler (SIGTERM) over real processes.
+fleetcal_add_test(drain_test
+  SOURCES drain_test.cc
+  LIBS fleetcal_scheduler fleetcal_storage
+  TIMEOUT 300)
+target_compile_definitions(drain_test PRIVATE
+  FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
+  TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
+add_dependencies(drain_test fleetcal fleetcal_test_worker)
+
+# Issue 7: `fleetcal chaos`, short: two trials of 200 jobs with SIGKILLed workers and scheduler.
+add_test(NAME chaos_short COMMAND fleetcal --log-level warn chaos --trials 2 --seed 7)
+set_tests_properties(chaos_short PROPERTIES TIMEOUT 600 LABELS chaos)

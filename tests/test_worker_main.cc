@@ -67,13 +67,16 @@ int main(int argc, char** argv) {
   app.add_option("--result-retry-ms", o.result_retry_ms);
   app.add_option("--reconnect-max-ms", o.reconnect_max_ms);
   app.add_option("--scratch", o.scratch_root);
+  app.add_option("--drain-timeout-ms", o.drain_timeout_ms, "on SIGTERM: wait this long for jobs");
   app.add_option("--sleep-ms", g_sleep_ms, "how long a sleep job sleeps");
+  std::vector<std::string> kinds = {"sleep"};
+  app.add_option("--kinds", kinds, "kinds the sleep handler takes (default: sleep)")->delimiter(',');
   CLI11_PARSE(app, argc, argv);
   (void)fleetcal::InitLogging("info", false, "test-worker");
   std::signal(SIGTERM, OnSignal);
   std::signal(SIGINT, OnSignal);
   fleetcal::HandlerRegistry registry;
-  registry.Register("sleep", Sleep);
+  for (const auto& kind : kinds) registry.Register(kind, Sleep);
   fleetcal::worker::Worker w(o, &registry);
   auto st = w.Run(g_stop);
   if (!st.ok()) {

@@ -43,6 +43,10 @@ std::string SelfExe() {
 }
 
 StatusOr<pid_t> LocalCluster::Spawn(const std::vector<std::string>& args, const std::string& log) {
+  return SpawnWithLog(args, log);
+}
+
+StatusOr<pid_t> SpawnWithLog(const std::vector<std::string>& args, const std::string& log) {
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);

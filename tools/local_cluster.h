@@ -40,6 +40,9 @@ class LocalCluster {
 
 // A TCP port on 127.0.0.1 that was free a moment ago.
 int FreeLoopbackPort();
+// Starts `args` (args[0]: the executable) with stdin from /dev/null and
+// stdout and stderr appended to `log`; returns its pid.
+StatusOr<pid_t> SpawnWithLog(const std::vector<std::string>& args, const std::string& log);
 // This executable's path.
 std::string SelfExe();
 

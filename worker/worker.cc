@@ -1,5 +1,7 @@
 #include "worker/worker.h"
 
+#include <algorithm>
+
 #include "worker/worker_impl.h"
 
 namespace fleetcal::worker {
@@ -24,6 +26,12 @@ Status WorkerOptions::Check() const {
 Worker::Worker(WorkerOptions options, const HandlerRegistry* registry)
     : impl_(std::make_unique<Impl>(std::move(options), registry)) {}
 Worker::~Worker() {
+  if (impl_->detached_threads > 0) {
+    // A detached handler still runs and touches the Impl (its slot, the wake
+    // pipe) when it returns: the Impl is left to process exit, not freed.
+    (void)impl_.release();
+    return;
+  }
   for (int fd : impl_->wake_pipe) {
     if (fd >= 0) ::close(fd);
   }
@@ -346,7 +354,10 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
     }
   }
   // Drain over: what still runs is handed back by BYE (the scheduler requeues
-  // it at once); handlers that ignore cancellation are left to process exit.
+  // it at once) and told to stop; handlers poll cancelled() between steps, so
+  // they get a moment to return before their threads are joined. One that
+  // ignores cancellation is detached and left to process exit (the Impl then
+  // outlives the Worker: see ~Worker).
   std::vector<std::string> left;
   {
     std::lock_guard<std::mutex> l(mu);
@@ -357,6 +368,15 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
   }
   Send(protocol::Make(Type::kBye));
   for (const auto& key : left) {
+  const int64_t grace_end = NowMs() + kCancelGraceMs;
+  for (bool all_returned = false; !all_returned && NowMs() < grace_end;) {
+    {
+      std::lock_guard<std::mutex> l(mu);
+      all_returned = std::all_of(slots.begin(), slots.end(),
+                                 [](const auto& kv) { return kv.second.finished; });
+    }
+    if (!all_returned) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
     std::lock_guard<std::mutex> l(mu);
     auto it = slots.find(key);
     if (it != slots.end() && it->second.thread.joinable()) {
@@ -364,7 +384,10 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
         it->second.thread.join();
       } else {
         it->second.thread.detach();
+        spdlog::warn("worker {}: job {} ignores cancellation; leaving it to process exit",
+                     options.id, it->second.spec.job);
       }
+        ++detached_threads;
     }
   }
   {
@@ -376,8 +399,6 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
       }
     }
     if (!left.empty()) spdlog::info("worker {}: handed back {} jobs", options.id, left.size());
-    // Detached handler threads find no slot when they return (see RunJob) only
-    // if the map outlives them: it lives as long as the Worker.
   }
   socket->close();
   spdlog::info("worker {}: stopped", options.id);

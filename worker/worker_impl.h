@@ -35,6 +35,9 @@ inline std::string Key(const std::string& job, int attempt) {
   return job + "#" + std::to_string(attempt);
 }
 
+// On drain: how long cancelled handlers get to return before being detached.
+inline constexpr int64_t kCancelGraceMs = 3000;
+
 inline int64_t NowMs() {
   return std::chrono::duration_cast<std::chrono::milliseconds>(
              std::chrono::steady_clock::now().time_since_epoch())
@@ -148,6 +151,7 @@ struct Worker::Impl {
   std::map<std::string, Slot> slots;
 
   bool draining = false;
+  int detached_threads = 0;  // drain: handlers that ignored cancellation
   int64_t last_heard_ms = 0;
   int64_t next_beat_ms = 0;
   int64_t backoff_ms = 0;
