@@ -8,6 +8,7 @@ add_library(fleetcal_common STATIC
   geometry.cc
   protocol.cc
   segment_list.cc
+  curve.cc
 )
 target_link_libraries(fleetcal_common
   PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Eigen3::Eigen Threads::Threads cppzmq
@@ -23,3 +24,6 @@ fleetcal_add_test(common_protocol_test
   LIBS fleetcal_common)
 
 fleetcal_add_test(geometry_test SOURCES geometry_test.cc LIBS fleetcal_common)
+
+# CURVE key files and socket options (issue 7).
+fleetcal_add_test(curve_test SOURCES curve_test.cc LIBS fleetcal_common)

@@ -6,11 +6,17 @@ add_library(fleetcal_scheduler STATIC
   scheduler.cc
   scheduler_requests.cc
   client.cc
+  security.cc
 )
 target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq)
 
 fleetcal_add_test(scheduler_test
   SOURCES job_table_test.cc scheduler_loop_test.cc
+  LIBS fleetcal_scheduler fleetcal_worker)
+
+# CURVE with the ZAP handler in-process on loopback, and idempotent SUBMIT (issue 7).
+fleetcal_add_test(security_test
+  SOURCES security_test.cc submit_idempotency_test.cc
   LIBS fleetcal_scheduler fleetcal_worker)
 
 # The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own

@@ -19,17 +19,38 @@ std::string SchedulerEndpoint(const std::string& flag) {
   return "tcp://127.0.0.1:5555";
 }
 
+curve::KeyFiles& ClientKeyFlags() {
+  static curve::KeyFiles flags;
+  return flags;
+}
+
+StatusOr<curve::ClientKeys> DefaultClientKeys() {
+  curve::KeyFiles files = ClientKeyFlags();
+  if (files.dir.empty() && files.server_key.empty() && files.secret_key.empty()) {
+    files.dir = curve::KeysDirFromEnvironment();
+  }
+  return curve::LoadClientKeys(files, "client");
+}
+
 Client::~Client() = default;
 
-StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& endpoint, int timeout_ms) {
+StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& endpoint, int timeout_ms,
+                                                  const curve::ClientKeys* keys) {
+  curve::ClientKeys defaults;
+  if (!keys) {
+    ASSIGN_OR_RETURN(defaults, DefaultClientKeys());
+    keys = &defaults;
+  }
   std::unique_ptr<Client> c(new Client());
   c->endpoint_ = endpoint;
   c->timeout_ms_ = timeout_ms;
+  c->curve_ = keys->enabled();
   try {
     c->context_ = std::make_unique<zmq::context_t>(1);
     c->sock_ = std::make_unique<Sock>(*c->context_);
     c->sock_->s.set(zmq::sockopt::linger, 0);
     c->sock_->s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
+    RETURN_IF_ERROR(curve::ApplyClientKeys(c->sock_->s, *keys));
     c->sock_->s.connect(endpoint);
   } catch (const zmq::error_t& e) {
     return InvalidArgument("cannot connect to scheduler endpoint '" + endpoint + "': " + e.what());
@@ -54,8 +75,13 @@ StatusOr<protocol::Message> Client::Request(const protocol::Message& request) {
     auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
         deadline - std::chrono::steady_clock::now());
     if (left.count() <= 0) {
+      // A CURVE scheduler that refuses our keys looks exactly like silence.
       return Unavailable("no answer from the scheduler at " + endpoint_ +
-                         " (is it running? set --connect or FLEETCAL_SCHEDULER)");
+                         (curve_ ? " (is it running? set --connect or FLEETCAL_SCHEDULER; is "
+                                   "this client's public key in its allowlist and the server "
+                                   "key its own?)"
+                                 : " (is it running? set --connect or FLEETCAL_SCHEDULER; a "
+                                   "scheduler with CURVE needs --keys or FLEETCAL_KEYS_DIR)"));
     }
     zmq::pollitem_t item{static_cast<void*>(s), 0, ZMQ_POLLIN, 0};
     try {

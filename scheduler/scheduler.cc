@@ -28,9 +28,13 @@ Status SchedulerOptions::Check() const {
   if (credit_chunks < 1) return InvalidArgument("scheduler: credit window must be at least 1");
   if (hwm < 1) return InvalidArgument("scheduler: high-water mark must be at least 1");
   if (!http.empty()) RETURN_IF_ERROR(ParseHttpAddress(http).status());
-  if (!insecure && !IsLoopbackEndpoint(bind)) {
+  if (secret_key_file.empty() != allowed_keys_file.empty()) {
+    return InvalidArgument("scheduler: CURVE needs both its secret key (--secret-key) and the "
+                           "allowlist (--allowed-keys), or --keys DIR holding both");
+  }
+  if (!curve() && !insecure && !IsLoopbackEndpoint(bind)) {
     return InvalidArgument("scheduler: without CURVE keys the scheduler binds loopback only; "
-                           "pass --insecure to bind " + bind);
+                           "give --keys DIR (fleetcal keygen) or pass --insecure to bind " + bind);
   }
   return Status::Ok();
 }
@@ -50,6 +54,11 @@ Scheduler::~Scheduler() = default;
 StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& options,
                                                        const Clock* clock) {
   RETURN_IF_ERROR(options.Check());
+  // Key files are read before the store opens: a bad key changes nothing.
+  curve::KeyFiles key_files;
+  key_files.secret_key = options.secret_key_file;
+  key_files.allowed_keys = options.allowed_keys_file;
+  ASSIGN_OR_RETURN(curve::ServerKeys keys, curve::LoadServerKeys(key_files));
   Policy policy;
   policy.lease_ms = options.lease_ms;
   policy.backoff_base_ms = options.backoff_base_ms;
@@ -57,6 +66,9 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   policy.seed = options.seed;
   RETURN_IF_ERROR(policy.Check());
   auto impl = std::make_unique<Impl>(options, clock, policy);
+  if (keys.enabled()) {
+    ASSIGN_OR_RETURN(impl->curve, CurveServer::Start(impl->context, std::move(keys)));
+  }
   storage::StoreOptions so;
   so.path = options.db;
   so.background_checkpoint = true;  // the loop never waits for a checkpoint's fsync
@@ -92,6 +104,9 @@ Status Scheduler::Impl::Recover() {
 }
 
 Status Scheduler::Impl::Bind() {
+  // The ZAP handler (Create) is already bound: the ROUTER never accepts a
+  // CURVE handshake that nobody checks.
+  if (curve) RETURN_IF_ERROR(curve->Secure(router));
   try {
     router.set(zmq::sockopt::router_mandatory, 1);  // never drop silently
     router.set(zmq::sockopt::router_handover, 1);   // a reconnecting worker keeps its id

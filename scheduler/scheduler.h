@@ -20,6 +20,11 @@ struct SchedulerOptions {
   std::string bind = "tcp://127.0.0.1:5555";
   std::string http;                 // HOST:PORT of the web page, JSON API, /metrics; empty: off
   bool insecure = false;            // allow a non-loopback bind without CURVE keys
+  // CURVE (deploy/README.md "Keys"): this scheduler's secret key file
+  // (scheduler.key_secret) and the allowlist of the public keys it admits
+  // (allowed_keys). Both or neither; with them every peer must be listed.
+  std::string secret_key_file;
+  std::string allowed_keys_file;
   int64_t heartbeat_ms = 1000;      // told to workers in WELCOME
   int64_t lease_ms = 10'000;        // a worker silent this long loses its jobs
   int64_t backoff_base_ms = 2000;
@@ -29,6 +34,7 @@ struct SchedulerOptions {
   int hwm = 100'000;                // send and receive high-water marks, messages
   std::string endpoint_file;        // when set: the bound endpoint is written here
   uint64_t seed = 0;                // jitter seed; 0: random
+  bool curve() const { return !secret_key_file.empty() || !allowed_keys_file.empty(); }
   Status Check() const;
 };
 

@@ -14,6 +14,7 @@
 #include "scheduler/job_table.h"
 #include "scheduler/ops.h"
 #include "scheduler/scheduler.h"
+#include "scheduler/security.h"
 #include "storage/store.h"
 
 namespace fleetcal::scheduler {
@@ -86,6 +87,9 @@ struct Scheduler::Impl {
   JobTable table;
   std::unique_ptr<storage::Store> store;
   zmq::context_t context;
+  // Declared before `router` so it is destroyed after it: the ZAP handler must
+  // outlive every socket it guards (security.h).
+  std::unique_ptr<CurveServer> curve;
   zmq::socket_t router;
   std::string endpoint;
   std::vector<protocol::Message> outbox;        // sent after the iteration's writes

@@ -3,11 +3,14 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cctype>
 #include <map>
 
 #include <spdlog/spdlog.h>
 
 #include "common/ids.h"
+#include "common/sha256.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -59,6 +62,55 @@ StatusOr<std::string> ReadRange(const std::string& path, int64_t offset, int64_t
   return out;
 }
 
+// The run id of an idempotent SUBMIT: "run-" and 24 hex digits of the key's
+// SHA-256 (96 bits; a collision between two keys shows as a mismatch in
+// RepeatedSubmitReply, never as the other run).
+StatusOr<std::string> RunIdForSubmitKey(const json& key) {
+  if (!key.is_string()) return InvalidArgument("submit: idempotency_key must be a string");
+  const std::string k = key.get<std::string>();
+  if (k.size() < 8 || k.size() > 128) {
+    return InvalidArgument("submit: idempotency_key must be 8 to 128 characters");
+  }
+  for (char c : k) {
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' && c != '.' &&
+        c != ':') {
+      return InvalidArgument("submit: idempotency_key may hold only letters, digits and - _ . :");
+    }
+  }
+  return "run-" + Sha256Hex("fleetcal submit key\n" + k).substr(0, 24);
+}
+
+// Whether two job lists are the same graph (ids, kinds, scenes, specs);
+// max_attempts is left out: RETRY raises it.
+bool SameJobs(const std::vector<JobRecord>& a, const std::vector<JobRecord>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i].id != b[i].id || a[i].kind != b[i].kind || a[i].scenes != b[i].scenes ||
+        a[i].priority != b[i].priority || a[i].depends_on != b[i].depends_on ||
+        a[i].spec != b[i].spec) {
+      return false;
+    }
+  }
+  return true;
+}
+
+// The reply to a SUBMIT whose idempotency key names the stored run
+// `existing`: that run again, or bad_request when the request differs.
+StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
+                                   const storage::RunRecord& existing) {
+  ASSIGN_OR_RETURN(auto stored, store.ListJobs(existing.id));
+  std::sort(stored.begin(), stored.end(),
+            [](const JobRecord& a, const JobRecord& b) { return a.seq < b.seq; });
+  if (existing.tag != graph.run.tag || existing.config != graph.run.config ||
+      !SameJobs(stored, graph.jobs)) {
+    return InvalidArgument("submit: this idempotency_key was already used for run " +
+                           existing.id + " with a different request; use a new key for a new run");
+  }
+  json jobs = json::array();
+  for (const auto& j : stored) jobs.push_back(j.id);
+  return json{{"run", existing.id}, {"jobs", jobs}, {"repeated", true}};
+}
+
 json ArtifactJson(const storage::ArtifactRecord& a) {
   return {{"id", a.id},         {"job", a.job},       {"attempt", a.attempt},
           {"kind", a.kind},     {"name", a.name},     {"sha256", a.sha256},
@@ -106,9 +158,32 @@ json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
 }
 
 void Scheduler::Impl::HandleSubmit(const Message& m) {
-  std::string run_id = NewId("run");
+  // Idempotency: a client resending a SUBMIT whose reply was slow or lost
+  // sends the same key, and the run id is a function of that key. The runs
+  // table's primary key is then the durable key -> run map: a repeat finds its
+  // run stored (before or after a restart) and queues nothing.
+  std::string run_id;
+  if (m.body.contains("idempotency_key")) {
+    auto id = RunIdForSubmitKey(m.body["idempotency_key"]);
+    if (!id.ok()) return ReplyError(m, "bad_request", id.status().message());
+    run_id = *id;
+  } else {
+    run_id = NewId("run");
+  }
   auto graph = BuildRunGraph(m.body, run_id, clock->NowMs(), options.max_attempts);
   if (!graph.ok()) return ReplyError(m, "bad_request", graph.status().message());
+  if (m.body.contains("idempotency_key")) {
+    auto existing = store->GetRun(run_id);
+    if (existing.ok()) {
+      auto reply = RepeatedSubmitReply(*store, *graph, *existing);
+      if (!reply.ok()) return ReplyError(m, ErrorCode(reply.status()), reply.status().message());
+      spdlog::info("scheduler: repeated SUBMIT of run {}: nothing queued", run_id);
+      return Reply(m, protocol::Make(Type::kSubmit, *reply));
+    }
+    if (existing.status().code() != StatusCode::kNotFound) {
+      return ReplyError(m, ErrorCode(existing.status()), "submit: " + existing.status().message());
+    }
+  }
   Status st = store->CreateRun(graph->run, graph->scenes, graph->jobs);
   if (!st.ok()) {
     spdlog::error("scheduler: submit: {}", st.ToString());

@@ -43,3 +43,12 @@ add_dependencies(drain_test fleetcal fleetcal_test_worker)
 # Issue 7: `fleetcal chaos`, short: two trials of 200 jobs with SIGKILLed workers and scheduler.
 add_test(NAME chaos_short COMMAND fleetcal --log-level warn chaos --trials 2 --seed 7)
 set_tests_properties(chaos_short PROPERTIES TIMEOUT 600 LABELS chaos)
+
+# Issue 7: `fleetcal keygen`, a scheduler with CURVE keys and client commands
+# with and without them, idempotent `fleetcal submit`, over real processes.
+fleetcal_add_test(curve_cli_test
+  SOURCES curve_cli_test.cc
+  LIBS fleetcal_storage
+  TIMEOUT 300)
+target_compile_definitions(curve_cli_test PRIVATE FLEETCAL_BIN="$<TARGET_FILE:fleetcal>")
+add_dependencies(curve_cli_test fleetcal)

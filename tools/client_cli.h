@@ -1,5 +1,6 @@
 // Shared bits of the client subcommands (submit, status, logs, pull, cancel,
-// retry): the --connect option and turning a Status into an exit code.
+// retry, artifacts, nightly): the --connect and key options and turning a
+// Status into an exit code.
 #pragma once
 
 #include <iostream>
@@ -13,9 +14,24 @@
 
 namespace fleetcal::tools {
 
+// The CURVE key options of a worker or client (deploy/README.md "Keys") into
+// `files`; `role` names the secret key that --keys DIR holds (role.key_secret).
+inline void AddKeyOptions(CLI::App* app, curve::KeyFiles* files, const std::string& role) {
+  app->add_option("--keys", files->dir,
+                  "CURVE key folder holding scheduler.key and " + role +
+                      ".key_secret (default: $FLEETCAL_KEYS_DIR; none: no CURVE)");
+  app->add_option("--server-key", files->server_key,
+                  "the scheduler's CURVE public key file (overrides --keys)");
+  app->add_option("--secret-key", files->secret_key,
+                  "this " + role + "'s CURVE secret key file (overrides --keys)");
+}
+
+// --connect and the client's CURVE key options (process-wide:
+// scheduler::ClientKeyFlags, read by every Client::Connect of the command).
 inline void AddConnectOption(CLI::App* app, std::string* connect) {
   app->add_option("--connect", *connect,
                   "scheduler endpoint (default: $FLEETCAL_SCHEDULER or tcp://127.0.0.1:5555)");
+  AddKeyOptions(app, &scheduler::ClientKeyFlags(), "client");
 }
 
 // Bad input -> 2, everything else (scheduler unreachable, work failed) -> 1.

@@ -11,6 +11,7 @@
 #include "common/segment_list.h"
 #include "jobs/eval/export.h"
 #include "jobs/eval/metrics.h"
+#include "tools/client_cli.h"
 #include "tools/command.h"
 #include "tools/nightly_report.h"
 #include "tools/run_client.h"
@@ -215,7 +216,7 @@ Command kNightly("nightly", "Run the nightly suite, compare with the last nightl
                    app->add_flag("--fail-on-pretrained", o->fail_on_pretrained,
                                  "also fail when calibrated is worse than pretrained");
                    app->add_flag("--json", o->json_out, "print the JSON summary");
-                   app->add_option("--connect", o->connect, "scheduler endpoint");
+                   AddConnectOption(app, &o->connect);  // --connect and the CURVE keys
                    return [o] { return RunNightly(*o); };
                  });
 

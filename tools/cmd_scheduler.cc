@@ -3,6 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "common/curve.h"
 #include "scheduler/scheduler.h"
 #include "tools/command.h"
 
@@ -37,6 +38,14 @@ Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite s
       ->capture_default_str();
   app->add_option("--http", o->http, "web page, JSON API, /metrics (HOST:PORT; PORT: loopback)");
   app->add_flag("--insecure", o->insecure, "allow a non-loopback bind without CURVE keys");
+  auto keys = std::make_shared<curve::KeyFiles>();
+  app->add_option("--keys", keys->dir,
+                  "CURVE key folder holding scheduler.key_secret and allowed_keys "
+                  "(default: $FLEETCAL_KEYS_DIR; none: no CURVE, loopback only)");
+  app->add_option("--secret-key", keys->secret_key,
+                  "the scheduler's CURVE secret key file (overrides --keys)");
+  app->add_option("--allowed-keys", keys->allowed_keys,
+                  "the public keys admitted, one Z85 key per line (overrides --keys)");
   app->add_option("--heartbeat-ms", o->heartbeat_ms, "worker heartbeat interval")
       ->capture_default_str();
   app->add_option("--lease-ms", o->lease_ms, "a worker silent this long loses its jobs")
@@ -50,7 +59,15 @@ Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite s
   app->add_option("--credit", o->credit_chunks, "upload chunks in flight per artifact")
       ->capture_default_str();
   app->add_option("--endpoint-file", o->endpoint_file, "write the bound endpoint to this file");
-  return [o] { return RunScheduler(*o); };
+  return [o, keys] {
+    curve::KeyFiles files = *keys;
+    if (files.empty()) files.dir = curve::KeysDirFromEnvironment();
+    files = curve::ResolveKeyFiles(files, "scheduler");
+    scheduler::SchedulerOptions opts = *o;
+    opts.secret_key_file = files.secret_key;
+    opts.allowed_keys_file = files.allowed_keys;
+    return RunScheduler(opts);
+  };
 });
 
 }  // namespace

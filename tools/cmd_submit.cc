@@ -7,6 +7,7 @@
 #include "common/segment_list.h"
 #include "jobs/run_config.h"
 #include "tools/client_cli.h"
+#include "tools/run_client.h"
 
 namespace fleetcal::tools {
 namespace {
@@ -20,6 +21,7 @@ struct SubmitOptions {
   int max_attempts = 0;
   std::string job_kinds;  // testing: "CALIBRATE_KIND,EVALUATE_KIND"
   bool json = false;
+  std::string idempotency_key;  // default: a random one per invocation
   std::string connect;
 };
 
@@ -72,7 +74,10 @@ int RunSubmit(const SubmitOptions& o) {
     std::string eval = comma == std::string::npos ? "" : o.job_kinds.substr(comma + 1);
     body["kinds"] = {{"calibrate", cal}, {"evaluate", eval}};
   }
-  auto reply = Ask(o.connect, protocol::Make(protocol::Type::kSubmit, body));
+  if (!o.idempotency_key.empty()) body["idempotency_key"] = o.idempotency_key;
+  auto client = scheduler::Client::Connect(scheduler::SchedulerEndpoint(o.connect));
+  if (!client.ok()) return ExitFor(client.status(), "submit");
+  auto reply = SendSubmit(**client, body);
   if (!reply.ok()) return ExitFor(reply.status(), "submit");
   if (o.json) {
     std::cout << reply->body.dump() << "\n";
@@ -97,6 +102,9 @@ Command kSubmit("submit", "Submit a segment list as a run; prints the run id",
                   "for testing only: CALIBRATE_KIND,EVALUATE_KIND (empty evaluate: none)")
       ->group("");  // hidden: the product path is calibrate + evaluate
   app->add_flag("--json", o->json, "print the reply as JSON");
+  app->add_option("--idempotency-key", o->idempotency_key,
+                  "the same key submits at most one run, however often the command is "
+                  "repeated (default: a random key; a lost reply is resent with it)");
   AddConnectOption(app, &o->connect);
   return [o] { return RunSubmit(*o); };
 });

@@ -6,6 +6,7 @@
 
 #include "common/job.h"
 #include "jobs/handlers/handlers.h"
+#include "tools/client_cli.h"
 #include "tools/command.h"
 #include "worker/worker.h"
 
@@ -55,12 +56,22 @@ Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
   app->add_option("--drain-timeout", *drain_s, "seconds to finish jobs after SIGTERM")
       ->capture_default_str();
   app->add_option("--scratch", o->scratch_root, "scratch folder root");
-  return [o, drain_s] {
+  auto keys = std::make_shared<curve::KeyFiles>();
+  AddKeyOptions(app, keys.get(), "worker");
+  return [o, drain_s, keys] {
     worker::WorkerOptions opts = *o;
     if (opts.connect.empty()) {
       const char* env = std::getenv("FLEETCAL_SCHEDULER");
       opts.connect = env && *env ? env : "tcp://127.0.0.1:5555";
     }
+    curve::KeyFiles files = *keys;
+    if (files.empty()) files.dir = curve::KeysDirFromEnvironment();
+    auto loaded = curve::LoadClientKeys(files, "worker");
+    if (!loaded.ok()) {
+      spdlog::error("worker: {}", loaded.status().message());
+      return kExitUsage;
+    }
+    opts.curve_keys = std::move(*loaded);
     return RunWorker(opts, *drain_s);
   };
 });

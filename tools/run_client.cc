@@ -3,6 +3,7 @@
 #include <chrono>
 #include <thread>
 
+#include "common/ids.h"
 #include "common/sha256.h"
 #include "jobs/run_config.h"
 
@@ -11,6 +12,18 @@ namespace fleetcal::tools {
 using nlohmann::json;
 using protocol::Type;
 
+StatusOr<protocol::Message> SendSubmit(scheduler::Client& client, json body, int attempts) {
+  if (!body.contains("idempotency_key")) body["idempotency_key"] = RandomHex(16);
+  const protocol::Message request = protocol::Make(Type::kSubmit, std::move(body));
+  for (int i = 1;; ++i) {
+    auto reply = client.Request(request);
+    // Only silence is worth a resend; an answer (even an error) is final.
+    if (reply.ok() || reply.status().code() != StatusCode::kUnavailable || i >= attempts) {
+      return reply;
+    }
+  }
+}
+
 StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& r) {
   if (r.segments.empty()) return InvalidArgument("submit: the segment list is empty");
   if (r.group_size < 1) return InvalidArgument("submit: --group-size must be at least 1");
@@ -18,7 +31,7 @@ StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& 
   json body = {{"segments", json::array()}, {"tag", r.tag}, {"priority", r.priority},
                {"group_size", r.group_size}, {"config", cfg.ToJson()}};
   for (const auto& s : r.segments) body["segments"].push_back({{"scene", s.scene}, {"path", s.path}});
-  ASSIGN_OR_RETURN(auto reply, client.Request(protocol::Make(Type::kSubmit, body)));
+  ASSIGN_OR_RETURN(auto reply, SendSubmit(client, std::move(body)));
   if (!reply.body.contains("run") || !reply.body["run"].is_string())
     return Internal("submit: the scheduler's reply has no run id");
   return reply.body["run"].get<std::string>();

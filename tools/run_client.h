@@ -21,6 +21,12 @@ struct SubmitRequest {
   int group_size = 1;
   int priority = 0;
 };
+// Sends a SUBMIT body and returns the reply. The body gets an idempotency key
+// (random, unless it has one), so the request can be resent when its reply is
+// slow or lost: up to `attempts` sends in all, and the scheduler answers a
+// repeat with the same run, queuing nothing.
+StatusOr<protocol::Message> SendSubmit(scheduler::Client& client, nlohmann::json body,
+                                       int attempts = 2);
 // Validates the run config (jobs::RunConfig) before anything is queued.
 StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& request);
 

@@ -57,6 +57,7 @@ Status Worker::Impl::Connect() {
     // scheduler is away; results are resent anyway until acknowledged.
     socket->set(zmq::sockopt::immediate, 1);
     socket->set(zmq::sockopt::linger, 1000);
+    RETURN_IF_ERROR(curve::ApplyClientKeys(*socket, options.curve_keys));
     socket->connect(options.connect);
   } catch (const zmq::error_t& e) {
     return InvalidArgument("worker: cannot connect to " + options.connect + ": " + e.what());

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "common/curve.h"
 #include "common/job.h"
 #include "common/status.h"
 
@@ -33,6 +34,7 @@ struct WorkerOptions {
   int64_t drain_timeout_ms = 60'000;   // on stop: wait this long for running jobs
   std::string scratch_root;            // default: $TMPDIR/fleetcal-<id>
   int hwm = 10'000;
+  curve::ClientKeys curve_keys;        // the scheduler's key and ours; empty: no CURVE
   // Test and benchmark hooks, called on the I/O thread.
   std::function<void(const std::string& job, int attempt)> on_assign;
   std::function<void(const std::string& job, int attempt)> on_result_sent;

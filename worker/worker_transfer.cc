@@ -53,6 +53,7 @@ StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
     zmq::socket_t s(context, zmq::socket_type::dealer);
     s.set(zmq::sockopt::linger, 0);
     s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
+    RETURN_IF_ERROR(curve::ApplyClientKeys(s, options.curve_keys));
     s.connect(options.connect);
     while (true) {
       Message req = protocol::Make(Type::kPull, {{"artifact", input["artifact"]},

@@ -6,9 +6,12 @@ import shlex
 
 GLOBAL_OPTIONS = {"--log-level": True, "--log-json": False}  # name: takes a value
 SUBCOMMANDS = {
-    "scheduler": {"--db": True, "--bind": True, "--http": True, "--insecure": False},
-    "worker": {"--connect": True, "--device": True, "--slots": True},
-    "nightly": {"--suite": True, "--report": True, "--connect": True},
+    "scheduler": {"--db": True, "--bind": True, "--http": True, "--insecure": False,
+                  "--keys": True, "--secret-key": True, "--allowed-keys": True},
+    "worker": {"--connect": True, "--device": True, "--slots": True,
+               "--keys": True, "--server-key": True, "--secret-key": True},
+    "nightly": {"--suite": True, "--report": True, "--connect": True,
+                "--keys": True, "--server-key": True, "--secret-key": True},
 }
 REQUIRED = {
     "scheduler": ["--db", "--bind"],

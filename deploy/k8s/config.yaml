@@ -13,10 +13,11 @@ data:
   FLEETCAL_SCHEDULER: tcp://fleetcal-scheduler.fleetcal.svc.cluster.local:5555
   FLEETCAL_LOG_LEVEL: info
   # In a cluster the scheduler must bind all interfaces, which it does only
-  # with CURVE keys configured here (or --insecure on a trusted network).
-  FLEETCAL_SCHEDULER_OPTS: ""
-  FLEETCAL_WORKER_OPTS: ""
-  FLEETCAL_NIGHTLY_OPTS: ""
+  # with CURVE keys (or --insecure on a trusted network): the keys of the
+  # fleetcal-curve Secret, mounted at /etc/fleetcal/keys (deploy/README.md).
+  FLEETCAL_SCHEDULER_OPTS: "--keys /etc/fleetcal/keys"
+  FLEETCAL_WORKER_OPTS: "--keys /etc/fleetcal/keys"
+  FLEETCAL_NIGHTLY_OPTS: "--keys /etc/fleetcal/keys"
   suite.txt: |
     # The nightly suite: SCENE_ID<TAB>PATH, paths as the workers see them.
     day-000	/data/segments/day/segment-000

@@ -5,8 +5,8 @@
 #     --from-file=worker.key_secret --from-file=worker.key \
 #     --from-file=client.key_secret --from-file=client.key \
 #     --from-file=allowed_keys
-# The placeholders below only make the manifest set complete: replace the
-# Secret before the key options go into the *_OPTS values of fleetcal-config.
+# The placeholders below only make the manifest set complete: the scheduler
+# refuses them ("not a CURVE key") until the real Secret replaces this one.
 apiVersion: v1
 kind: Secret
 metadata:
