@@ -106,6 +106,10 @@ class CurveSchedulerTest : public ::testing::Test {
   }
 
   SystemClock clock_;
+  // Members, not locals of a test: the workers use them until TearDown joins
+  // them (the unlisted one keeps reconnecting, and says HELLO with its kinds).
+  HandlerRegistry registry_;
+  std::atomic<int> ran_{0};
   fs::path dir_;
   std::string keys_;
   SchedulerOptions options_;
@@ -146,8 +150,8 @@ TEST_F(CurveSchedulerTest, ListedClientIsServedOthersAreRefusedAndChangeNothing)
 
 TEST_F(CurveSchedulerTest, OnlyAListedWorkerGetsJobs) {
   StartScheduler();
-  std::atomic<int> ran{0};
-  HandlerRegistry reg;
+  std::atomic<int>& ran = ran_;
+  HandlerRegistry& reg = registry_;
   reg.Register("echo", [&ran](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
     ++ran;
     JobResult r;
