@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <thread>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -120,6 +121,29 @@ TEST_F(CurveCliTest, KeyedSchedulerServesListedClientsOnly) {
   ASSERT_EQ(Fleetcal({"status", "--json", "--connect", endpoint}, &out), 0);
   EXPECT_EQ(json::parse(out)["runs"].size(), 1u) << out;
   ::unsetenv("FLEETCAL_KEYS_DIR");
+
+  // A worker with the worker pair registers; one without keys never does.
+  testing::Process keyed, plain;
+  ASSERT_TRUE(keyed.Start({FLEETCAL_BIN, "worker", "--connect", endpoint, "--device", "cpu",
+                           "--id", "keyed", "--keys", keys_},
+                          (dir_ / "keyed.log").string()));
+  ASSERT_TRUE(plain.Start({FLEETCAL_BIN, "worker", "--connect", endpoint, "--device", "cpu",
+                           "--id", "plain"},
+                          (dir_ / "plain.log").string()));
+  json workers;
+  for (int i = 0; i < 60 && workers.empty(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    if (Fleetcal({"status", "--json", "--connect", endpoint, "--keys", keys_}, &out) == 0) {
+      workers = json::parse(out)["workers"];
+    }
+  }
+  std::this_thread::sleep_for(std::chrono::seconds(2));  // time for "plain" to show, were it let in
+  ASSERT_EQ(Fleetcal({"status", "--json", "--connect", endpoint, "--keys", keys_}, &out), 0);
+  workers = json::parse(out)["workers"];
+  ASSERT_EQ(workers.size(), 1u) << out;
+  EXPECT_EQ(workers[0]["id"], "keyed");
+  keyed.Kill();
+  plain.Kill();
 
   // No keys: silence, exit 1, and a hint at the keys.
   std::string err;
