@@ -99,6 +99,30 @@ TEST_F(SubmitIdempotencyTest, TheSameSubmitTwiceGivesOneRunAndOneSetOfJobs) {
   EXPECT_EQ(st->body["counts"]["pending"], 2);
 }
 
+TEST_F(SubmitIdempotencyTest, ARetryAfterTheClientGaveUpQueuesNothingNew) {
+  // The reported bug: a client gives up waiting (here at once: timeout 0)
+  // and sends its SUBMIT again. Without a key that queues the run twice.
+  curve::ClientKeys plain;
+  auto retry = [&](const json& body) {
+    auto impatient = Client::Connect(scheduler_->endpoint(), 0, &plain);
+    EXPECT_TRUE(impatient.ok());
+    const size_t runs_before = StoredRunsAndJobs().first;
+    auto first = (*impatient)->Request(protocol::Make(protocol::Type::kSubmit, body));
+    EXPECT_EQ(first.status().code(), StatusCode::kUnavailable);
+    // The first copy did arrive (it is only its reply that came too late).
+    for (int i = 0; i < 100 && StoredRunsAndJobs().first == runs_before; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return Ask(protocol::Type::kSubmit, body);
+  };
+  auto unkeyed = retry(Body(""));
+  ASSERT_TRUE(unkeyed.ok()) << unkeyed.status();
+  EXPECT_EQ(StoredRunsAndJobs(), std::make_pair(size_t{2}, size_t{8}));  // the bug
+  auto keyed = retry(Body(RandomHex(16)));
+  ASSERT_TRUE(keyed.ok()) << keyed.status();
+  EXPECT_EQ(StoredRunsAndJobs(), std::make_pair(size_t{3}, size_t{12}));  // one more run only
+}
+
 TEST_F(SubmitIdempotencyTest, TwoCopiesInFlightAtOnceQueueOneRun) {
   // What a client that resends before the first reply arrives puts on the
   // wire: both copies reach the same loop iteration.
