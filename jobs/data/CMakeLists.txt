@@ -23,5 +23,5 @@ target_link_libraries(fleetcal_jobs_data
 target_include_directories(fleetcal_jobs_data SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 fleetcal_add_test(jobs_data_test
-  SOURCES segment_test.cc synth_test.cc tum_test.cc waymo_import_test.cc
+  SOURCES segment_test.cc synth_test.cc tum_test.cc waymo_import_test.cc tfrecord_test.cc
   LIBS fleetcal_jobs_data fleetcal_waymo_proto opencv_imgcodecs opencv_imgproc nlohmann_json::nlohmann_json)

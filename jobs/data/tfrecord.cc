@@ -1,7 +1,10 @@
 #include "jobs/data/tfrecord.h"
 
+#include <algorithm>
 #include <array>
 #include <cstring>
+#include <fstream>
+#include <sstream>
 
 namespace fleetcal::data {
 namespace {
@@ -43,27 +46,42 @@ uint32_t Crc32c(const void* data, size_t size) {
 uint32_t MaskCrc(uint32_t crc) { return ((crc >> 15) | (crc << 17)) + 0xa282ead8U; }
 
 StatusOr<std::unique_ptr<TFRecordReader>> TFRecordReader::Open(const std::string& path) {
-  std::unique_ptr<TFRecordReader> r(new TFRecordReader(path));
-  if (!r->in_) return NotFound(path + ": cannot open TFRecord file");
-  return r;
+  auto in = std::make_unique<std::ifstream>(path, std::ios::binary | std::ios::ate);
+  if (!*in) return NotFound(path + ": cannot open TFRecord file");
+  const std::streamoff size = in->tellg();
+  in->seekg(0);
+  if (size < 0 || !*in) return IoError(path + ": cannot read TFRecord file (not a regular file?)");
+  return std::unique_ptr<TFRecordReader>(new TFRecordReader(path, std::move(in), uint64_t(size)));
+}
+
+std::unique_ptr<TFRecordReader> TFRecordReader::FromBytes(std::string bytes, const std::string& name) {
+  const uint64_t size = bytes.size();
+  return std::unique_ptr<TFRecordReader>(
+      new TFRecordReader(name, std::make_unique<std::istringstream>(std::move(bytes)), size));
 }
 
 StatusOr<bool> TFRecordReader::Next(std::string* record) {
   unsigned char header[12];
-  in_.read(reinterpret_cast<char*>(header), 12);
-  const std::streamsize got = in_.gcount();
+  in_->read(reinterpret_cast<char*>(header), 12);
+  const std::streamsize got = in_->gcount();
   const std::string where = path_ + ": record " + std::to_string(count_) + " at byte " + std::to_string(offset_);
-  if (got == 0 && in_.eof()) return false;
+  if (got == 0 && in_->eof()) return false;
   if (got != 12) return DataLoss(where + ": truncated record header");
   const uint64_t length = Le64(header);
   if (MaskCrc(Crc32c(header, 8)) != Le32(header + 8)) return DataLoss(where + ": length checksum mismatch");
   if (length > kMaxRecord) return DataLoss(where + ": implausible record length " + std::to_string(length));
+  // Checked before the buffer is sized: a corrupt length must not allocate.
+  const uint64_t left = size_ - std::min<uint64_t>(size_, offset_ + 12);
+  if (length > left) {
+    return DataLoss(where + ": truncated record data (length " + std::to_string(length) + ", " +
+                    std::to_string(left) + " bytes left)");
+  }
   record->resize(size_t(length));
-  in_.read(record->data(), std::streamsize(length));
-  if (uint64_t(in_.gcount()) != length) return DataLoss(where + ": truncated record data");
+  in_->read(record->data(), std::streamsize(length));
+  if (uint64_t(in_->gcount()) != length) return DataLoss(where + ": truncated record data");
   unsigned char footer[4];
-  in_.read(reinterpret_cast<char*>(footer), 4);
-  if (in_.gcount() != 4) return DataLoss(where + ": truncated record (no data checksum)");
+  in_->read(reinterpret_cast<char*>(footer), 4);
+  if (in_->gcount() != 4) return DataLoss(where + ": truncated record (no data checksum)");
   if (MaskCrc(Crc32c(record->data(), record->size())) != Le32(footer))
     return DataLoss(where + ": data checksum mismatch");
   offset_ += 16 + length;

@@ -4,7 +4,7 @@
 #pragma once
 
 #include <cstdint>
-#include <fstream>
+#include <istream>
 #include <memory>
 #include <string>
 
@@ -20,14 +20,19 @@ uint32_t MaskCrc(uint32_t crc);
 class TFRecordReader {
  public:
   static StatusOr<std::unique_ptr<TFRecordReader>> Open(const std::string& path);
-  // Reads the next record into `record`; false at a clean end of file.
+  // Reads records from memory; `name` stands for the path in messages.
+  static std::unique_ptr<TFRecordReader> FromBytes(std::string bytes, const std::string& name);
+  // Reads the next record into `record`; false at a clean end of file. A
+  // length beyond the end of the input is DataLoss before anything is allocated.
   StatusOr<bool> Next(std::string* record);
   int64_t records_read() const { return count_; }
 
  private:
-  explicit TFRecordReader(const std::string& path) : path_(path), in_(path, std::ios::binary) {}
+  TFRecordReader(std::string name, std::unique_ptr<std::istream> in, uint64_t size)
+      : path_(std::move(name)), in_(std::move(in)), size_(size) {}
   std::string path_;
-  std::ifstream in_;
+  std::unique_ptr<std::istream> in_;
+  uint64_t size_ = 0;  // bytes in the input
   int64_t count_ = 0;
   uint64_t offset_ = 0;
 };
