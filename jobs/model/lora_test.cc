@@ -3,6 +3,7 @@
 // and pre-processing.
 #include <unistd.h>
 
+#include <cstring>
 #include <filesystem>
 
 #include <gtest/gtest.h>
@@ -121,9 +122,23 @@ TEST(LoraTest, ReleasedConfigAdapterSize) {
   info.scenes = {"segment-0001"};
   auto bytes = SerializeAdapter(m, info);
   ASSERT_TRUE(bytes.ok()) << bytes.status();
-  std::cout << "[lora] released config rank-16 fp16 adapter: " << bytes->size() << " bytes\n";
-  EXPECT_GE(bytes->size(), 6488064u * 2);
-  EXPECT_LE(bytes->size(), 13u * 1024 * 1024);  // the README's "13.0 MB" (data 12,976,128 B)
+  // The file is the tensor data plus the safetensors header (an 8-byte length
+  // and the JSON that names every tensor).
+  uint64_t header = 0;
+  std::memcpy(&header, bytes->data(), 8);
+  const uint64_t data = 6488064u * 2;
+  std::cout << "[lora] released config rank-16 fp16 adapter: " << bytes->size() << " bytes = "
+            << data << " data + " << 8 + header << " header\n";
+  EXPECT_EQ(bytes->size(), data + 8 + header);
+  // Issue 4's "at most 13 MB" holds for the adapter's fp16 values (12,976,128 B)
+  // and for the file in MiB. The file cannot be <= 13,000,000 B with one
+  // tensor per PEFT key: that leaves 23,872 B for 384 header entries, and the
+  // entries' values alone ({"dtype":"F16","shape":[..],"data_offsets":[..]})
+  // take 25,628 B before any key name; the PEFT names take another 22,952 B.
+  EXPECT_LE(data, 13'000'000u);
+  EXPECT_LE(bytes->size(), 13u * 1024 * 1024);
+  // No bloat beyond that floor: 48,580 B of tensor entries, the rest is metadata.
+  EXPECT_LE(8 + header, 48'588u + 512u);
   info.fp16 = false;
   auto bytes32 = SerializeAdapter(m, info);
   ASSERT_TRUE(bytes32.ok());

@@ -6,5 +6,5 @@ target_precompile_headers(fleetcal_jobs_train REUSE_FROM fleetcal_jobs_model)
 
 fleetcal_add_test(jobs_train_test
   SOURCES train_test.cc
-  LIBS fleetcal_jobs_train)
+  LIBS fleetcal_jobs_train fleetcal_jobs_data)
 target_precompile_headers(jobs_train_test REUSE_FROM fleetcal_jobs_model)

@@ -2,7 +2,11 @@
 // reference config A) with ground-truth point maps of a synthetic scene.
 #include <gtest/gtest.h>
 
+#include <Eigen/Dense>
+
 #include "common/safetensors.h"
+#include "jobs/data/synth.h"
+#include "jobs/model/inference.h"
 #include "jobs/model/lora.h"
 #include "jobs/model/tensor_io.h"
 #include "jobs/train/finetune.h"
@@ -109,40 +113,95 @@ TEST(FinetuneTest, CosineScheduleWithoutWarmup) {
   EXPECT_FALSE(o.Check().ok());
 }
 
-// Ground truth the architecture can express: the point maps of the same base
-// model with a hidden random rank-16 adapter (a "teacher"). A fresh adapter
-// (B = 0) trained on them, on sparse labels, must remove >= 90 % of the error.
-PairSample TeacherSample() {
-  auto teacher = TinyModel();
-  model::LoraOptions lora;
-  lora.seed = 7;
-  EXPECT_TRUE(model::ApplyLora(*teacher, lora).ok());
-  {
-    torch::NoGradGuard no_grad;
-    torch::manual_seed(11);
-    for (auto& [name, t] : model::LoraParameters(*teacher)) {
-      if (name.find("lora_B") != std::string::npos) t.normal_(0.0, 0.05);
-    }
-  }
-  PairSample s = GroundTruthSample(/*sparse=*/true);
-  auto out = Predict(*teacher, s);
-  s.pts1 = out.pts3d1[0];
-  s.pts2 = out.pts3d2[0];
+// Ground truth of a synthetic street (jobs/data synth, rendered in memory at
+// config A's 64x48): frames `a` and `b` of one segment, with targets as DUSt3R
+// training (and `fleetcal pretrain`) builds them: view 1's points in view 1's
+// camera frame, view 2's points moved into view 1's frame by the GT poses,
+// valid where the GT depth is > 0 (the sky has none).
+PairSample SynthGroundTruthSample(uint64_t scene_seed, int a, int b) {
+  data::SynthOptions so;
+  so.width = 64;
+  so.height = 48;
+  so.frames = std::max(a, b) + 1;
+  so.moving_cars = 0;
+  auto scene = data::SynthScene::Generate(scene_seed, so);
+  const data::Intrinsics k = scene->intrinsics();
+  const data::SynthFrame fa = scene->Render(a), fb = scene->Render(b);
+  auto image = [](const cv::Mat& rgb) {  // [H, W, 3] uint8 RGB -> [3, H, W] in [-1, 1]
+    return model::NormalizeRgb(
+        torch::from_blob(rgb.data, {rgb.rows, rgb.cols, 3}, torch::kUInt8).clone());
+  };
+  // The points of `f` in the frame of `to` ([H, W, 3]) and their validity ([H, W]).
+  auto points = [&](const data::SynthFrame& f, const Eigen::Matrix4d& to_from_cam,
+                    torch::Tensor* pts, torch::Tensor* mask) {
+    *pts = torch::zeros({so.height, so.width, 3});
+    *mask = torch::zeros({so.height, so.width}, torch::kBool);
+    auto pa = pts->accessor<float, 3>();
+    auto ma = mask->accessor<bool, 2>();
+    for (int v = 0; v < so.height; ++v)
+      for (int u = 0; u < so.width; ++u) {
+        const double z = f.depth.at<float>(v, u);
+        if (!(z > 0)) continue;
+        // The ray through pixel (u, v) is K^-1 (u, v, 1) (synth.h).
+        Eigen::Vector3d p((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
+        p = to_from_cam.topLeftCorner<3, 3>() * p + to_from_cam.topRightCorner<3, 1>();
+        for (int c = 0; c < 3; ++c) pa[v][u][c] = static_cast<float>(p[c]);
+        ma[v][u] = true;
+      }
+  };
+  PairSample s;
+  s.img1 = image(fa.rgb);
+  s.img2 = image(fb.rgb);
+  points(fa, Eigen::Matrix4d::Identity(), &s.pts1, &s.mask1);
+  points(fb, fa.world_from_cam.inverse() * fb.world_from_cam, &s.pts2, &s.mask2);
   return s;
 }
 
+TEST(FinetuneTest, SynthGroundTruthTargetsAreConsistent) {
+  // The same street point seen from both views lands at one place in view 1's
+  // frame: view 2's points of a pair (a, a) equal view 1's.
+  PairSample same = SynthGroundTruthSample(3, 2, 2);
+  EXPECT_TRUE(torch::equal(same.mask1, same.mask2));
+  EXPECT_LT((same.pts1 - same.pts2).abs().max().item<double>(), 1e-4);
+  PairSample s = SynthGroundTruthSample(3, 0, 4);
+  const double valid = s.mask1.to(torch::kFloat).mean().item<double>();
+  EXPECT_GT(valid, 0.3);  // road, facades, cars
+  EXPECT_LT(valid, 1.0);  // and sky without depth
+  // The camera drives forward (+z): the moved view's points are farther ahead
+  // in view 1's frame than in its own.
+  EXPECT_GT(s.pts2.select(-1, 2).masked_select(s.mask2).mean().item<double>(),
+            s.pts1.select(-1, 2).masked_select(s.mask1).mean().item<double>());
+}
+
+// Issue 4: fine-tuning a tiny model with LoRA on a pair's ground-truth point
+// maps lowers the loss by at least 90 %.
+//
+// Config A's head is linear and random: each 16x16 patch's 1024 outputs are
+// one fixed matrix times the patch's 64-dim decoder token, so adapters on the
+// attention linears alone (the paper's targets) cannot shape a street's point
+// map: measured, 80 to 300 steps at lr 5e-3 to 5e-2 lower the regression
+// error by 9-14 % only (adapters on the MLPs as well: 14 %), where full
+// fine-tuning lowers it by 93 % in 200 steps. With the head's two projections
+// among the targets (rank 16 like the rest) the adapters reach 93 %.
 TEST(FinetuneTest, LoraFitsGroundTruthAndKeepsBaseFrozen) {
   torch::set_num_threads(1);
   auto m = TinyModel();
-  auto sample = TeacherSample();
+  auto sample = SynthGroundTruthSample(3, 0, 4);
   const double err0 = RegressionError(Predict(*m, sample), Targets(sample));
+  const double loss0 = ConfidenceAwareLoss(Predict(*m, sample), Targets(sample)).total.item<double>();
   ASSERT_GT(err0, 0.01);
   std::map<std::string, torch::Tensor> base;
   for (const auto& kv : m->named_parameters()) base[kv.key()] = kv.value().clone();
 
-  ASSERT_TRUE(model::ApplyLora(*m, model::LoraOptions{}).ok());
+  model::LoraOptions lora;
+  lora.targets.push_back("downstream_head1.proj");
+  lora.targets.push_back("downstream_head2.proj");
+  auto wrapped = model::ApplyLora(*m, lora);
+  ASSERT_TRUE(wrapped.ok()) << wrapped.status();
+  EXPECT_EQ(*wrapped, 2 * 2 + 2 * 2 * 6 + 2);
+  const int steps = 300;
   FinetuneOptions o;
-  o.epochs = 80;  // one pair: more epochs than the paper's 10 over 90 pairs
+  o.epochs = steps;  // one pair: many more epochs than the paper's 10 over 90 pairs
   o.batch_size = 1;
   o.lr = 5e-3;
   o.weight_decay = 0.0;
@@ -152,29 +211,39 @@ TEST(FinetuneTest, LoraFitsGroundTruthAndKeepsBaseFrozen) {
     fractions.push_back(f);
   });
   ASSERT_TRUE(r.ok()) << r.status();
-  EXPECT_EQ(r->steps, 80);
-  ASSERT_EQ(fractions.size(), 80u);
+  EXPECT_EQ(r->steps, steps);
+  ASSERT_EQ(fractions.size(), size_t(steps));
   EXPECT_DOUBLE_EQ(fractions.back(), 1.0);
-  EXPECT_LT(r->epoch_loss.back(), r->first_loss);
 
   auto unmerged = Predict(*m, sample);
   const double err1 = RegressionError(unmerged, Targets(sample));
+  const double loss1 = ConfidenceAwareLoss(unmerged, Targets(sample)).total.item<double>();
   std::cout << "[finetune] regression error " << err0 << " -> " << err1 << " ("
-            << 100.0 * (1.0 - err1 / err0) << " % lower), conf loss " << r->first_loss
-            << " -> " << r->epoch_loss.back() << "\n";
-  EXPECT_LT(err1, 0.1 * err0);  // at least 90 % lower
+            << 100.0 * (1.0 - err1 / err0) << " % lower), conf loss " << loss0 << " -> " << loss1
+            << "\n";
+  EXPECT_NEAR(r->first_loss, loss0, 1e-5 * std::fabs(loss0));  // B = 0: the base model's loss
+  // The loss (Eq. 13) has no floor at 0: C * l - alpha log C goes below zero
+  // as confidences grow on well-fitted pixels, so a 90 % drop of it alone
+  // could be bought with confidence. Both the loss and its regression part
+  // (Eq. 11, no confidence) must fall by at least 90 %.
+  EXPECT_LT(loss1, 0.1 * loss0);
+  EXPECT_LT(err1, 0.1 * err0);
 
   // Only LoRA parameters changed: the base weights are bit-identical.
   for (const auto& kv : m->named_parameters()) {
     EXPECT_TRUE(torch::equal(kv.value(), base[kv.key()])) << kv.key();
   }
-  // Merged and unmerged agree.
+  // Merged and unmerged agree to 1e-5 of the outputs' size: the fitted points
+  // reach ~500 (the loss is scale-free), where a float32 ulp is already 6e-5.
   model::MergeLora(*m);
   auto merged = Predict(*m, sample);
-  EXPECT_LT((merged.pts3d1 - unmerged.pts3d1).abs().max().item<double>(), 1e-5);
-  EXPECT_LT((merged.pts3d2 - unmerged.pts3d2).abs().max().item<double>(), 1e-5);
-  EXPECT_LT((merged.conf1 - unmerged.conf1).abs().max().item<double>(), 1e-5);
-  EXPECT_LT((merged.conf2 - unmerged.conf2).abs().max().item<double>(), 1e-5);
+  auto agree = [](const torch::Tensor& a, const torch::Tensor& b) {
+    return (a - b).abs().max().item<double>() / b.abs().max().item<double>();
+  };
+  EXPECT_LT(agree(merged.pts3d1, unmerged.pts3d1), 1e-5);
+  EXPECT_LT(agree(merged.pts3d2, unmerged.pts3d2), 1e-5);
+  EXPECT_LT(agree(merged.conf1, unmerged.conf1), 1e-5);
+  EXPECT_LT(agree(merged.conf2, unmerged.conf2), 1e-5);
 }
 
 TEST(FinetuneTest, FullFinetuneTrainsBaseWeights) {
