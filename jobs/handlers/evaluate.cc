@@ -58,7 +58,7 @@ StatusOr<VariantResult> EvaluateModel(model::Dust3rImpl& net, const ViewSet& vie
   ASSIGN_OR_RETURN(align::AlignProblem problem, PredictPairs(net, views, edges, device, &ctx, "predict " + variant));
   ctx.Progress("align " + variant, 0);
   auto aligned = align::GlobalAlign(problem, MakeAlignOptions(cfg));
-  if (!aligned.ok()) return aligned.status().WithContext(variant + " global alignment");
+  if (!aligned.ok()) return aligned.status().WithContext("scene " + views.scene + ": " + variant + " global alignment");
   VariantResult r;
   std::vector<Eigen::Matrix4d> est;
   std::vector<double> focals;
