@@ -46,19 +46,24 @@ StatusOr<std::vector<std::pair<int, std::string>>> KeyLines(const std::string& p
   std::istringstream in(*text);
   std::string line;
   for (int n = 1; std::getline(in, line); ++n) {
-    // Z85 has '#' in its alphabet (a key may even start with it), so a line
-    // is a key when its first word is one; otherwise '#' starts a comment
-    // line. After a key, only a '#' comment may follow.
+    // Z85 has '#' in its alphabet (inside a key, never first: a group's
+    // first digit is at most 82), so a line is a key when its first word is
+    // one; otherwise '#' starts a comment line. After a key only a '#'
+    // comment may follow.
     const std::string t = Trim(line);
     if (t.empty()) continue;
     const size_t space = t.find_first_of(" \t");
     const std::string word = t.substr(0, space);
     const std::string rest = space == std::string::npos ? "" : Trim(t.substr(space));
     if (!IsZ85Key(word) && t[0] == '#') continue;
-    if (!IsZ85Key(word) || (!rest.empty() && rest[0] != '#')) {
+    if (!IsZ85Key(word)) {
       return InvalidArgument(what + " " + path + " line " + std::to_string(n) +
                              ": not a CURVE key (40 Z85 characters, as `fleetcal keygen` "
                              "writes them)");
+    }
+    if (!rest.empty() && rest[0] != '#') {
+      return InvalidArgument(what + " " + path + " line " + std::to_string(n) +
+                             ": text after the key (one key per line; '#' starts a comment)");
     }
     out.emplace_back(n, word);
   }

@@ -99,10 +99,18 @@ void CurveServer::Answer(const std::vector<std::string>& request) {
     ++admitted_;
   } else {
     ++refused_;
-    spdlog::warn("scheduler: refused a {} peer from {} ({})",
-                 request.size() > kMechanism ? request[kMechanism] : "?",
-                 request.size() > kAddress ? request[kAddress] : "?",
-                 code == "400" ? "key not in the allowlist" : "malformed ZAP request");
+    // A refused DEALER reconnects every 100 ms: one line per address a minute.
+    const std::string address = request.size() > kAddress ? request[kAddress] : "?";
+    const auto now = std::chrono::steady_clock::now();
+    if (last_warned_.size() > 1024) last_warned_.clear();
+    auto it = last_warned_.find(address);
+    if (it == last_warned_.end() || now - it->second > std::chrono::minutes(1)) {
+      last_warned_[address] = now;
+      spdlog::warn("scheduler: refused a {} peer from {} ({}; {} refusals so far)",
+                   request.size() > kMechanism ? request[kMechanism] : "?", address,
+                   code == "400" ? "key not in the allowlist" : "malformed ZAP request",
+                   refused_.load());
+    }
   }
   // The reply must go out even for a malformed request: a REP that skips
   // one answers nothing after it, and every later handshake would hang.

@@ -7,7 +7,9 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <set>
 #include <string>
@@ -52,6 +54,8 @@ class CurveServer {
   std::atomic<int64_t> admitted_{0};
   std::atomic<int64_t> refused_{0};
   bool enforced_ = false;
+  // Handler thread only: when each address was last logged as refused.
+  std::map<std::string, std::chrono::steady_clock::time_point> last_warned_;
   std::thread thread_;
 };
 
