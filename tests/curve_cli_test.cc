@@ -178,6 +178,18 @@ TEST_F(CurveCliTest, SchedulerRefusesBadKeysAndAnOpenBindWithout) {
   std::ifstream olog((dir_ / "open.log").string());
   std::string otext((std::istreambuf_iterator<char>(olog)), {});
   EXPECT_NE(otext.find("--insecure"), std::string::npos) << otext;
+  // A client and a worker whose key files are missing stop at once (exit 2),
+  // naming the file, instead of talking without CURVE or timing out.
+  EXPECT_EQ(Fleetcal({"status", "--connect", "tcp://127.0.0.1:1", "--keys", keys_}, &out, &err),
+            2);
+  EXPECT_NE(err.find(keys_ + "/client.key_secret"), std::string::npos) << err;
+  EXPECT_EQ(Fleetcal({"worker", "--connect", "tcp://127.0.0.1:1", "--device", "cpu", "--keys",
+                      keys_},
+                     &out, &err),
+            2);
+  std::ifstream wlog((dir_ / "cli.out").string());
+  std::string wtext((std::istreambuf_iterator<char>(wlog)), {});
+  EXPECT_NE((wtext + err).find(keys_ + "/worker.key_secret"), std::string::npos) << wtext << err;
 }
 
 }  // namespace
