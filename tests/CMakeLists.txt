@@ -52,3 +52,13 @@ fleetcal_add_test(curve_cli_test
   TIMEOUT 300)
 target_compile_definitions(curve_cli_test PRIVATE FLEETCAL_BIN="$<TARGET_FILE:fleetcal>")
 add_dependencies(curve_cli_test fleetcal)
+
+# Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.
+fleetcal_add_test(store_faults_test
+  SOURCES store_faults_test.cc
+  LIBS fleetcal_scheduler fleetcal_storage
+  TIMEOUT 300)
+target_compile_definitions(store_faults_test PRIVATE
+  FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
+  TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
+add_dependencies(store_faults_test fleetcal fleetcal_test_worker)

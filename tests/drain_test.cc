@@ -4,122 +4,18 @@
 // 0, and a scheduler restarted on the same database completes the run with
 // nothing lost or run twice. Requests go through scheduler::Client; the store
 // is read directly once the scheduler has stopped.
-#include <filesystem>
-#include <map>
-#include <memory>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
-
-#include "common/ids.h"
-#include "common/protocol.h"
-#include "scheduler/client.h"
-#include "storage/store.h"
-#include "tests/process.h"
+#include "tests/loopback_cluster.h"
 
 namespace fleetcal {
 namespace {
 
-namespace fs = std::filesystem;
 using nlohmann::json;
 using testing::Process;
 
-class DrainTest : public ::testing::Test {
+class DrainTest : public testing::LoopbackClusterTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fleetcal-drain-" + RandomHex(4));
-    fs::create_directories(dir_);
-    db_ = (dir_ / "fleetcal.db").string();
-    endpoint_ = "tcp://127.0.0.1:" + std::to_string(testing::FreePort());
-  }
-  void TearDown() override {
-    workers_.clear();
-    scheduler_.reset();
-    std::error_code ec;
-    if (!HasFailure()) fs::remove_all(dir_, ec);
-    else std::cerr << "logs kept in " << dir_ << "\n";
-  }
-
-  void StartScheduler(int64_t lease_ms) {
-    scheduler_ = std::make_unique<Process>();
-    ASSERT_TRUE(scheduler_->Start({FLEETCAL_BIN, "--log-level", "info", "scheduler", "--db", db_,
-                                   "--bind", endpoint_, "--heartbeat-ms", "200", "--lease-ms",
-                                   std::to_string(lease_ms), "--backoff-ms", "100"},
-                                  (dir_ / "scheduler.log").string()));
-  }
-  Process& StartWorker(const std::string& id, int slots, int sleep_ms, int drain_ms = 60'000) {
-    auto& p = workers_[id];
-    p = std::make_unique<Process>();
-    EXPECT_TRUE(p->Start({TEST_WORKER_BIN, "--connect", endpoint_, "--id", id, "--slots",
-                          std::to_string(slots), "--heartbeat-ms", "200", "--liveness", "4",
-                          "--result-retry-ms", "1000", "--reconnect-max-ms", "500",
-                          "--drain-timeout-ms", std::to_string(drain_ms), "--scratch",
-                          (dir_ / "scratch" / id).string(), "--sleep-ms",
-                          std::to_string(sleep_ms)},
-                         (dir_ / (id + ".log")).string()));
-    return *p;
-  }
-  StatusOr<protocol::Message> Request(protocol::Type type, json body, int timeout_ms = 2000) {
-    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, timeout_ms));
-    return client->Request(protocol::Make(type, std::move(body)));
-  }
-  // `segments` scenes of one "sleep" job each (evaluate: another sleep job).
   std::string Submit(int segments, bool with_evaluate) {
-    for (int i = 0; i < 50 && !Request(protocol::Type::kStatus, {{"limit", 1}}, 500).ok(); ++i) {
-    }
-    json body = {{"segments", json::array()},
-                 {"kinds", {{"calibrate", "sleep"}, {"evaluate", with_evaluate ? "sleep" : ""}}}};
-    for (int i = 0; i < segments; ++i) {
-      body["segments"].push_back({{"scene", "s" + std::to_string(i)}, {"path", "/drain/none"}});
-    }
-    auto reply = Request(protocol::Type::kSubmit, body, 10'000);
-    EXPECT_TRUE(reply.ok()) << reply.status();
-    return reply.ok() ? reply->body["run"].get<std::string>() : "";
-  }
-  json RunStatus(const std::string& run) {
-    auto reply = Request(protocol::Type::kStatus, {{"run", run}});
-    return reply.ok() ? reply->body : json();
-  }
-  // Polls until `pred(status)` holds; the last status (null on timeout).
-  json WaitFor(const std::string& run, int timeout_ms, const std::function<bool(const json&)>& pred) {
-    auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
-    while (std::chrono::steady_clock::now() < end) {
-      json s = RunStatus(run);
-      if (s.is_object() && pred(s)) return s;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    return json();
-  }
-  static std::vector<json> JobsOn(const json& s, const std::string& worker) {
-    std::vector<json> out;
-    for (const auto& j : s["jobs"]) {
-      if (j["state"] == "running" && j["worker"] == worker) out.push_back(j);
-    }
-    return out;
-  }
-  // SIGTERM to every worker, then the scheduler: each must drain and exit 0.
-  void StopAllGracefully() {
-    for (auto& [id, w] : workers_) {
-      if (!w->running()) continue;
-      w->Signal(SIGTERM);
-      EXPECT_EQ(w->Wait(10'000), 0) << id;
-    }
-    scheduler_->Signal(SIGTERM);
-    EXPECT_EQ(scheduler_->Wait(10'000), 0);
-  }
-  std::unique_ptr<storage::Store> OpenStore() {
-    storage::StoreOptions so;
-    so.path = db_;
-    so.read_only = true;
-    auto s = storage::Store::Open(so);
-    EXPECT_TRUE(s.ok()) << s.status();
-    return s.ok() ? std::move(*s) : nullptr;
-  }
-  void ExpectStoreChecks(storage::Store& store) {
-    auto report = store.Check();
-    ASSERT_TRUE(report.ok()) << report.status();
-    EXPECT_TRUE(report->ok()) << report->integrity_message << " "
-                              << (report->problems.empty() ? "" : report->problems[0]);
+    return LoopbackClusterTest::Submit(segments, "sleep", with_evaluate ? "sleep" : "");
   }
   // How often the events of `job` say it was assigned to `worker`.
   static int Assignments(storage::Store& store, const std::string& job, const std::string& worker) {
@@ -130,11 +26,6 @@ class DrainTest : public ::testing::Test {
     }
     return n;
   }
-
-  fs::path dir_;
-  std::string db_, endpoint_;
-  std::unique_ptr<Process> scheduler_;
-  std::map<std::string, std::unique_ptr<Process>> workers_;
 };
 
 TEST_F(DrainTest, WorkerSigtermFinishesItsJobTakesNoNewOneAndExitsZero) {
@@ -162,7 +53,7 @@ TEST_F(DrainTest, WorkerSigtermFinishesItsJobTakesNoNewOneAndExitsZero) {
   }
   EXPECT_EQ(started, 0);
   StartWorker("b", 1, 50);
-  s = WaitFor(run, 30'000, [](const json& s) { return s["state"] != "active"; });
+  s = WaitForEnd(run, 30'000);
   ASSERT_TRUE(s.is_object());
   EXPECT_EQ(s["state"], "succeeded") << s.dump();
   for (const auto& j : s["jobs"]) EXPECT_EQ(j["attempt"], 1) << j.dump();
@@ -197,7 +88,7 @@ TEST_F(DrainTest, WorkerSigtermHandsBackAJobThatOutlastsTheDrainTimeout) {
   EXPECT_NE(s["jobs"][0]["error"].get<std::string>().find("goodbye"), std::string::npos)
       << s.dump();
   StartWorker("fast", 1, 50);
-  s = WaitFor(run, 30'000, [](const json& s) { return s["state"] != "active"; });
+  s = WaitForEnd(run, 30'000);
   ASSERT_TRUE(s.is_object());
   EXPECT_EQ(s["state"], "succeeded") << s.dump();
   EXPECT_EQ(s["jobs"][0]["attempt"], 2);
@@ -251,7 +142,7 @@ TEST_F(DrainTest, SchedulerSigtermPersistsExitsZeroAndARestartCompletesTheRun) {
     ExpectStoreChecks(*store);
   }
   StartScheduler(3000);
-  s = WaitFor(run, 60'000, [](const json& s) { return s["state"] != "active"; });
+  s = WaitForEnd(run, 60'000);
   ASSERT_TRUE(s.is_object());
   EXPECT_EQ(s["state"], "succeeded") << s.dump();
   EXPECT_EQ(s["counts"]["succeeded"], 20);
