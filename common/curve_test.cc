@@ -90,7 +90,8 @@ TEST_F(CurveTest, KeysHoldingTheCommentCharacterReadBack) {
     pair = *NewKeyPair();
   }
   ASSERT_NE(pair.public_key.find('#'), std::string::npos);
-  std::string file = Write("hash.key", "# a comment line\n" + pair.public_key + "  # and one after\n");
+  std::string file =
+      Write("hash.key", "# a comment line\n" + pair.public_key + "  # and one after\n");
   auto r = ReadPublicKeyFile(file);
   ASSERT_TRUE(r.ok()) << r.status();
   EXPECT_EQ(*r, pair.public_key);

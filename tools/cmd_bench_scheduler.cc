@@ -1,4 +1,4 @@
-// `fleetcal bench scheduler [--jobs N] [--workers W] [--json] [--fleet]`: the
+// `fleetcal bench scheduler [--jobs N] [--workers W] [--json] [--fleet] [--curve]`: the
 // real scheduler (persisting to a temporary SQLite store) and W in-process
 // workers on loopback, with a no-op kind registered for this run only.
 //
@@ -20,6 +20,8 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "common/curve.h"
+#include "common/fs.h"
 #include "common/ids.h"
 #include "common/job.h"
 #include "scheduler/client.h"
@@ -38,6 +40,7 @@ struct BenchOptions {
   int workers = 4;
   bool json = false;
   bool fleet = false;
+  bool curve = false;  // CURVE keys on every socket, as a keyed deployment runs
   int fleet_segments = 500;
   int fleet_workers = 16;
   int fleet_sleep_ms = 200;
@@ -85,10 +88,24 @@ class LatencyProbe {
 class Harness {
  public:
   Status Start(int workers, const HandlerRegistry* registry,
-               std::function<void(worker::WorkerOptions&, int)> tune) {
+               std::function<void(worker::WorkerOptions&, int)> tune, bool curve) {
     dir_ = std::filesystem::temp_directory_path() / ("fleetcal-bench-" + RandomHex(4));
     std::filesystem::create_directories(dir_);
     scheduler::SchedulerOptions so;
+    curve::ClientKeys worker_keys;
+    if (curve) {
+      // Fresh pairs: the scheduler admits the bench's worker and client keys.
+      ASSIGN_OR_RETURN(curve::KeyPair server, curve::NewKeyPair());
+      ASSIGN_OR_RETURN(worker_keys.own, curve::NewKeyPair());
+      ASSIGN_OR_RETURN(client_keys_.own, curve::NewKeyPair());
+      worker_keys.server_public = client_keys_.server_public = server.public_key;
+      const std::string keys = (dir_ / "keys").string();
+      RETURN_IF_ERROR(curve::WriteKeyPair(keys, "scheduler", server, false));
+      RETURN_IF_ERROR(WriteFileAtomic(keys + "/allowed_keys", worker_keys.own.public_key + "\n" +
+                                                              client_keys_.own.public_key + "\n"));
+      so.secret_key_file = keys + "/scheduler.key_secret";
+      so.allowed_keys_file = keys + "/allowed_keys";
+    }
     so.db = (dir_ / "bench.db").string();
     so.bind = "tcp://127.0.0.1:0";
     so.heartbeat_ms = 500;
@@ -105,6 +122,7 @@ class Harness {
       wo.slots = 1;
       wo.heartbeat_ms = 500;
       wo.scratch_root = (dir_ / wo.id).string();
+      wo.curve_keys = worker_keys;
       tune(wo, i);
       workers_.push_back(std::make_unique<worker::Worker>(wo, registry));
     }
@@ -121,14 +139,14 @@ class Harness {
     for (int i = 0; i < segments; ++i) {
       body["segments"].push_back({{"scene", "s" + std::to_string(i)}, {"path", "/bench/none"}});
     }
-    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000));
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000, &client_keys_));
     ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kSubmit, body)));
     return reply.body["run"].get<std::string>();
   }
   // Polls the run summary (cheap: counts kept by the table) every 5 ms until
   // the run ends.
   Status Wait(const std::string& run, int timeout_s) {
-    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000));
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000, &client_keys_));
     auto end = Clock::now() + std::chrono::seconds(timeout_s);
     while (Clock::now() < end) {
       ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kStatus,
@@ -157,6 +175,7 @@ class Harness {
   scheduler::SystemClock clock_;
   std::filesystem::path dir_;
   std::string endpoint_;
+  curve::ClientKeys client_keys_;  // empty: no CURVE
   std::unique_ptr<scheduler::Scheduler> scheduler_;
   std::atomic<bool> stop_sched_{false};
   std::atomic<bool> stop_workers_{false};
@@ -173,7 +192,7 @@ int RunThroughput(const BenchOptions& o) {
   LatencyProbe probe(o.workers);
   Harness h;
   Status st = h.Start(o.workers, &registry,
-                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); });
+                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); }, o.curve);
   if (!st.ok()) {
     std::cerr << "bench scheduler: " << st.ToString() << "\n";
     return kExitFailed;
@@ -230,7 +249,7 @@ int RunFleet(const BenchOptions& o) {
   LatencyProbe probe(o.fleet_workers);
   Harness h;
   Status st = h.Start(o.fleet_workers, &registry,
-                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); });
+                      [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); }, o.curve);
   if (!st.ok()) {
     std::cerr << "bench scheduler --fleet: " << st.ToString() << "\n";
     return kExitFailed;
@@ -276,6 +295,7 @@ Command kBenchScheduler("bench scheduler",
       ->capture_default_str();
   app->add_flag("--json", o->json, "print one JSON object");
   app->add_flag("--fleet", o->fleet, "simulate a fleet night instead");
+  app->add_flag("--curve", o->curve, "CURVE keys on every socket (fresh pairs, ZAP allowlist)");
   app->add_option("--fleet-segments", o->fleet_segments, "segments for --fleet")
       ->capture_default_str();
   app->add_option("--fleet-workers", o->fleet_workers, "workers for --fleet")
