@@ -56,6 +56,7 @@ struct PretrainOptions {
   int eval_pairs = 64;
   int eval_every = 500;
   int log_every = 25;
+  int save_every = 0;      // also write the checkpoint every N steps (0: only at the end)
   double max_minutes = 0;  // stop early (and save) after this much training
   uint64_t seed = 0;
   int threads = 2;
@@ -208,6 +209,7 @@ std::string CommandLine(const PretrainOptions& o) {
   s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every;
   if (!o.init.empty()) s << " --init " << o.init;
   if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
+  if (o.save_every > 0) s << " --save-every " << o.save_every;
   return s.str();
 }
 
@@ -290,8 +292,19 @@ int RunPretrain(PretrainOptions o) {
   const std::vector<torch::Tensor> params = train::TrainableParameters(*net, train::Trainable::kAll);
   auto opt_ptr = train::MakeOptimizer(params, fo);
   torch::optim::AdamW& opt = *opt_ptr;
+  // The checkpoint of `steps` steps (config in the metadata and beside it).
+  auto save = [&](int steps) -> Status {
+    net->to(torch::kCPU);
+    std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(steps)},
+                                               {"fleetcal_pretrain_command", CommandLine(o)}};
+    Status st = model::SaveCheckpoint(*net, o.out + ".safetensors", meta);
+    net->to(*device);
+    if (st.ok()) std::ofstream(o.out + ".json") << net->config().ToJson() << "\n";
+    return st;
+  };
   std::mt19937_64 rng(o.seed);
   const auto t0 = std::chrono::steady_clock::now();
+  double data_secs = 0, step_secs = 0;  // where the training time goes
   double loss_acc = 0;
   int acc_n = 0, step = 0;
   for (step = 0; step < o.steps; ++step) {
@@ -306,8 +319,12 @@ int RunPretrain(PretrainOptions o) {
                                                  (1 + std::cos(M_PI * (step - o.warmup) / std::max(1, o.steps - o.warmup)));
     for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     if (step % o.eval_every == 0) eval_all(step, secs, lr, acc_n ? loss_acc / acc_n : NAN);
+    auto td = std::chrono::steady_clock::now();
     PairBatch b = ToDevice(MakeBatch(train, rng, o.batch, o.max_gap), *device);
+    auto ts = std::chrono::steady_clock::now();
     auto loss = train::TrainStep(*net, opt, b.img1, b.img2, Targets(b), fo, params);
+    data_secs += std::chrono::duration<double>(ts - td).count();
+    step_secs += std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
     if (!loss.ok()) {
       spdlog::error("pretrain: step {}: {}", step, loss.status().ToString());
       return kExitFailed;
@@ -315,24 +332,24 @@ int RunPretrain(PretrainOptions o) {
     loss_acc += *loss;
     ++acc_n;
     if ((step + 1) % o.log_every == 0) {
-      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s)", step + 1, lr, loss_acc / acc_n, secs);
+      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s; batches {:.1f} s, forward/backward/step {:.1f} s)",
+                   step + 1, lr, loss_acc / acc_n, secs, data_secs, step_secs);
       if (curve.is_open()) curve << step + 1 << "," << secs << "," << lr << "," << loss_acc / acc_n
                                  << std::string(evals.size(), ',') << "\n" << std::flush;
       loss_acc = 0;
       acc_n = 0;
     }
+    if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
+      if (auto st = save(step + 1); !st.ok()) spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
+    }
   }
   double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   eval_all(step, secs, 0, acc_n ? loss_acc / acc_n : NAN);
   if (!o.out.empty() && o.steps > 0) {
-    net->to(torch::kCPU);
-    std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(step)},
-                                               {"fleetcal_pretrain_command", CommandLine(o)}};
-    if (auto st = model::SaveCheckpoint(*net, o.out + ".safetensors", meta); !st.ok()) {
+    if (auto st = save(step); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
       return kExitFailed;
     }
-    std::ofstream(o.out + ".json") << net->config().ToJson() << "\n";
     spdlog::info("pretrain: wrote {}.safetensors and {}.json after {} steps, {:.0f} s", o.out, o.out, step, secs);
   }
   return kExitOk;
@@ -364,6 +381,9 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     app->add_option("--eval-pairs", o->eval_pairs, "pairs per evaluation")->capture_default_str();
                     app->add_option("--eval-every", o->eval_every, "steps between evaluations")->capture_default_str();
                     app->add_option("--max-minutes", o->max_minutes, "stop training after this long")->capture_default_str();
+                    app->add_option("--save-every", o->save_every, "also write the checkpoint every N steps (0: at the end)")
+                        ->capture_default_str();
+                    app->add_option("--log-every", o->log_every, "steps between loss lines")->capture_default_str();
                     app->add_option("--seed", o->seed, "seed")->capture_default_str();
                     app->add_option("--threads", o->threads, "torch threads")->capture_default_str();
                     app->add_option("--device", o->device, "cpu or cuda:N")->capture_default_str();
@@ -382,8 +402,9 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                         std::cerr << "pretrain: --train is required when --steps > 0\n";
                         return kExitUsage;
                       }
-                      if (o->batch < 1 || o->max_gap < 1 || o->eval_every < 1 || o->log_every < 1) {
-                        std::cerr << "pretrain: --batch, --max-gap and --eval-every must be >= 1\n";
+                      if (o->batch < 1 || o->max_gap < 1 || o->eval_every < 1 || o->log_every < 1 || o->save_every < 0) {
+                        std::cerr << "pretrain: --batch, --max-gap, --eval-every and --log-every must be >= 1, "
+                                     "--save-every >= 0\n";
                         return kExitUsage;
                       }
                       return RunPretrain(*o);
