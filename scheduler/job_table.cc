@@ -105,6 +105,18 @@ const std::vector<std::string>& JobTable::JobsOfRun(const std::string& run) cons
   return it == runs_.end() ? kNone : it->second.jobs;
 }
 
+bool JobTable::EvictRun(const std::string& run) {
+  auto it = runs_.find(run);
+  if (it == runs_.end() || it->second.unfinished > 0) return false;
+  for (const auto& id : it->second.jobs) {
+    progress_.erase(id);
+    dependents_.erase(id);
+    jobs_.erase(id);
+  }
+  runs_.erase(it);
+  return true;
+}
+
 JobTable::StateCounts JobTable::RunCounts(const std::string& run) const {
   auto it = runs_.find(run);
   return it == runs_.end() ? StateCounts{} : it->second.counts;

@@ -152,6 +152,12 @@ class JobTable {
   using StateCounts = std::array<int, 6>;
   StateCounts RunCounts(const std::string& run) const;
   bool HasRun(const std::string& run) const { return runs_.count(run) > 0; }
+  // Forgets a finished run (every job terminal) and its jobs, so a scheduler
+  // that runs for months holds only unfinished work; the store keeps it all
+  // and a retry loads it back. Returns false (and keeps it) if it is not
+  // finished.
+  bool EvictRun(const std::string& run);
+  size_t JobCount() const { return jobs_.size(); }
   // "active" while a job is unfinished, else "succeeded" | "failed" | "cancelled".
   std::string RunState(const std::string& run) const;
 

@@ -249,6 +249,28 @@ TEST_F(JobTableTest, RunCountsFollowEveryTransition) {
   for (int n : table_.RunCounts("unknown")) EXPECT_EQ(n, 0);
 }
 
+TEST_F(JobTableTest, FinishedRunIsEvictedAndCanBeLoadedBack) {
+  table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"}), Job("x", "r2")});
+  table_.Hello(Worker("w1", 1), {});
+  EXPECT_FALSE(table_.EvictRun("r1"));  // unfinished: kept
+  ASSERT_EQ(DispatchIds(), std::vector<std::string>{"c1"});
+  table_.ApplySucceeded(table_.SucceededRecord("c1"));
+  ASSERT_EQ(DispatchIds(), std::vector<std::string>{"e1"});
+  table_.ApplySucceeded(table_.SucceededRecord("e1"));
+  JobRecord c1 = *table_.Find("c1"), e1 = *table_.Find("e1");
+  EXPECT_TRUE(table_.EvictRun("r1"));
+  EXPECT_FALSE(table_.HasRun("r1"));
+  EXPECT_EQ(table_.Find("c1"), nullptr);
+  EXPECT_EQ(table_.JobCount(), 1u);  // r2's job only
+  // A late result for an evicted job is stale; r2 goes on.
+  EXPECT_FALSE(table_.IsCurrent("w1", "e1", 1));
+  EXPECT_EQ(DispatchIds(), std::vector<std::string>{"x"});
+  // Loaded back (as RETRY does from the store), the run is whole again.
+  table_.AddJobs({c1, e1});
+  EXPECT_EQ(table_.RunState("r1"), "succeeded");
+  EXPECT_EQ(table_.RunCounts("r1")[static_cast<size_t>(JobState::kSucceeded)], 2);
+}
+
 TEST_F(JobTableTest, FailedCalibrateFailsItsEvaluateAndTheRun) {
   table_.AddJobs({Job("c1"), Job("e1", "r1", 0, {"c1"})});
   table_.Hello(Worker("w1", 1), {});

@@ -26,6 +26,9 @@ Status SchedulerOptions::Check() const {
   }
   if (max_attempts < 1) return InvalidArgument("scheduler: max attempts must be at least 1");
   if (credit_chunks < 1) return InvalidArgument("scheduler: credit window must be at least 1");
+  if (max_active_uploads < 1) {
+    return InvalidArgument("scheduler: max active uploads must be at least 1");
+  }
   if (hwm < 1) return InvalidArgument("scheduler: high-water mark must be at least 1");
   if (!http.empty()) RETURN_IF_ERROR(ParseHttpAddress(http).status());
   if (secret_key_file.empty() != allowed_keys_file.empty()) {
@@ -74,6 +77,7 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   so.background_checkpoint = true;  // the loop never waits for a checkpoint's fsync
   ASSIGN_OR_RETURN(impl->store, storage::Store::Open(so));
   RETURN_IF_ERROR(impl->Recover());
+  ASSIGN_OR_RETURN(impl->finisher, SpoolFinisher::Start());
   RETURN_IF_ERROR(impl->Bind());
   ASSIGN_OR_RETURN(impl->ops, Ops::Start(options.http, options.db, impl->endpoint));
   return std::unique_ptr<Scheduler>(new Scheduler(std::move(impl)));
@@ -132,12 +136,13 @@ Status Scheduler::Impl::Bind() {
 }
 
 Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
-  zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
+  zmq::pollitem_t items[2] = {{static_cast<void*>(router), 0, ZMQ_POLLIN, 0},
+                              {nullptr, finisher->wake_fd(), ZMQ_POLLIN, 0}};
   while (!stop.load()) {
     int64_t now = clock->NowMs();
     int64_t wait = std::clamp<int64_t>(table.NextDeadlineMs() - now, 0, 100);
     try {
-      zmq::poll(&item, 1, std::chrono::milliseconds(wait));
+      zmq::poll(items, 2, std::chrono::milliseconds(wait));
     } catch (const zmq::error_t& e) {
       if (e.num() == EINTR) continue;
       return Unavailable(std::string("scheduler: poll: ") + e.what());
@@ -158,6 +163,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       }
       Handle(*m);
     }
+    if (items[1].revents & ZMQ_POLLIN) OnSpoolsFinished();
     // Transitions of the messages first, so CommitResult sees each job as running.
     Status st = Flush();
     if (st.ok()) CommitReady();
@@ -166,6 +172,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
     // Tick only takes jobs out of running: what it took were expired leases.
     ops->OnLeaseExpiries(static_cast<int64_t>(running_before_tick - table.RunningCount()));
     DropStaleUploads();
+    AdmitUploads();
     auto assignments = table.Dispatch();
     if (st.ok()) st = Flush();
     if (!st.ok()) {
@@ -329,23 +336,87 @@ void Scheduler::Impl::HandleResult(Message& m) {
       in.input.bytes = std::move(m.frames[frame++]);
       in.complete = true;
     } else {
-      in.input.bytes.reserve(static_cast<size_t>(in.expected_bytes));
-      in.complete = in.expected_bytes == 0;
+      auto spool = store->StartSpool();
+      if (!spool.ok()) {
+        spdlog::error("scheduler: cannot receive {} of {}: {}", in.input.name, job,
+                      spool.status().ToString());
+        uploads.erase(job);
+        table.ApplyFailed(job, "the scheduler cannot receive " + in.input.name + ": " +
+                                   spool.status().message(), true);
+        return Reply(m, protocol::Make(Type::kAck, ack));
+      }
+      in.spool = std::move(*spool);
+      in.complete = false;
     }
     p.artifacts.push_back(std::move(in));
   }
   auto& slot = uploads[job];
   slot = std::move(p);
+  for (auto& a : slot.artifacts) {
+    if (a.chunked && a.expected_bytes == 0) FinishSpool(slot, a);
+  }
   if (slot.Complete()) {
     ready_to_commit.push_back(job);
-  } else {
-    GrantCredit(slot);
+  } else if (slot.Receiving()) {
+    upload_queue.push_back(job);
+    AdmitUploads();
+  }
+}
+
+void Scheduler::Impl::AdmitUploads() {
+  int active = 0;
+  for (const auto& [job, p] : uploads) active += p.credited && p.Receiving();
+  while (active < options.max_active_uploads && !upload_queue.empty()) {
+    std::string job = std::move(upload_queue.front());
+    upload_queue.pop_front();
+    auto it = uploads.find(job);
+    if (it == uploads.end() || it->second.credited || it->second.Complete()) continue;
+    it->second.credited = true;
+    it->second.last_activity_ms = clock->NowMs();
+    GrantCredit(it->second);
+    ++active;
+  }
+}
+
+void Scheduler::Impl::FinishSpool(PendingResult& p, IncomingArtifact& a) {
+  a.finishing = true;
+  finisher->Submit({p.job, p.attempt, a.input.name, a.input.sha256, std::move(a.spool)});
+}
+
+void Scheduler::Impl::OnSpoolsFinished() {
+  for (auto& d : finisher->TakeDone()) {
+    auto it = uploads.find(d.job);
+    if (it == uploads.end() || it->second.attempt != d.attempt) continue;  // dropped meanwhile
+    PendingResult& p = it->second;
+    for (auto& a : p.artifacts) {
+      if (a.input.name != d.name || !a.finishing) continue;
+      a.finishing = false;
+      if (d.status.ok()) {
+        a.complete = true;
+        if (p.Complete()) ready_to_commit.push_back(d.job);
+        break;
+      }
+      spdlog::warn("scheduler: artifact {} of {} attempt {}: {}", d.name, d.job, d.attempt,
+                   d.status.ToString());
+      // Corrupt in transit (DataLoss) or the disk failed: either way the job
+      // runs again rather than storing bad or partial bytes.
+      const std::string why = d.status.code() == StatusCode::kDataLoss
+                                  ? "artifact " + d.name + " does not match its SHA-256"
+                                  : "storing artifact " + d.name + " failed: " +
+                                        d.status.message();
+      Message ack = protocol::Make(Type::kAck, {{"job", d.job}, {"attempt", d.attempt}});
+      ack.identity = p.worker;
+      uploads.erase(it);
+      table.ApplyFailed(d.job, why, true);
+      Send(std::move(ack));
+      break;
+    }
   }
 }
 
 void Scheduler::Impl::GrantCredit(PendingResult& p) {
   for (auto& a : p.artifacts) {
-    if (a.complete) continue;
+    if (a.complete || a.finishing) continue;
     // Credit-based flow control (ZeroMQ Guide ch. 7): the worker may have at
     // most `credit_chunks` chunks in flight beyond what has arrived, so one
     // big adapter never floods the peer queues.
@@ -353,7 +424,7 @@ void Scheduler::Impl::GrantCredit(PendingResult& p) {
                                {{"job", p.job},
                                 {"attempt", p.attempt},
                                 {"name", a.input.name},
-                                {"offset", static_cast<int64_t>(a.input.bytes.size())},
+                                {"offset", a.received},
                                 {"chunks", options.credit_chunks}});
     c.identity = p.worker;
     Send(std::move(c));
@@ -372,21 +443,24 @@ void Scheduler::Impl::HandleChunk(Message& m) {
   const std::string name = m.body["name"].get<std::string>();
   const int64_t offset = m.body["offset"].get<int64_t>();
   for (auto& a : p.artifacts) {
-    if (!a.chunked || a.complete || a.input.name != name) continue;
-    if (offset != static_cast<int64_t>(a.input.bytes.size())) return;  // duplicate or early
+    if (!a.chunked || a.complete || a.finishing || a.input.name != name) continue;
+    if (offset != a.received) return;  // duplicate or early
     if (offset + static_cast<int64_t>(m.frames[0].size()) > a.expected_bytes) {
       uploads.erase(it);
       table.ApplyFailed(job, "upload of " + name + " longer than announced", true);
       return;
     }
-    a.input.bytes += m.frames[0];
-    p.last_activity_ms = clock->NowMs();
-    if (static_cast<int64_t>(a.input.bytes.size()) == a.expected_bytes) a.complete = true;
-    if (p.Complete()) {
-      ready_to_commit.push_back(job);
-    } else {
-      GrantCredit(p);
+    Status st = a.spool->Append(m.frames[0]);
+    if (!st.ok()) {
+      spdlog::error("scheduler: receiving {} of {}: {}", name, job, st.ToString());
+      uploads.erase(it);
+      table.ApplyFailed(job, "storing artifact " + name + " failed: " + st.message(), true);
+      return;
     }
+    a.received += static_cast<int64_t>(m.frames[0].size());
+    p.last_activity_ms = clock->NowMs();
+    if (a.received == a.expected_bytes) FinishSpool(p, a);
+    if (p.Receiving()) GrantCredit(p);
     return;
   }
 }
@@ -421,7 +495,8 @@ void Scheduler::Impl::CommitReady() {
     std::vector<storage::ArtifactInput> artifacts;
     std::string bad;
     for (auto& a : p.artifacts) {
-      if (Sha256Hex(a.input.bytes) != a.input.sha256) bad = a.input.name;
+      // Chunked ones were hashed on their way into the spool (SpoolFinisher).
+      if (!a.chunked && Sha256Hex(a.input.bytes) != a.input.sha256) bad = a.input.name;
       artifacts.push_back(std::move(a.input));
     }
     if (!bad.empty()) {
@@ -492,8 +567,14 @@ Status Scheduler::Impl::Flush() {
   }
   for (const auto& [run, state] : table.TakeFinishedRuns()) {
     Status st = store->SetRunStatus(run, state);
-    if (!st.ok()) spdlog::error("scheduler: run {} status: {}", run, st.ToString());
-    else spdlog::info("scheduler: run {} {}", run, state);
+    if (!st.ok()) {
+      spdlog::error("scheduler: run {} status: {}", run, st.ToString());
+      continue;
+    }
+    spdlog::info("scheduler: run {} {}", run, state);
+    // Everything of the run is durable now: STATUS, LOGS and PULL read it
+    // from the store, RETRY loads it back (AdoptRun).
+    table.EvictRun(run);
   }
   return Status::Ok();
 }

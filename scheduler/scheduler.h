@@ -31,6 +31,7 @@ struct SchedulerOptions {
   int64_t backoff_max_ms = 300'000;
   int max_attempts = 3;             // default per job; SUBMIT may override
   int credit_chunks = 4;            // chunks in flight per upload (credit window)
+  int max_active_uploads = 16;      // chunked uploads receiving credit at once
   int hwm = 100'000;                // send and receive high-water marks, messages
   std::string endpoint_file;        // when set: the bound endpoint is written here
   uint64_t seed = 0;                // jitter seed; 0: random

@@ -2,6 +2,7 @@
 // loop and the worker side) and scheduler_requests.cc (client requests).
 #pragma once
 
+#include <deque>
 #include <map>
 #include <memory>
 #include <string>
@@ -15,17 +16,25 @@
 #include "scheduler/ops.h"
 #include "scheduler/scheduler.h"
 #include "scheduler/security.h"
+#include "scheduler/spool_finisher.h"
+#include "storage/blobs.h"
 #include "storage/store.h"
 
 namespace fleetcal::scheduler {
 
 // One artifact of a result on its way in: inline (bytes came with RESULT) or
 // chunked (arriving in CHUNK messages under credit).
+// Chunked ones stream into a spool file under the blob folder, never into
+// memory; once complete, input.bytes is empty and input.sha256 names the
+// durable blob.
 struct IncomingArtifact {
   storage::ArtifactInput input;
   int64_t expected_bytes = 0;
   bool chunked = false;
   bool complete = false;
+  std::unique_ptr<storage::BlobSpool> spool;  // while a chunked one arrives
+  int64_t received = 0;
+  bool finishing = false;  // all bytes in; the SpoolFinisher makes them durable
 };
 
 // A successful RESULT whose artifacts are (being) received.
@@ -36,11 +45,19 @@ struct PendingResult {
   nlohmann::json body;
   std::vector<IncomingArtifact> artifacts;
   int64_t last_activity_ms = 0;
+  bool credited = false;  // admitted: receiving chunks (see AdmitUploads)
   bool Complete() const {
     for (const auto& a : artifacts) {
       if (!a.complete) return false;
     }
     return true;
+  }
+  // Some artifact still has bytes to come.
+  bool Receiving() const {
+    for (const auto& a : artifacts) {
+      if (!a.complete && !a.finishing) return true;
+    }
+    return false;
   }
 };
 
@@ -60,6 +77,15 @@ struct Scheduler::Impl {
   void HandleChunk(protocol::Message& m);
   void HandleLog(const protocol::Message& m);
   void GrantCredit(PendingResult& p);
+  // At most options.max_active_uploads chunked uploads receive credit at
+  // once, the rest wait in arrival order: the chunks in flight are bounded
+  // by max_active_uploads * credit_chunks * kChunkBytes, whatever the number
+  // of results that finish together.
+  void AdmitUploads();
+  // A chunked artifact has all its bytes: the finisher makes it a blob.
+  void FinishSpool(PendingResult& p, IncomingArtifact& a);
+  // Outcomes of the finisher: the artifact is complete, or the job fails.
+  void OnSpoolsFinished();
   Status Flush();
   void CommitReady();
   void DropStaleUploads();
@@ -95,6 +121,8 @@ struct Scheduler::Impl {
   std::vector<protocol::Message> outbox;        // sent after the iteration's writes
   std::map<std::string, PendingResult> uploads;  // job -> result being received
   std::vector<std::string> ready_to_commit;      // jobs in `uploads` now complete
+  std::deque<std::string> upload_queue;          // chunked uploads waiting for credit
+  std::unique_ptr<SpoolFinisher> finisher;
   std::vector<std::pair<storage::JobRecord, std::string>> unflushed;  // failed writes
   int flush_failures = 0;
   std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first

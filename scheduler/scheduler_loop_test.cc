@@ -32,6 +32,7 @@ class LoopTest : public ::testing::Test {
     o.heartbeat_ms = 100;
     o.lease_ms = 2000;
     o.credit_chunks = 2;
+    Tune(o);
     auto s = Scheduler::Create(o, &clock_);
     ASSERT_TRUE(s.ok()) << s.status();
     scheduler_ = std::move(*s);
@@ -47,8 +48,10 @@ class LoopTest : public ::testing::Test {
     std::error_code ec;
     fs::remove_all(dir_, ec);
   }
-  void StartWorker(const HandlerRegistry* reg) {
+  virtual void Tune(SchedulerOptions&) {}
+  void StartWorker(const HandlerRegistry* reg, int slots = 1) {
     worker::WorkerOptions wo;
+    wo.slots = slots;
     wo.connect = scheduler_->endpoint();
     wo.id = "w" + std::to_string(workers_.size());
     wo.heartbeat_ms = 100;
@@ -115,6 +118,43 @@ TEST_F(LoopTest, LargeArtifactTravelsInChunksAndIsStoredIntact) {
   EXPECT_EQ(pulled->body["artifact"]["bytes"], big.size());
   // The first chunk of the pull is the file's beginning.
   EXPECT_EQ(pulled->frames[0], big.substr(0, pulled->frames[0].size()));
+}
+
+class OneUploadAtATimeTest : public LoopTest {
+ protected:
+  void Tune(SchedulerOptions& o) override { o.max_active_uploads = 1; }
+};
+
+TEST_F(OneUploadAtATimeTest, ResultsFinishingTogetherUploadInTurnAndAllArrive) {
+  // Six results finish at once; only one upload holds credit at a time, the
+  // others wait their turn, and every adapter arrives intact (each differs).
+  HandlerRegistry reg;
+  reg.Register("big", [](const JobSpec& spec, JobContext& ctx) -> StatusOr<JobResult> {
+    std::string bytes(700'000, 'x');
+    bytes.replace(0, spec.job.size(), spec.job);
+    std::string path = ctx.scratch_dir() + "/adapter.safetensors";
+    std::ofstream(path, std::ios::binary) << bytes;
+    JobResult r;
+    r.artifacts.push_back({"adapter", "adapter.safetensors", "", path, spec.scenes});
+    return r;
+  });
+  StartWorker(&reg, 6);
+  std::string run = Submit("big", 6);
+  json b = WaitRun(run);
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  for (const auto& j : b["jobs"]) {
+    std::string expected(700'000, 'x');
+    expected.replace(0, j["id"].get<std::string>().size(), j["id"].get<std::string>());
+    auto pulled = Ask(protocol::Type::kPull, {{"scene", j["scenes"][0]}});
+    ASSERT_TRUE(pulled.ok()) << pulled.status();
+    EXPECT_EQ(pulled->body["artifact"]["sha256"], Sha256Hex(expected)) << j.dump();
+  }
+  size_t spooled_left = 0;
+  for (auto& e : fs::directory_iterator(dir_ / "t.db.blobs" / "spool")) {
+    (void)e;
+    ++spooled_left;
+  }
+  EXPECT_EQ(spooled_left, 0u);
 }
 
 TEST_F(LoopTest, MalformedTrafficIsAnsweredAndChangesNothing) {

@@ -10,6 +10,7 @@
 #include <system_error>
 
 #include "common/fs.h"
+#include "common/ids.h"
 #include "common/sha256.h"
 
 namespace fleetcal::storage {
@@ -90,9 +91,15 @@ Status BlobStore::PutFile(const std::string& file, const std::string& sha256) {
     fs::remove(file, ec);
     return Status::Ok();
   }
+  RETURN_IF_ERROR(FsyncPath(file, false));
+  return Adopt(file, sha256);
+}
+
+Status BlobStore::Adopt(const std::string& file, const std::string& sha256) {
+  std::string path = PathFor(sha256);
+  std::error_code ec;
   RETURN_IF_ERROR(EnsureFolder(root_));
   RETURN_IF_ERROR(EnsureFolder(root_ + "/" + sha256.substr(0, 2)));
-  RETURN_IF_ERROR(FsyncPath(file, false));
   if (::rename(file.c_str(), path.c_str()) != 0) {
     if (errno != EXDEV) {
       return IoError("cannot move " + file + " to " + path + ": " + std::strerror(errno));
@@ -104,6 +111,63 @@ Status BlobStore::PutFile(const std::string& file, const std::string& sha256) {
     return Status::Ok();
   }
   return FsyncPath(root_ + "/" + sha256.substr(0, 2), true);
+}
+
+StatusOr<std::unique_ptr<BlobSpool>> BlobStore::StartSpool() {
+  const std::string folder = root_ + "/spool";
+  RETURN_IF_ERROR(EnsureFolder(root_));
+  RETURN_IF_ERROR(EnsureFolder(folder));
+  std::string path = folder + "/" + RandomHex(8) + ".part";
+  int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) return IoError("cannot create spool file " + path + ": " + std::strerror(errno));
+  return std::unique_ptr<BlobSpool>(new BlobSpool(this, path, fd));
+}
+
+BlobSpool::BlobSpool(BlobStore* store, std::string path, int fd)
+    : store_(store), path_(std::move(path)), fd_(fd), hash_(std::make_unique<Sha256>()) {}
+
+BlobSpool::~BlobSpool() {
+  if (fd_ >= 0) ::close(fd_);
+  if (!finished_) {
+    std::error_code ec;
+    fs::remove(path_, ec);
+  }
+}
+
+Status BlobSpool::Append(std::string_view bytes) {
+  if (fd_ < 0) return FailedPrecondition("spool " + path_ + " is finished");
+  size_t done = 0;
+  while (done < bytes.size()) {
+    ssize_t n = ::write(fd_, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      return IoError("cannot write spool file " + path_ + ": " + std::strerror(errno));
+    }
+    done += static_cast<size_t>(n);
+  }
+  hash_->Update(bytes);
+  size_ += static_cast<int64_t>(bytes.size());
+  return Status::Ok();
+}
+
+StatusOr<std::string> BlobSpool::Finish(const std::string& expected_sha256) {
+  if (fd_ < 0) return FailedPrecondition("spool " + path_ + " is finished");
+  std::string actual = hash_->HexDigest();
+  int rc = ::fsync(fd_);
+  int err = errno;
+  ::close(fd_);
+  fd_ = -1;
+  if (rc != 0) return IoError("cannot fsync spool file " + path_ + ": " + std::strerror(err));
+  if (actual != expected_sha256) {
+    return DataLoss("upload hashes to " + actual + ", not the claimed " + expected_sha256 +
+                    ": corrupt in transit, nothing stored");
+  }
+  std::error_code ec;
+  auto existing = fs::file_size(store_->PathFor(actual), ec);
+  if (!ec && static_cast<int64_t>(existing) == size_) return actual;  // same content stored
+  RETURN_IF_ERROR(store_->Adopt(path_, actual));
+  finished_ = true;
+  return actual;
 }
 
 StatusOr<std::string> BlobStore::Read(const std::string& sha256) const {

@@ -24,6 +24,8 @@
 
 namespace fleetcal::storage {
 
+class BlobSpool;  // storage/blobs.h
+
 enum class JobState { kPending, kQueued, kRunning, kSucceeded, kFailed, kCancelled };
 const char* JobStateName(JobState state);  // "pending", "queued", ...
 StatusOr<JobState> ParseJobState(const std::string& name);
@@ -196,6 +198,10 @@ class Store {
   // Moves a finished file into the blob folder (for chunked uploads that were
   // spooled to disk); verifies it has `sha256`.
   Status PutBlobFile(const std::string& file, const std::string& sha256);
+  // A blob written piece by piece (storage/blobs.h): what a chunked upload
+  // streams into. Once finished, CommitResult takes the artifact with empty
+  // bytes and its sha256.
+  StatusOr<std::unique_ptr<BlobSpool>> StartSpool();
   // WAL checkpoints done by the background thread (tests, metrics).
   int64_t BackgroundCheckpoints() const;
   // Reads and verifies: DataLoss when the bytes do not match their name.

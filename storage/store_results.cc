@@ -207,6 +207,11 @@ StatusOr<std::string> Store::PutBlob(const std::string& bytes) {
   return impl_->blobs.Put(bytes);
 }
 
+StatusOr<std::unique_ptr<BlobSpool>> Store::StartSpool() {
+  RETURN_IF_ERROR(impl_->CheckWritable());
+  return impl_->blobs.StartSpool();
+}
+
 Status Store::PutBlobFile(const std::string& file, const std::string& sha256) {
   RETURN_IF_ERROR(impl_->CheckWritable());
   return impl_->blobs.PutFile(file, sha256);

@@ -7,6 +7,7 @@
 #include <thread>
 
 #include "common/sha256.h"
+#include "storage/blobs.h"
 #include "storage/store.h"
 #include "storage/store_test_util.h"
 
@@ -331,6 +332,49 @@ TEST_F(ResultTest, BackgroundCheckpointerKeepsTheWalFromGrowing) {
   o.checkpoint_interval_ms = 0;
   o.path = db_path_ + "-other";
   EXPECT_EQ(Store::Open(o).status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST_F(ResultTest, SpooledUploadBecomesABlobOnlyWhenItsHashMatches) {
+  std::string part1(300'000, 'a'), part2 = "tail of the adapter";
+  std::string sha = Sha256Hex(part1 + part2);
+  auto spool = store_->StartSpool();
+  ASSERT_TRUE(spool.ok()) << spool.status();
+  ASSERT_TRUE((*spool)->Append(part1).ok());
+  ASSERT_TRUE((*spool)->Append(part2).ok());
+  EXPECT_EQ((*spool)->size(), static_cast<int64_t>(part1.size() + part2.size()));
+  auto done = (*spool)->Finish(sha);
+  ASSERT_TRUE(done.ok()) << done.status();
+  EXPECT_EQ(*done, sha);
+  EXPECT_EQ(*store_->ReadBlob(sha), part1 + part2);
+  ArtifactInput a;
+  a.kind = "adapter";
+  a.name = "adapter.safetensors";
+  a.sha256 = sha;  // bytes empty: the blob is already durable
+  ASSERT_TRUE(store_->CommitResult(Succeeded("r-j0", 1), {a}, {}).ok());
+  EXPECT_EQ((*store_->ListArtifacts("r-j0"))[0].bytes,
+            static_cast<int64_t>(part1.size() + part2.size()));
+
+  // Corrupt in transit: DataLoss, no blob under either name, no temporary.
+  auto bad = store_->StartSpool();
+  ASSERT_TRUE(bad.ok());
+  ASSERT_TRUE((*bad)->Append("not what was claimed").ok());
+  std::string claimed = Sha256Hex("what was claimed");
+  EXPECT_EQ((*bad)->Finish(claimed).status().code(), StatusCode::kDataLoss);
+  bad->reset();
+  EXPECT_FALSE(std::filesystem::exists(store_->BlobPath(claimed)));
+  EXPECT_FALSE(std::filesystem::exists(store_->BlobPath(Sha256Hex("not what was claimed"))));
+  // Abandoned half way (the worker died): the temporary goes with the spool.
+  auto abandoned = store_->StartSpool();
+  ASSERT_TRUE(abandoned.ok());
+  ASSERT_TRUE((*abandoned)->Append("half").ok());
+  abandoned->reset();
+  size_t left = 0;
+  for (auto& e : std::filesystem::directory_iterator(db_path_ + ".blobs/spool")) {
+    (void)e;
+    ++left;
+  }
+  EXPECT_EQ(left, 0u);
+  EXPECT_TRUE(store_->Check()->ok());
 }
 
 }  // namespace

@@ -26,3 +26,8 @@ target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
 target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)
+
+# The scheduler's memory stays bounded under many large uploads at once.
+add_test(NAME bench_memory_bounded
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_memory_test.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(bench_memory_bounded PROPERTIES TIMEOUT 600)

@@ -58,6 +58,9 @@ Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite s
       ->capture_default_str();
   app->add_option("--credit", o->credit_chunks, "upload chunks in flight per artifact")
       ->capture_default_str();
+  app->add_option("--max-uploads", o->max_active_uploads,
+                  "chunked uploads receiving credit at once (bounds memory)")
+      ->capture_default_str();
   app->add_option("--endpoint-file", o->endpoint_file, "write the bound endpoint to this file");
   return [o, keys] {
     curve::KeyFiles files = *keys;

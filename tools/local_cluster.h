@@ -28,6 +28,7 @@ class LocalCluster {
   // SIGTERM to workers then scheduler (graceful drain), SIGKILL after a grace period.
   void Stop();
   const std::string& endpoint() const { return endpoint_; }
+  pid_t scheduler_pid() const { return scheduler_; }
   std::string db_path() const { return options_.dir + "/fleetcal.db"; }
 
  private:
