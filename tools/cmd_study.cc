@@ -22,6 +22,9 @@
 #include <map>
 #include <thread>
 
+#include <sstream>
+
+#include <Eigen/Core>
 #include <nlohmann/json.hpp>
 
 #include "common/fs.h"
@@ -140,8 +143,33 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
+// The ATE of a trajectory collapsed to one point (every camera at the same
+// place): the RMS distance of the ground-truth centres from their mean. An
+// estimate near it has recovered no motion at all.
+double CollapsedAte(const std::string& tum_file) {
+  auto text = ReadFile(tum_file);
+  if (!text.ok()) return NAN;
+  std::vector<Eigen::Vector3d> c;
+  std::istringstream in(*text);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream l(line);
+    double t = 0;
+    Eigen::Vector3d p;
+    if (l >> t >> p.x() >> p.y() >> p.z()) c.push_back(p);
+  }
+  if (c.empty()) return NAN;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : c) mean += p / double(c.size());
+  double sq = 0;
+  for (const auto& p : c) sq += (p - mean).squaredNorm() / double(c.size());
+  return std::sqrt(sq);
+}
+
 // The per-segment table and the aggregate figures of every finished segment.
-json Summarize(const std::vector<SegmentEntry>& segments, const std::string& results_dir, bool print) {
+json Summarize(const std::vector<SegmentEntry>& segments, const std::string& results_dir,
+               const std::string& work_dir, bool print) {
   struct Column {
     std::string key, label;
   };
@@ -149,10 +177,10 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   json summary = {{"segments", json::array()}};
   std::map<std::string, std::vector<double>> ate_change, afe_change, pe_change;
   std::map<std::string, int> improved, counted;
-  std::vector<double> ate_pre_all, afe_pre_all;
+  std::vector<double> ate_pre_all, afe_pre_all, ate_collapsed_all;
   if (print)
-    std::printf("\n%-16s %9s %9s %9s | %8s %8s %8s | %7s %7s %7s | %5s\n", "scene", "ATE pre", "ATE cal", "ATE raw",
-                "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw", "cover");
+    std::printf("\n%-14s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s\n", "scene", "ATE pre", "ATE cal",
+                "ATE raw", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw", "cover");
   for (const auto& seg : segments) {
     auto text = ReadFile(results_dir + "/" + seg.scene + ".json");
     if (!text.ok()) continue;
@@ -187,10 +215,13 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
       auto it = m.find(k);
       return it == m.end() ? NAN : it->second;
     };
+    const double collapsed = CollapsedAte(work_dir + "/" + seg.scene + "/calibrated/trajectory_gt.txt");
+    r["ate_collapsed_m"] = collapsed;
+    ate_collapsed_all.push_back(collapsed);
     if (print)
-      std::printf("%-16s %9.3f %9.3f %9.3f | %8.2f %8.2f %8.2f | %7.3f %7.3f %7.3f | %5.2f\n", seg.scene.c_str(),
-                  ate_pre, val(ate, "calibrated"), val(ate, "raw"), afe_pre, val(afe, "calibrated"), val(afe, "raw"),
-                  pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover);
+      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f\n", seg.scene.c_str(),
+                  ate_pre, val(ate, "calibrated"), val(ate, "raw"), collapsed, afe_pre, val(afe, "calibrated"),
+                  val(afe, "raw"), pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover);
     summary["segments"].push_back(r);
   }
   json agg = json::object();
@@ -210,8 +241,12 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   }
   agg["median_ate_pretrained_m"] = Median(ate_pre_all);
   agg["median_afe_pretrained_pct"] = Median(afe_pre_all);
+  agg["median_ate_collapsed_m"] = Median(ate_collapsed_all);
   if (print)
-    std::printf("pretrained: median ATE %.3f m, median AFE %.2f %%\n", Median(ate_pre_all), Median(afe_pre_all));
+    std::printf("pretrained: median ATE %.3f m (all cameras at one point: %.3f m), median AFE %.2f %%\n"
+                "(ATE in m; AFE in %%; PE: pairwise point error, Eq. 11-12; ATE 1pt: the ATE of a trajectory collapsed "
+                "to one point; cover: pseudo-label share)\n",
+                Median(ate_pre_all), Median(ate_collapsed_all), Median(afe_pre_all));
   summary["aggregate"] = agg;
   return summary;
 }
@@ -318,7 +353,7 @@ int RunStudy(const StudyOptions& o) {
       }
     }
   }
-  json summary = Summarize(*segments, results_dir, true);
+  json summary = Summarize(*segments, results_dir, (out / "work").string(), true);
   if (!o.json_out.empty()) {
     if (Status st = WriteFileAtomic(o.json_out, summary.dump(2)); !st.ok()) {
       std::cerr << "fleetcal study: " << st.ToString() << "\n";
