@@ -53,6 +53,10 @@ fleetcal_add_test(curve_cli_test
 target_compile_definitions(curve_cli_test PRIVATE FLEETCAL_BIN="$<TARGET_FILE:fleetcal>")
 add_dependencies(curve_cli_test fleetcal)
 
+# Issue 6 nightly: a clean rerun exits 0, a planted regression exits 1 and is named.
+add_test(NAME e2e_nightly COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_nightly.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_nightly PROPERTIES TIMEOUT 600 LABELS e2e)
+
 # Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.
 fleetcal_add_test(store_faults_test
   SOURCES store_faults_test.cc

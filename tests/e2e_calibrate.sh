@@ -8,47 +8,17 @@
 # gives one adapter for the three scenes.
 #   tests/e2e_calibrate.sh BUILD_DIR
 set -euo pipefail
-fleetcal=$(cd "${1:-build}" && pwd)/fleetcal
-root=$(cd "$(dirname "$0")/.." && pwd)
-work=$(mktemp -d /tmp/fleetcal-e2e.XXXXXX)
-pids=()
-cleanup() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
-  sleep 1
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
-  if [[ ${KEEP:-0} != 1 ]]; then rm -rf "$work"; fi
-}
-trap cleanup EXIT
-fail() { echo "e2e FAILED: $*" >&2; for f in "$work"/*.log; do echo "--- $f"; tail -20 "$f"; done >&2; exit 1; }
-
-export FLEETCAL_CACHE_DIR=$work/cache
+source "$(dirname "$0")/e2e_lib.sh"
+e2e_init "${1:-build}" e2e
 "$fleetcal" synth --out "$work/segs" --segments 3 --frames 60 --size 96x72 --domain dusk --seed 5 >/dev/null
 
-# The base model: the shipped tiny model, else a minute of the project's own
-# pretraining on a day segment (same code path, smaller).
-model=$(ls "$root"/jobs/model/weights/*.safetensors 2>/dev/null | head -1 || true)
-config_extra=""
-if [[ -z $model ]]; then
-  "$fleetcal" synth --out "$work/train" --segments 1 --frames 60 --size 64x48 --domain day --seed 9 >/dev/null
-  "$fleetcal" pretrain --train "$work/train/segments.txt" --out "$work/mini" --steps 300 --batch 4 \
-    --size 64x48 --enc 32/1/2 --dec 32/1/2 --threads 2 --eval-every 1000 > "$work/pretrain.log" 2>&1 \
-    || fail "pretrain"
-  model=$work/mini.safetensors
-fi
+model=$(e2e_base_model)
 cat > "$work/run.json" <<JSON
 {"model": "$model", "calib_split": 30, "calib_images": 5, "threads": 1,
  "train": {"epochs": 2}, "eval": {"every": 3, "max_frames": 5}}
 JSON
 
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-ep=tcp://127.0.0.1:$port
-"$fleetcal" scheduler --db "$work/db" --bind "$ep" > "$work/scheduler.log" 2>&1 &
-pids+=($!)
-for w in 1 2; do
-  "$fleetcal" worker --connect "$ep" --device cpu --slots 1 > "$work/worker$w.log" 2>&1 &
-  pids+=($!)
-done
-export FLEETCAL_SCHEDULER=$ep
+e2e_start_cluster
 
 wait_run() {  # RUN -> prints final status JSON
   for _ in $(seq 1 600); do

@@ -1,8 +1,9 @@
 // `fleetcal nightly --suite suite.txt [--report report.html]`: submits the suite
 // as a run tagged "nightly", waits, compares each scene's calibrated metrics
-// with the last successful nightly (and shows them against the pretrained
-// model), writes an HTML report with inline SVG plots and a JSON summary, and
-// exits 1 on a regression.
+// with the last successful nightly (all jobs succeeded, no regression found;
+// see ReferenceNightly) and shows them against the pretrained model, writes an
+// HTML report with inline SVG plots and a JSON summary, and exits 1 on a
+// regression or a failed job.
 #include <cmath>
 #include <filesystem>
 #include <iostream>
@@ -110,8 +111,14 @@ int RunNightly(const NightlyOptions& o) {
     std::cerr << "fleetcal nightly: " << client.status().message() << "\n";
     return kExitFailed;
   }
-  // The nightlies so far, newest first; the last one whose jobs all succeeded is the reference.
+  // What fails a nightly: a metric worse than the reference nightly's (and,
+  // when asked, worse than the pretrained model's).
+  RegressionThresholds failing = o.thresholds;
+  failing.versus_pretrained = o.fail_on_pretrained;
+  // The nightlies so far whose jobs all succeeded, oldest first; the reference
+  // is the newest of them that passed (ReferenceNightly), not merely the newest.
   std::vector<NightlySnapshot> history;
+  std::vector<json> history_status;
   std::optional<NightlySnapshot> previous;
   auto runs = ListRuns(**client, o.tag, o.history);
   if (!runs.ok()) {
@@ -122,12 +129,13 @@ int RunNightly(const NightlyOptions& o) {
     if (r.value("state", std::string()) != "succeeded") continue;
     auto st = RunStatus(**client, r["run"].get<std::string>(), true);
     if (!st.ok()) continue;
-    NightlySnapshot snap = SnapshotOf(*st);
-    if (!previous) {
-      AttachTrajectories(**client, *st, &snap);
-      previous = snap;
-    }
-    history.insert(history.begin(), snap);
+    history.insert(history.begin(), SnapshotOf(*st));
+    history_status.insert(history_status.begin(), std::move(*st));
+  }
+  const int reference = ReferenceNightly(history, failing);
+  if (reference >= 0) {
+    previous = history[size_t(reference)];
+    AttachTrajectories(**client, history_status[size_t(reference)], &*previous);
   }
 
   SubmitRequest req;
@@ -140,7 +148,11 @@ int RunNightly(const NightlyOptions& o) {
     return run.status().code() == StatusCode::kInvalidArgument ? kExitUsage : kExitFailed;
   }
   std::cerr << "nightly: run " << *run << " submitted (" << segments->size() << " scenes)";
-  if (previous) std::cerr << ", comparing with " << previous->run;
+  if (previous) {
+    std::cerr << ", comparing with " << previous->run;
+    const size_t later = history.size() - 1 - size_t(reference);
+    if (later > 0) std::cerr << " (the last nightly without a regression; " << later << " later one(s) regressed)";
+  }
   std::cerr << "\n";
   auto final_status = WaitForRun(**client, *run, o.timeout_min * 60);
   if (!final_status.ok()) {
@@ -172,7 +184,7 @@ int RunNightly(const NightlyOptions& o) {
     summary["versus_pretrained"].push_back({{"scene", f.scene}, {"metric", f.metric}, {"before", f.before}, {"now", f.now}});
   summary["failed_jobs"] = failed_jobs;
   summary["thresholds"] = {{"relative", o.thresholds.relative}, {"abs_ate_m", o.thresholds.abs_ate_m},
-                           {"abs_afe_pct", o.thresholds.abs_afe_pct}};
+                           {"abs_afe_pct", o.thresholds.abs_afe_pct}, {"abs_point_err", o.thresholds.abs_point_err}};
   if (!o.report.empty()) {
     std::string html = RenderNightlyHtml(current, previous ? &*previous : nullptr, history, shown);
     if (Status st = WriteFileAtomic(o.report, html); !st.ok()) {
@@ -212,6 +224,9 @@ Command kNightly("nightly", "Run the nightly suite, compare with the last nightl
                    app->add_option("--abs-ate", o->thresholds.abs_ate_m, "absolute ATE worsening that counts (m)")
                        ->capture_default_str();
                    app->add_option("--abs-afe", o->thresholds.abs_afe_pct, "absolute AFE worsening that counts (%)")
+                       ->capture_default_str();
+                   app->add_option("--abs-point", o->thresholds.abs_point_err,
+                                   "absolute pairwise point error worsening that counts")
                        ->capture_default_str();
                    app->add_flag("--fail-on-pretrained", o->fail_on_pretrained,
                                  "also fail when calibrated is worse than pretrained");

@@ -37,7 +37,9 @@ const double* Get(const std::map<std::string, double>& m, const std::string& k) 
 }
 
 double AbsThreshold(const RegressionThresholds& t, const std::string& metric) {
-  return metric == "ate_m" ? t.abs_ate_m : t.abs_afe_pct;
+  if (metric == "ate_m") return t.abs_ate_m;
+  if (metric == "point_err") return t.abs_point_err;
+  return t.abs_afe_pct;
 }
 
 bool Worse(double before, double now, double rel, double abs) {
@@ -164,7 +166,7 @@ std::vector<Finding> FindRegressions(const NightlySnapshot& current, const Night
                                      const RegressionThresholds& t) {
   std::vector<Finding> out;
   for (const auto& sc : current.scenes) {
-    for (const std::string metric : {"ate_m", "afe_pct"}) {
+    for (const std::string metric : {"ate_m", "afe_pct", "point_err"}) {
       const double* now = Get(sc.calibrated, metric);
       if (!now) continue;
       if (previous) {
@@ -182,6 +184,15 @@ std::vector<Finding> FindRegressions(const NightlySnapshot& current, const Night
     }
   }
   return out;
+}
+
+int ReferenceNightly(const std::vector<NightlySnapshot>& runs, const RegressionThresholds& thresholds) {
+  int reference = -1;
+  for (size_t i = 0; i < runs.size(); ++i) {
+    const NightlySnapshot* ref = reference >= 0 ? &runs[size_t(reference)] : nullptr;
+    if (FindRegressions(runs[i], ref, thresholds).empty()) reference = static_cast<int>(i);
+  }
+  return reference;
 }
 
 nlohmann::json NightlySummaryJson(const NightlySnapshot& current, const NightlySnapshot* previous,
@@ -219,7 +230,8 @@ std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnaps
     o << "</ul>";
   }
   o << "<table><tr><th>scene</th><th>ATE pretrained (m)</th><th>ATE calibrated (m)</th><th>ATE last nightly (m)</th>"
-       "<th>AFE pretrained (%)</th><th>AFE calibrated (%)</th></tr>";
+       "<th>AFE pretrained (%)</th><th>AFE calibrated (%)</th><th>point error pretrained</th>"
+       "<th>point error calibrated</th></tr>";
   for (const auto& sc : current.scenes) {
     bool bad = std::any_of(findings.begin(), findings.end(), [&](const Finding& f) { return f.scene == sc.scene; });
     const SceneResult* prev = previous ? previous->Find(sc.scene) : nullptr;
@@ -230,11 +242,14 @@ std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnaps
     };
     o << "<tr" << (bad ? " class='bad'" : "") << "><td>" << Escape(sc.scene) << "</td><td>" << cell(&sc.pretrained, "ate_m")
       << "</td><td>" << cell(&sc.calibrated, "ate_m") << "</td><td>" << cell(prev ? &prev->calibrated : nullptr, "ate_m")
-      << "</td><td>" << cell(&sc.pretrained, "afe_pct") << "</td><td>" << cell(&sc.calibrated, "afe_pct") << "</td></tr>";
+      << "</td><td>" << cell(&sc.pretrained, "afe_pct") << "</td><td>" << cell(&sc.calibrated, "afe_pct")
+      << "</td><td>" << cell(&sc.pretrained, "point_err") << "</td><td>" << cell(&sc.calibrated, "point_err")
+      << "</td></tr>";
   }
   o << "</table>";
   o << "<h2>Metrics per scene</h2>" << BarChart(current, "ate_m", "ATE (m) per scene") << "<br>"
-    << BarChart(current, "afe_pct", "AFE (%) per scene");
+    << BarChart(current, "afe_pct", "AFE (%) per scene") << "<br>"
+    << BarChart(current, "point_err", "Pairwise point error per scene");
   std::vector<NightlySnapshot> trend = history;
   trend.push_back(current);
   o << "<h2>Trend</h2>" << TrendChart(trend);

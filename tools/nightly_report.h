@@ -39,6 +39,12 @@ struct RegressionThresholds {
   double relative = 0.10;   // 10 %
   double abs_ate_m = 0.01;  // 1 cm
   double abs_afe_pct = 0.5; // half a percentage point of focal error
+  // The pairwise point error (Eq. 11 after Eq. 12: relative to the scene's mean
+  // distance) measures the network itself, without global alignment: with a
+  // weak base model ATE sits near its ceiling (the spread of the test
+  // trajectory, which any estimate reaches by collapsing to a point), where
+  // an adapter that got worse no longer moves it, but the point error still does.
+  double abs_point_err = 0.02;
   // Whether to also flag a calibrated result worse than the pretrained model
   // by the same thresholds (self-calibration that hurts).
   bool versus_pretrained = true;
@@ -46,7 +52,7 @@ struct RegressionThresholds {
 
 struct Finding {
   std::string scene;
-  std::string metric;     // "ate_m" or "afe_pct"
+  std::string metric;     // "ate_m", "afe_pct" or "point_err"
   std::string versus;     // "last_nightly" or "pretrained"
   double before = 0;      // the reference value
   double now = 0;         // this run's calibrated value
@@ -55,6 +61,14 @@ struct Finding {
 
 std::vector<Finding> FindRegressions(const NightlySnapshot& current, const NightlySnapshot* previous,
                                      const RegressionThresholds& thresholds);
+
+// The reference for the next nightly among earlier ones (`runs`, oldest
+// first): the newest that passed, where a nightly passes when it shows no
+// finding against its own reference (the oldest one in `runs` has none and
+// passes). A nightly that regressed is never the reference, so a regression
+// keeps failing until it is fixed instead of becoming the new normal the next
+// night. Returns an index into `runs`, or -1 when `runs` is empty.
+int ReferenceNightly(const std::vector<NightlySnapshot>& runs, const RegressionThresholds& thresholds);
 
 // history: earlier nightlies, oldest first (the trend plots); may be empty.
 std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnapshot* previous,

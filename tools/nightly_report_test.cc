@@ -25,6 +25,16 @@ TEST(NightlyReportTest, FlagsOnlyChangesBeyondBothThresholds) {
   // +1.5 cm on 0.5 m is only 3 %: not a regression.
   EXPECT_TRUE(FindRegressions(Snap("n3", 0.215, 0.05), &prev, {}).empty());
   EXPECT_TRUE(FindRegressions(prev, &prev, {}).empty());
+  // The pairwise point error: +0.05 (+25 %) counts, +0.015 (+7.5 %) does not.
+  NightlySnapshot p0 = prev, p1 = prev, p2 = prev;
+  p0.scenes[1].calibrated["point_err"] = 0.20;
+  p1.scenes[1].calibrated["point_err"] = 0.25;
+  p2.scenes[1].calibrated["point_err"] = 0.215;
+  auto g = FindRegressions(p1, &p0, {});
+  ASSERT_EQ(g.size(), 1u);
+  EXPECT_EQ(g[0].scene, "b");
+  EXPECT_EQ(g[0].metric, "point_err");
+  EXPECT_TRUE(FindRegressions(p2, &p0, {}).empty());
 }
 
 TEST(NightlyReportTest, FlagsCalibrationWorseThanPretrained) {
@@ -35,6 +45,34 @@ TEST(NightlyReportTest, FlagsCalibrationWorseThanPretrained) {
   RegressionThresholds t;
   t.versus_pretrained = false;
   EXPECT_TRUE(FindRegressions(cur, nullptr, t).empty());
+}
+
+TEST(NightlyReportTest, ReferenceIsTheLastNightlyThatPassed) {
+  RegressionThresholds t;
+  t.versus_pretrained = false;
+  EXPECT_EQ(ReferenceNightly({}, t), -1);
+  NightlySnapshot good = Snap("n1", 0.20, 0.05);
+  NightlySnapshot same = Snap("n2", 0.20, 0.05);
+  NightlySnapshot bad = Snap("n3", 0.40, 0.05);   // a: +0.2 m against n2
+  NightlySnapshot worse = Snap("n4", 0.40, 0.05); // equal to n3, still worse than n2
+  NightlySnapshot fixed = Snap("n5", 0.21, 0.05); // back within the thresholds of n2
+  EXPECT_EQ(ReferenceNightly({good}, t), 0);
+  EXPECT_EQ(ReferenceNightly({good, same}, t), 1);
+  // A nightly that regressed is not the reference, nor is the one after it
+  // that only repeats the regression: the next run is held against n2.
+  EXPECT_EQ(ReferenceNightly({good, same, bad}, t), 1);
+  EXPECT_EQ(ReferenceNightly({good, same, bad, worse}, t), 1);
+  EXPECT_EQ(FindRegressions(worse, &same, t).size(), 1u);
+  EXPECT_EQ(ReferenceNightly({good, same, bad, worse, fixed}, t), 4);
+  // The oldest known nightly passes (nothing to hold it against).
+  EXPECT_EQ(ReferenceNightly({bad, good}, t), 1);
+  EXPECT_EQ(ReferenceNightly({bad, worse}, t), 1);
+  // n7 is within the thresholds of n6 (+7.5 %) but worse than the pretrained
+  // model (0.57 vs 0.5, +14 %): it passes unless that comparison fails runs too.
+  NightlySnapshot n6 = Snap("n6", 0.53, 0.05), n7 = Snap("n7", 0.57, 0.05);
+  EXPECT_EQ(ReferenceNightly({n6, n7}, t), 1);
+  t.versus_pretrained = true;
+  EXPECT_EQ(ReferenceNightly({n6, n7}, t), 0);
 }
 
 TEST(NightlyReportTest, HtmlNamesRegressionsAndEscapes) {
