@@ -43,7 +43,9 @@ int RunWorker(worker::WorkerOptions o, double drain_s) {
 Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
                 [](CLI::App* app) -> RunFn {
   auto o = std::make_shared<worker::WorkerOptions>();
-  auto drain_s = std::make_shared<double>(600);
+  // 60 s, as deploy/ assumes: its units SIGKILL 90 s after SIGTERM, and a
+  // worker killed mid-drain hands nothing back (its jobs wait for lease expiry).
+  auto drain_s = std::make_shared<double>(60);
   o->connect = "";
   app->add_option("--connect", o->connect,
                   "scheduler endpoint (default: $FLEETCAL_SCHEDULER or tcp://127.0.0.1:5555)");
