@@ -66,3 +66,7 @@ target_compile_definitions(store_faults_test PRIVATE
   FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
   TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
 add_dependencies(store_faults_test fleetcal fleetcal_test_worker)
+
+# Issue 4: `fleetcal bench model --json` covers config A and the tiny model at 1 and 2 threads.
+add_test(NAME bench_model_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_model_check.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(bench_model_check PROPERTIES TIMEOUT 300)
