@@ -53,6 +53,9 @@ struct StudyOptions {
   std::string config;  // run config JSON; empty = the run config defaults
   std::string model;   // base weights; empty = the run config's (the shipped model)
   bool ablation = false;
+  // Only the ablation, only on segments whose main result exists (a process
+  // beside the shards that fills in the ablation behind them).
+  bool ablation_only = false;
   int threads = 0;     // torch threads per process; 0 = all cores
   int shard = 0, num_shards = 1;
   bool summary_only = false;
@@ -319,6 +322,7 @@ int RunStudy(const StudyOptions& o) {
     // cut short still has the headline figures.
     std::vector<std::pair<std::string, const json*>> variants = {{"calibrated", &calib}};
     if (o.ablation) variants.push_back({"raw", &raw});
+    if (o.ablation_only) variants = {{"raw", &raw}};
     for (const auto& [variant, cfg] : variants) {
       for (size_t k = 0; k < segments->size(); ++k) {
         if (static_cast<int>(k % static_cast<size_t>(o.num_shards)) != o.shard) continue;
@@ -331,6 +335,7 @@ int RunStudy(const StudyOptions& o) {
             result = json::object();
         }
         if (result.contains(variant)) continue;
+        if (o.ablation_only && !result.contains("calibrated")) continue;
         result["scene"] = seg.scene;
         result["config_sha256"] = config_hash;
         result["config"] = parsed->ToJson();
@@ -380,6 +385,8 @@ Command kStudy("study",
                  app->add_option("--config", o->config, "run config JSON (default: the run config defaults)");
                  app->add_option("--model", o->model, "base weights (default: the shipped tiny model)");
                  app->add_flag("--ablation", o->ablation, "also select pseudo-labels by raw confidence (Fig. 7a-b)");
+                 app->add_flag("--ablation-only", o->ablation_only,
+                               "only the ablation, on segments whose main result exists");
                  app->add_option("--threads", o->threads, "torch threads (0: all cores)")->capture_default_str();
                  app->add_option("--shard", *shard, "K/N: this process takes segments k with k mod N = K")
                      ->capture_default_str();
