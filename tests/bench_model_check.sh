@@ -4,8 +4,8 @@
 # weights are there), on CPU with 1 and 2 threads. Checks the rows, not speeds.
 #   tests/bench_model_check.sh BUILD_DIR
 set -euo pipefail
-out=$("$(cd "${1:-build}" && pwd)/fleetcal" bench model --iters 1 --json)
 tiny=$(ls "$(dirname "$0")"/../jobs/model/weights/*.safetensors 2>/dev/null | head -1 || true)
+out=$("$(cd "${1:-build}" && pwd)/fleetcal" bench model --iters 1 --json ${tiny:+--tiny "$tiny"})
 python3 - "$out" "${tiny:+1}" <<'PY'
 import json, sys
 rows = json.loads(sys.argv[1])
