@@ -27,3 +27,18 @@ function(fleetcal_use_torch target)
   target_compile_options(${target} ${scope} ${torch_flags})
   target_precompile_headers(${target} PRIVATE <torch/torch.h>)
 endfunction()
+
+# fleetcal_reuse_torch_pch(target): the torch PCH of fleetcal_jobs_model for
+# another target. A PCH is only used with the flags it was built with: the
+# library's is -fPIC, while CMake builds executables -fPIE, so an executable
+# would silently ignore it ("created and used with different settings of
+# -fpie") and compile torch.h in every TU. Executables here compile -fPIC too
+# (they still link as position-independent executables).
+function(fleetcal_reuse_torch_pch target)
+  target_precompile_headers(${target} REUSE_FROM fleetcal_jobs_model)
+  get_target_property(type ${target} TYPE)
+  if(type STREQUAL "EXECUTABLE")
+    set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+    target_compile_options(${target} PRIVATE -fPIC)
+  endif()
+endfunction()

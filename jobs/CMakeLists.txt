@@ -30,9 +30,9 @@ if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal
   target_link_libraries(fleetcal_jobs_handlers PUBLIC
     fleetcal_jobs_config fleetcal_jobs_data fleetcal_jobs_model fleetcal_jobs_train fleetcal_jobs_align
     fleetcal_jobs_eval fleetcal_common)
-  target_precompile_headers(fleetcal_jobs_handlers REUSE_FROM fleetcal_jobs_model)
+  fleetcal_reuse_torch_pch(fleetcal_jobs_handlers)
   target_link_libraries(fleetcal_jobs INTERFACE fleetcal_jobs_handlers)
   fleetcal_add_test(jobs_handlers_test SOURCES handlers/handlers_test.cc handlers/bad_inputs_test.cc
     LIBS fleetcal_jobs_handlers opencv_imgcodecs)
-  target_precompile_headers(jobs_handlers_test REUSE_FROM fleetcal_jobs_model)
+  fleetcal_reuse_torch_pch(jobs_handlers_test)
 endif()

@@ -17,7 +17,7 @@ fleetcal_use_torch(fleetcal_jobs_model PUBLIC)
 fleetcal_add_test(jobs_model_test
   SOURCES model_test.cc lora_test.cc
   LIBS fleetcal_jobs_model)
-target_precompile_headers(jobs_model_test REUSE_FROM fleetcal_jobs_model)
+fleetcal_reuse_torch_pch(jobs_model_test)
 
 # tools/convert_checkpoint.py's test, where a python3 with torch exists (Debian's
 # python3-torch lives in /usr/bin/python3, which a pyenv python3 may shadow).
@@ -50,4 +50,4 @@ add_executable(fleetcal_model_cli EXCLUDE_FROM_ALL
   ${CMAKE_SOURCE_DIR}/tools/cmd_infer.cc
   ${CMAKE_SOURCE_DIR}/tools/cmd_bench_model.cc)
 target_link_libraries(fleetcal_model_cli PRIVATE fleetcal_jobs_train CLI11::CLI11)
-target_precompile_headers(fleetcal_model_cli REUSE_FROM fleetcal_jobs_model)
+fleetcal_reuse_torch_pch(fleetcal_model_cli)

@@ -2,9 +2,9 @@
 # fine-tuning loop (one torch translation unit).
 add_library(fleetcal_jobs_train STATIC train.cc)
 target_link_libraries(fleetcal_jobs_train PUBLIC fleetcal_jobs_model)
-target_precompile_headers(fleetcal_jobs_train REUSE_FROM fleetcal_jobs_model)
+fleetcal_reuse_torch_pch(fleetcal_jobs_train)
 
 fleetcal_add_test(jobs_train_test
   SOURCES train_test.cc
   LIBS fleetcal_jobs_train fleetcal_jobs_data)
-target_precompile_headers(jobs_train_test REUSE_FROM fleetcal_jobs_model)
+fleetcal_reuse_torch_pch(jobs_train_test)
