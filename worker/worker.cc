@@ -368,7 +368,6 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
     }
   }
   Send(protocol::Make(Type::kBye));
-  for (const auto& key : left) {
   const int64_t grace_end = NowMs() + kCancelGraceMs;
   for (bool all_returned = false; !all_returned && NowMs() < grace_end;) {
     {
@@ -378,17 +377,18 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
     }
     if (!all_returned) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
+  for (const auto& key : left) {
     std::lock_guard<std::mutex> l(mu);
     auto it = slots.find(key);
     if (it != slots.end() && it->second.thread.joinable()) {
       if (it->second.finished) {
         it->second.thread.join();
       } else {
-        it->second.thread.detach();
         spdlog::warn("worker {}: job {} ignores cancellation; leaving it to process exit",
                      options.id, it->second.spec.job);
-      }
+        it->second.thread.detach();
         ++detached_threads;
+      }
     }
   }
   {
