@@ -18,6 +18,7 @@
 #include "common/fs.h"
 #include "jobs/data/synth.h"
 #include "jobs/handlers/handlers.h"
+#include "jobs/handlers/handlers_test_util.h"
 #include "jobs/model/dust3r.h"
 
 namespace fleetcal::jobs {
@@ -40,24 +41,10 @@ class QuietContext : public JobContext {
 class BadInputsTest : public testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = testing::TempDir() + "/bad_inputs_test." + std::to_string(getpid());
-    fs::remove_all(root_);
-    ASSERT_TRUE(MakeDirs(root_).ok());
-    setenv("FLEETCAL_CACHE_DIR", (root_ + "/cache").c_str(), 1);
-    data::SynthOptions so;
-    so.frames = 40;
-    so.width = 64;
-    so.height = 48;
-    so.moving_cars = 0;
+    root_ = testutil::MakeSuiteRoot("bad_inputs_test");
+    data::SynthOptions so = testutil::SmallSynthOptions();
     ASSERT_TRUE(data::WriteSynthSegment(root_ + "/good", "good", 3, so).ok());
-    model::Dust3rConfig c;
-    c.img_size_h = c.img_size_w = 64;
-    c.enc_embed_dim = 32;
-    c.enc_depth = 1;
-    c.enc_num_heads = 2;
-    c.dec_embed_dim = 32;
-    c.dec_depth = 1;
-    c.dec_num_heads = 2;
+    model::Dust3rConfig c = testutil::TinyModelConfig();
     ASSERT_TRUE(c.Check().ok());
     torch::manual_seed(0);
     auto net = std::make_shared<model::Dust3rImpl>(c);

@@ -17,6 +17,7 @@
 #include "jobs/eval/export.h"
 #include "jobs/eval/metrics.h"
 #include "jobs/handlers/handlers.h"
+#include "jobs/handlers/handlers_test_util.h"
 #include "jobs/run_config.h"
 #include "jobs/model/dust3r.h"
 #include "jobs/model/lora.h"
@@ -55,26 +56,11 @@ class TestContext : public JobContext {
 class HandlersTest : public testing::Test {
  protected:
   static void SetUpTestSuite() {
-    // Per process: ctest runs the cases of this suite in parallel processes.
-    root_ = testing::TempDir() + "/handlers_test." + std::to_string(getpid());
-    fs::remove_all(root_);
-    ASSERT_TRUE(MakeDirs(root_).ok());
-    setenv("FLEETCAL_CACHE_DIR", (root_ + "/cache").c_str(), 1);
-    data::SynthOptions so;
-    so.frames = 40;
-    so.width = 64;
-    so.height = 48;
-    so.moving_cars = 0;
+    root_ = testutil::MakeSuiteRoot("handlers_test");
+    data::SynthOptions so = testutil::SmallSynthOptions();
     ASSERT_TRUE(data::WriteSynthSegment(root_ + "/seg", "seg", 7, so).ok());
     // A tiny model of the official architecture (linear head), random weights.
-    model::Dust3rConfig c;
-    c.img_size_h = c.img_size_w = 64;
-    c.enc_embed_dim = 32;
-    c.enc_depth = 1;
-    c.enc_num_heads = 2;
-    c.dec_embed_dim = 32;
-    c.dec_depth = 1;
-    c.dec_num_heads = 2;
+    model::Dust3rConfig c = testutil::TinyModelConfig();
     ASSERT_TRUE(c.Check().ok());
     torch::manual_seed(0);
     auto net = std::make_shared<model::Dust3rImpl>(c);
