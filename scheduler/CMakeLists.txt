@@ -5,6 +5,7 @@ add_library(fleetcal_scheduler STATIC
   run_graph.cc
   scheduler.cc
   scheduler_requests.cc
+  scheduler_uploads.cc
   spool_finisher.cc
   client.cc
   security.cc
