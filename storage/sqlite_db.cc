@@ -1,3 +1,4 @@
+#include <cstdio>
 #include "storage/sqlite_db.h"
 
 namespace fleetcal::storage {
@@ -96,13 +97,34 @@ std::string Stmt::Text(int col) const {
                      static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
 }
 
-Db::~Db() {
+Db::~Db() { Close(); }
+
+void Db::Close() {
   for (auto& [sql, stmt] : cache_) sqlite3_finalize(stmt);
   cache_.clear();
   if (db_ != nullptr) sqlite3_close_v2(db_);
+  db_ = nullptr;
+}
+
+Status Db::OpenImmutable(const std::string& path) {
+  // A URI filename: the path percent-encoded where URI syntax would read it.
+  std::string uri = "file:";
+  for (unsigned char c : path) {
+    if (c == '%' || c == '?' || c == '#' || c < 0x20 || c >= 0x7f) {
+      char buf[4];
+      std::snprintf(buf, sizeof(buf), "%%%02X", c);
+      uri += buf;
+    } else {
+      uri += static_cast<char>(c);
+    }
+  }
+  RETURN_IF_ERROR(Open(uri + "?immutable=1", SQLITE_OPEN_READONLY | SQLITE_OPEN_URI));
+  path_ = path;
+  return Status::Ok();
 }
 
 Status Db::Open(const std::string& path, int flags) {
+  Close();
   path_ = path;
   // NOMUTEX: one connection per thread by contract, so SQLite's own mutexes
   // are pure overhead. EXRESCODE: extended result codes (e.g. CONSTRAINT_UNIQUE).

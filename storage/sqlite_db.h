@@ -62,6 +62,12 @@ class Db {
 
   // flags: SQLITE_OPEN_READONLY or SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE.
   Status Open(const std::string& path, int flags);
+  // Read-only with SQLite's immutable=1: no locks and no -shm/-wal files, for
+  // a database on a read-only folder or file system that has no WAL content.
+  // Never for a file a writer may change: such a reader would not see it.
+  Status OpenImmutable(const std::string& path);
+  // Closes the connection (a later Open starts afresh).
+  void Close();
   sqlite3* raw() const { return db_; }
   const std::string& path() const { return path_; }
 

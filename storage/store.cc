@@ -191,6 +191,17 @@ int64_t Store::BackgroundCheckpoints() const { return impl_->checkpoints.load();
 int Store::LatestSchemaVersion() { return LatestMigrationVersion(); }
 int Store::SchemaVersion() const { return impl_->schema_version; }
 
+namespace {
+
+// Whether the database's -wal file holds frames (a reader must see them).
+bool HasWalContent(const std::string& path) {
+  std::error_code ec;
+  auto size = fs::file_size(path + "-wal", ec);
+  return !ec && size > 0;
+}
+
+}  // namespace
+
 StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
   RETURN_IF_ERROR(options.Check());
   auto impl = std::make_unique<Impl>(options);
@@ -219,7 +230,18 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
                               "the permissions of the file and its folder, or open it read-only");
   }
   // Reading the header here turns "not a database" into an error at open.
-  ASSIGN_OR_RETURN(std::string mode, db.QueryText("PRAGMA journal_mode"));
+  StatusOr<std::string> first_read = db.QueryText("PRAGMA journal_mode");
+  if (!first_read.ok() && options.read_only && !HasWalContent(path)) {
+    // A WAL database on a read-only folder or file system: SQLite cannot
+    // create the -shm file a reader needs. With no WAL content (the last
+    // writer checkpointed and closed) the file alone is the whole database,
+    // and no writer can be at work where no -shm can be created: read it
+    // as immutable.
+    RETURN_IF_ERROR(db.OpenImmutable(path));
+    first_read = db.QueryText("PRAGMA journal_mode");
+  }
+  if (!first_read.ok()) return first_read.status();
+  std::string mode = *first_read;
   if (!options.read_only && mode != "wal") {
     // WAL: readers (status, the web page, store check) never block the writer.
     ASSIGN_OR_RETURN(mode, db.QueryText("PRAGMA journal_mode = WAL"));

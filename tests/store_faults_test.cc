@@ -208,6 +208,19 @@ TEST_F(StoreFaultsTest, ReadOnlyStoreRefusesToStartWithAClearErrorAndStaysUnchan
   EXPECT_NE(log.find(db_), std::string::npos) << log;
   EXPECT_NE(log.find("not writable"), std::string::npos) << log;
   EXPECT_EQ(Sha256Hex(ReadAll(db_)), before);
+
+  // Still readable where it lies (`fleetcal store check`, the web page): the
+  // read-only open cannot create the -shm file there and reads the file as
+  // immutable, since the scheduler checkpointed and left no WAL.
+  EXPECT_FALSE(fs::exists(db_ + "-shm"));
+  auto store = OpenStore();
+  ASSERT_TRUE(store);
+  auto jobs = store->ListJobs(run);
+  ASSERT_TRUE(jobs.ok()) << jobs.status();
+  ASSERT_EQ(jobs->size(), 2u);
+  for (const auto& j : *jobs) EXPECT_EQ(j.state, storage::JobState::kSucceeded) << j.id;
+  ExpectStoreChecks(*store);
+  EXPECT_EQ(Sha256Hex(ReadAll(db_)), before);
 }
 
 }  // namespace
