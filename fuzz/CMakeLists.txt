@@ -30,5 +30,8 @@ add_custom_target(fuzzers DEPENDS ${FLEETCAL_FUZZERS})
 find_program(CLANGXX14 clang++-14)
 if(NOT FLEETCAL_FUZZ AND CLANGXX14)
   add_test(NAME fuzz_short COMMAND bash scripts/fuzz.sh 20000 WORKING_DIRECTORY ${CMAKE_SOURCE_DIR})
-  set_tests_properties(fuzz_short PROPERTIES TIMEOUT 900 LABELS fuzz RUN_SERIAL TRUE)
+  # FUZZ_MERGE=0: what the short pass finds stays in build-fuzz/work, not in
+  # the kept corpus of the source tree.
+  set_tests_properties(fuzz_short PROPERTIES TIMEOUT 900 LABELS fuzz RUN_SERIAL TRUE
+                       ENVIRONMENT FUZZ_MERGE=0)
 endif()

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer harnesses with clang into build-fuzz/ and runs each.
 #   scripts/fuzz.sh [RUNS] [NAME...]     RUNS: executions per harness (default 1000000)
-# New interesting inputs are merged into fuzz/corpus/NAME (kept in git); a crash
-# leaves its input in build-fuzz/artifacts/ and the script exits 1.
+# New interesting inputs are merged into fuzz/corpus/NAME (kept in git) unless
+# FUZZ_MERGE=0 (the test suite's short pass: it leaves the source tree as it
+# was); a crash leaves its input in build-fuzz/artifacts/ and the script exits 1.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:-1000000}
@@ -30,7 +31,9 @@ for n in "${names[@]}"; do
   fi
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "build-fuzz/$n.log" | grep -o '[0-9]*$' || echo "?")
   # Keep a minimized set of what was found.
-  build-fuzz/fuzz/$n -merge=1 "fuzz/corpus/$n" "$work" >/dev/null 2>&1 || true
+  if [[ ${FUZZ_MERGE:-1} != 0 ]]; then
+    build-fuzz/fuzz/$n -merge=1 "fuzz/corpus/$n" "$work" >/dev/null 2>&1 || true
+  fi
   echo "fuzz.sh: $n ok, $execs executions in $(( $(date +%s) - start )) s, corpus $(ls "fuzz/corpus/$n" | wc -l) files"
 done
 exit $rc
