@@ -368,6 +368,16 @@ std::vector<Assignment> JobTable::Dispatch() {
   return out;
 }
 
+bool JobTable::Unassign(const Assignment& a, const std::string& why) {
+  if (!IsCurrent(a.worker, a.job.id, a.job.attempt)) return false;
+  Entry& e = jobs_.at(a.job.id);
+  Release(e);
+  e.rec.attempt -= 1;  // no worker ever heard of this attempt
+  SetState(e, JobState::kQueued, why);
+  MakeReady(e);
+  return true;
+}
+
 bool JobTable::IsCurrent(const std::string& worker, const std::string& job, int attempt) const {
   auto it = jobs_.find(job);
   if (it == jobs_.end()) return false;

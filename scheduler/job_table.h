@@ -98,6 +98,10 @@ class JobTable {
                              bool draining, std::vector<std::string>* cancel_out);
   // A worker that said goodbye: its remaining jobs are requeued.
   void RemoveWorker(const std::string& worker, const std::string& why);
+  // Takes back an assignment that was never sent (its transition could not
+  // be made durable): the job is queued again with its attempt as before, so
+  // the failed write costs it no attempt. False if it is no longer current.
+  bool Unassign(const Assignment& a, const std::string& why);
   bool IsWorkerKnown(const std::string& worker) const;
 
   // --- dispatch ----------------------------------------------------------

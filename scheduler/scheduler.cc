@@ -74,6 +74,7 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   storage::StoreOptions so;
   so.path = options.db;
   so.background_checkpoint = true;  // the loop never waits for a checkpoint's fsync
+  so.fault_hook = options.store_fault_hook;
   ASSIGN_OR_RETURN(impl->store, storage::Store::Open(so));
   RETURN_IF_ERROR(impl->Recover());
   ASSIGN_OR_RETURN(impl->finisher, SpoolFinisher::Start());
@@ -172,16 +173,38 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
     ops->OnLeaseExpiries(static_cast<int64_t>(running_before_tick - table.RunningCount()));
     DropStaleUploads();
     AdmitUploads();
-    auto assignments = table.Dispatch();
+    // No new assignments while the store refuses writes.
+    if (flush_failures == 0) unsent = table.Dispatch();
     if (st.ok()) st = Flush();
     if (!st.ok()) {
-      // Nothing is sent until its transition is durable; try again shortly.
-      spdlog::error("scheduler: store write failed: {}", st.ToString());
-      if (++flush_failures > 50) return st;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      // Assignments not sent go back to the queue at once (their leases
+      // would otherwise expire and cost each job an attempt).
+      for (const auto& a : unsent) table.Unassign(a, "not sent: the store refused the write");
+      unsent.clear();
+      // Nothing is sent until its transition is durable. The writes are kept
+      // in order and retried with backoff for as long as the store refuses
+      // them (a full disk is an operator's fix, not a reason to exit);
+      // messages wait in the socket meanwhile.
+      ++flush_failures;
+      if (flush_failures == 1) store_failing_since_ms = clock->NowMs();
+      const int64_t delay = std::min<int64_t>(
+          options.store_retry_max_ms, int64_t{100} << std::min(flush_failures - 1, 20));
+      if ((flush_failures & (flush_failures - 1)) == 0) {  // 1, 2, 4, 8, ...: not a flood
+        spdlog::error("scheduler: store write failed ({} tries so far, next in {} ms): {}",
+                      flush_failures, delay, st.ToString());
+      }
+      for (int64_t slept = 0; slept < delay && !stop.load(); slept += 50) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(std::min<int64_t>(50, delay - slept)));
+      }
       continue;
     }
-    flush_failures = 0;
+    if (flush_failures > 0) {
+      spdlog::warn("scheduler: store writes work again after {} failed tries ({} ms)",
+                   flush_failures, clock->NowMs() - store_failing_since_ms);
+      flush_failures = 0;
+    }
+    std::vector<Assignment> assignments = std::move(unsent);
+    unsent.clear();
     ops->OnDispatch(assignments);
     for (const auto& a : assignments) {
       Message m = protocol::Make(Type::kAssign, {{"job", a.job.id},
@@ -284,7 +307,12 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
     // ask it to introduce itself again.
     return ReplyError(m, "hello_required", "unknown worker; send HELLO");
   }
-  Reply(m, protocol::Make(Type::kHeartbeat));
+  // At once, not after the iteration's writes: a heartbeat reply states
+  // nothing durable, and a worker must not lose the scheduler (and
+  // reconnect) while the store refuses writes for a while.
+  Message beat = protocol::Make(Type::kHeartbeat);
+  beat.identity = m.identity;
+  SendNow(beat);
   // Stale attempts stop (with their uploads); the attempt keeps a newer
   // attempt of the same job on this worker running.
   for (const auto& e : entries) {
@@ -314,10 +342,14 @@ Status Scheduler::Impl::Flush() {
       return st;
     }
   }
-  for (const auto& [run, state] : table.TakeFinishedRuns()) {
+  auto finished = std::move(unfinished_runs);
+  unfinished_runs.clear();
+  for (auto& fr : table.TakeFinishedRuns()) finished.push_back(std::move(fr));
+  for (const auto& [run, state] : finished) {
     Status st = store->SetRunStatus(run, state);
     if (!st.ok()) {
       spdlog::error("scheduler: run {} status: {}", run, st.ToString());
+      unfinished_runs.emplace_back(run, state);  // the run stays in memory until it is written
       continue;
     }
     spdlog::info("scheduler: run {} {}", run, state);

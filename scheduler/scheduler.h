@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -35,6 +36,11 @@ struct SchedulerOptions {
   int hwm = 100'000;                // send and receive high-water marks, messages
   std::string endpoint_file;        // when set: the bound endpoint is written here
   uint64_t seed = 0;                // jitter seed; 0: random
+  // A failed store write is retried after 100 ms, doubling up to this; the
+  // scheduler sends nothing meanwhile and keeps going (a full disk, a lock).
+  int64_t store_retry_max_ms = 2000;
+  // Tests only: the store's fault hook (storage::StoreOptions::fault_hook).
+  std::function<Status(const std::string& point)> store_fault_hook;
   bool curve() const { return !secret_key_file.empty() || !allowed_keys_file.empty(); }
   Status Check() const;
 };
@@ -45,8 +51,9 @@ class Scheduler {
   static StatusOr<std::unique_ptr<Scheduler>> Create(const SchedulerOptions& options,
                                                      const Clock* clock);
   ~Scheduler();
-  // Runs until `stop` becomes true; returns an error only when the loop cannot
-  // go on (the store failed repeatedly).
+  // Runs until `stop` becomes true. Store write failures are retried with
+  // backoff for as long as they last; an error is returned only when the
+  // final write at stop fails, or the socket does.
   Status Run(const std::atomic<bool>& stop);
   // The endpoint actually bound (tcp://127.0.0.1:PORT when the port was 0 or *).
   std::string endpoint() const;

@@ -124,7 +124,11 @@ struct Scheduler::Impl {
   std::deque<std::string> upload_queue;          // chunked uploads waiting for credit
   std::unique_ptr<SpoolFinisher> finisher;
   std::vector<std::pair<storage::JobRecord, std::string>> unflushed;  // failed writes
-  int flush_failures = 0;
+  int flush_failures = 0;            // consecutive failed flushes
+  std::vector<Assignment> unsent;    // this iteration's assignments, until their write is durable
+  int64_t store_failing_since_ms = 0;
+  // Finished runs whose status write failed: tried again at the next flush.
+  std::vector<std::pair<std::string, std::string>> unfinished_runs;
   std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first
 };
 

@@ -36,7 +36,10 @@ class LoopTest : public ::testing::Test {
     auto s = Scheduler::Create(o, &clock_);
     ASSERT_TRUE(s.ok()) << s.status();
     scheduler_ = std::move(*s);
-    thread_ = std::thread([this] { (void)scheduler_->Run(stop_); });
+    thread_ = std::thread([this] {
+      (void)scheduler_->Run(stop_);
+      run_returned_ = true;
+    });
   }
   void TearDown() override {
     stop_workers_ = true;
@@ -88,7 +91,7 @@ class LoopTest : public ::testing::Test {
   SystemClock clock_;
   fs::path dir_;
   std::unique_ptr<Scheduler> scheduler_;
-  std::atomic<bool> stop_{false}, stop_workers_{false};
+  std::atomic<bool> stop_{false}, stop_workers_{false}, run_returned_{false};
   std::thread thread_;
   std::vector<std::unique_ptr<worker::Worker>> workers_;
   std::vector<std::thread> worker_threads_;
@@ -221,6 +224,47 @@ TEST_F(LoopTest, CancelStopsARunningJobAndItsResultIsDropped) {
   // And a second cancel ends it for good (the handler returns promptly).
   ASSERT_TRUE(Ask(protocol::Type::kCancel, {{"id", run}}).ok());
   EXPECT_EQ(WaitRun(run)["state"], "cancelled");
+}
+
+// The store refuses the scheduler's transition writes for longer than the
+// old give-up point (50 tries 100 ms apart): the scheduler keeps going, sends
+// no assignment whose transition is not durable, and once the store works
+// again the run completes with each job run exactly once.
+class FailingStoreTest : public LoopTest {
+ protected:
+  void Tune(SchedulerOptions& o) override {
+    o.store_retry_max_ms = 400;
+    o.store_fault_hook = [this](const std::string& point) -> Status {
+      if (point != storage::kFaultJobsUpdate || !failing_.load()) return Status::Ok();
+      ++refused_;
+      return IoError("injected: disk full");
+    };
+  }
+  std::atomic<bool> failing_{false};
+  std::atomic<int> refused_{0};
+};
+
+TEST_F(FailingStoreTest, OutageOfTransitionWritesIsWaitedOutAndNothingRunsUntilDurable) {
+  std::atomic<int> runs{0};
+  HandlerRegistry reg;
+  reg.Register("count", [&runs](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    ++runs;
+    return JobResult{};
+  });
+  StartWorker(&reg, 2);
+  failing_ = true;
+  std::string run = Submit("count", 4);
+  ASSERT_FALSE(run.empty());
+  std::this_thread::sleep_for(std::chrono::milliseconds(6000));
+  EXPECT_EQ(runs.load(), 0) << "a job ran before its transition was durable";
+  EXPECT_GE(refused_.load(), 5);
+  EXPECT_FALSE(run_returned_.load()) << "the scheduler gave up on the store";
+  failing_ = false;
+  json b = WaitRun(run);
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  EXPECT_EQ(runs.load(), 4);
+  for (const auto& j : b["jobs"]) EXPECT_EQ(j["attempt"], 1) << j.dump();
+  EXPECT_FALSE(run_returned_.load());
 }
 
 }  // namespace

@@ -481,6 +481,7 @@ StatusOr<std::vector<JobRecord>> Store::ListJobsInStates(const std::vector<JobSt
 Status Store::UpdateJobs(const std::vector<std::pair<JobRecord, std::string>>& jobs_and_events) {
   RETURN_IF_ERROR(impl_->CheckWritable());
   if (jobs_and_events.empty()) return Status::Ok();
+  RETURN_IF_ERROR(impl_->Fault(kFaultJobsUpdate));
   int64_t now = NowMs();
   Transaction txn(&impl_->db);
   RETURN_IF_ERROR(txn.Begin());

@@ -127,6 +127,8 @@ struct StoreOptions {
 
 // CommitResult: every blob is durable, the row transaction is not committed.
 inline constexpr const char* kFaultResultBlobsDurable = "result.blobs_durable";
+// UpdateJobs (the scheduler's transitions), before its transaction.
+inline constexpr const char* kFaultJobsUpdate = "jobs.update";
 
 struct CheckReport {
   bool integrity_ok = false;
