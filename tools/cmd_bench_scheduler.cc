@@ -237,9 +237,20 @@ int RunThroughput(const BenchOptions& o) {
 
 int RunFleet(const BenchOptions& o) {
   HandlerRegistry registry;
-  auto sleeper = [](int ms) {
-    return [ms](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+  // Where the makespan goes: the handlers' own time (the sleeps and their
+  // overshoot), the first start after the submit and the last end.
+  std::mutex busy_mu;
+  double busy_s = 0;
+  Clock::time_point first_start = Clock::time_point::max(), last_end{};
+  auto sleeper = [&](int ms) {
+    return [&, ms](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+      auto start = Clock::now();
       std::this_thread::sleep_for(std::chrono::milliseconds(ms));
+      auto end = Clock::now();
+      std::lock_guard<std::mutex> l(busy_mu);
+      busy_s += std::chrono::duration<double>(end - start).count();
+      first_start = std::min(first_start, start);
+      last_end = std::max(last_end, end);
       return JobResult{};
     };
   };
@@ -268,9 +279,19 @@ int RunFleet(const BenchOptions& o) {
   double pct = 100.0 * ideal / makespan;
   std::vector<double> gaps = probe.Samples();
   double gap_p50 = Percentile(gaps, 0.50), gap_p99 = Percentile(gaps, 0.99);
+  double gap_mean = 0;
+  for (double g : gaps) gap_mean += g / std::max<size_t>(1, gaps.size());
+  std::lock_guard<std::mutex> l(busy_mu);
+  const double head_s = std::chrono::duration<double>(first_start - t0).count();
+  const double tail_s = std::chrono::duration<double>(t1 - last_end).count();
+  // Worker-seconds in the makespan that no handler used, per worker.
+  const double idle_s = makespan - busy_s / o.fleet_workers;
   if (o.json) {
     std::cout << json{{"makespan_s", makespan}, {"ideal_s", ideal}, {"makespan_pct_of_ideal", pct},
                       {"dispatch_p50_ms", gap_p50}, {"dispatch_p99_ms", gap_p99},
+                      {"dispatch_mean_ms", gap_mean}, {"handler_busy_s", busy_s},
+                      {"first_start_s", head_s}, {"after_last_end_s", tail_s},
+                      {"idle_per_worker_s", idle_s},
                       {"segments", o.fleet_segments}, {"workers", o.fleet_workers},
                       {"calibrate_ms", cal_ms}, {"evaluate_ms", eval_ms}}
                      .dump()
@@ -281,7 +302,11 @@ int RunFleet(const BenchOptions& o) {
                 o.fleet_segments, cal_ms, eval_ms, o.fleet_workers);
     std::printf("  makespan %.3f s, ideal %.3f s: %.1f %% of ideal (goal >= 98 %%)\n", makespan,
                 ideal, pct);
-    std::printf("  result -> next assignment p50 / p99: %.3f / %.3f ms\n", gap_p50, gap_p99);
+    std::printf("  result -> next assignment p50 / p99 / mean: %.3f / %.3f / %.3f ms\n", gap_p50,
+                gap_p99, gap_mean);
+    std::printf("  handlers busy %.3f s per worker (sleep overshoot %.3f s); idle %.3f s per "
+                "worker, of which %.3f s before the first start and %.3f s after the last end\n",
+                busy_s / o.fleet_workers, busy_s / o.fleet_workers - ideal, idle_s, head_s, tail_s);
   }
   return kExitOk;
 }
