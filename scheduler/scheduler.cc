@@ -29,6 +29,9 @@ Status SchedulerOptions::Check() const {
     return InvalidArgument("scheduler: max active uploads must be at least 1");
   }
   if (hwm < 1) return InvalidArgument("scheduler: high-water mark must be at least 1");
+  if (!(client_requests_per_s > 0) || !(client_request_burst >= 1)) {
+    return InvalidArgument("scheduler: client request budget needs a rate > 0 and a burst >= 1");
+  }
   if (!http.empty()) RETURN_IF_ERROR(ParseHttpAddress(http).status());
   if (secret_key_file.empty() != allowed_keys_file.empty()) {
     return InvalidArgument("scheduler: CURVE needs both its secret key (--secret-key) and the "
@@ -187,8 +190,12 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       // messages wait in the socket meanwhile.
       ++flush_failures;
       if (flush_failures == 1) store_failing_since_ms = clock->NowMs();
+      // Capped at two heartbeats as well: the loop answers no heartbeat while
+      // it waits, and workers give up on a scheduler silent for `liveness`
+      // (at least 2) heartbeats.
       const int64_t delay = std::min<int64_t>(
-          options.store_retry_max_ms, int64_t{100} << std::min(flush_failures - 1, 20));
+          std::min(options.store_retry_max_ms, 2 * options.heartbeat_ms),
+          int64_t{100} << std::min(flush_failures - 1, 20));
       if ((flush_failures & (flush_failures - 1)) == 0) {  // 1, 2, 4, 8, ...: not a flood
         spdlog::error("scheduler: store write failed ({} tries so far, next in {} ms): {}",
                       flush_failures, delay, st.ToString());
@@ -217,6 +224,18 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
     }
     SendOutbox();
     ops->MaybePublish(table, clock->NowMs());
+    if (const int64_t t = clock->NowMs(); t - budget_swept_ms >= 1000) {
+      // Once a second: forget quiet clients, and say what was refused or
+      // dropped (one line, not one per message of a flood).
+      client_budget.ForgetIdle(t);
+      budget_swept_ms = t;
+      if (rate_limited > 0 || undelivered > 0) {
+        spdlog::warn("scheduler: in the last second {} client requests were over their budget "
+                     "and {} replies could not be delivered (a client not reading its replies?)",
+                     rate_limited, undelivered);
+      }
+      rate_limited = undelivered = 0;
+    }
   }
   Status st = Flush();
   spdlog::info("scheduler: stopped");
@@ -242,6 +261,22 @@ json Scheduler::Impl::WithInputs(const JobRecord& job) {
 }
 
 void Scheduler::Impl::Handle(Message& m) {
+  switch (m.type) {
+    case Type::kSubmit:
+    case Type::kStatus:
+    case Type::kLogs:
+    case Type::kPull:
+    case Type::kCancel:
+    case Type::kRetry:
+      if (!client_budget.Take(m.identity, clock->NowMs())) {
+        ++rate_limited;
+        return ReplyError(m, "rate_limited",
+                          "too many requests from this client; slow down and ask again");
+      }
+      break;
+    default:
+      break;
+  }
   switch (m.type) {
     case Type::kHello: return HandleHello(m);
     case Type::kHeartbeat: return HandleHeartbeat(m);
@@ -365,6 +400,10 @@ void Scheduler::Impl::Send(Message m) { outbox.push_back(std::move(m)); }
 void Scheduler::Impl::SendNow(const Message& m) {
   Status st = protocol::SendMessage(router, m, true);
   if (st.ok()) return;
+  if (table.workers().count(m.identity) == 0) {
+    ++undelivered;  // a client's reply: counted, said once a second by the loop
+    return;
+  }
   spdlog::warn("scheduler: {} to {} not delivered: {}", protocol::TypeName(m.type), m.identity,
                st.message());
   if (m.type == Type::kAssign) {

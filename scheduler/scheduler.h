@@ -33,11 +33,19 @@ struct SchedulerOptions {
   int max_attempts = 3;             // default per job; SUBMIT may override
   int credit_chunks = 4;            // chunks in flight per upload (credit window)
   int max_active_uploads = 16;      // chunked uploads receiving credit at once
-  int hwm = 100'000;                // send and receive high-water marks, messages
+  // Send and receive high-water marks, messages per peer: what a peer that
+  // never reads can make the scheduler hold is at most this many replies.
+  int hwm = 1000;
+  // Client requests answered per peer: on average per second, and at once.
+  // Past that a request gets a small "rate_limited" error (workers' messages
+  // are never limited).
+  double client_requests_per_s = 1000;
+  double client_request_burst = 1000;
   std::string endpoint_file;        // when set: the bound endpoint is written here
   uint64_t seed = 0;                // jitter seed; 0: random
-  // A failed store write is retried after 100 ms, doubling up to this; the
-  // scheduler sends nothing meanwhile and keeps going (a full disk, a lock).
+  // A failed store write is retried after 100 ms, doubling up to this (and
+  // to two heartbeats); the scheduler sends nothing meanwhile but heartbeat
+  // replies, and keeps going (a full disk, a lock).
   int64_t store_retry_max_ms = 2000;
   // Tests only: the store's fault hook (storage::StoreOptions::fault_hook).
   std::function<Status(const std::string& point)> store_fault_hook;

@@ -14,6 +14,7 @@
 #include "common/protocol.h"
 #include "scheduler/job_table.h"
 #include "scheduler/ops.h"
+#include "scheduler/request_budget.h"
 #include "scheduler/scheduler.h"
 #include "scheduler/security.h"
 #include "scheduler/spool_finisher.h"
@@ -63,7 +64,11 @@ struct PendingResult {
 
 struct Scheduler::Impl {
   Impl(const SchedulerOptions& o, const Clock* c, Policy p)
-      : options(o), clock(c), table(c, p), router(context, zmq::socket_type::router) {}
+      : options(o),
+        clock(c),
+        table(c, p),
+        router(context, zmq::socket_type::router),
+        client_budget(o.client_requests_per_s, o.client_request_burst) {}
 
   // scheduler.cc
   Status Recover();
@@ -129,6 +134,10 @@ struct Scheduler::Impl {
   int64_t store_failing_since_ms = 0;
   // Finished runs whose status write failed: tried again at the next flush.
   std::vector<std::pair<std::string, std::string>> unfinished_runs;
+  RequestBudget client_budget;
+  int64_t rate_limited = 0;          // client requests refused by the budget
+  int64_t budget_swept_ms = 0;       // when idle peers last left client_budget
+  int64_t undelivered = 0;           // replies dropped (a peer's queue full or the peer gone)
   std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first
 };
 

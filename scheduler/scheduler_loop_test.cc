@@ -233,7 +233,7 @@ TEST_F(LoopTest, CancelStopsARunningJobAndItsResultIsDropped) {
 class FailingStoreTest : public LoopTest {
  protected:
   void Tune(SchedulerOptions& o) override {
-    o.store_retry_max_ms = 400;
+    o.store_retry_max_ms = 2000;  // capped at two heartbeats (200 ms here)
     o.store_fault_hook = [this](const std::string& point) -> Status {
       if (point != storage::kFaultJobsUpdate || !failing_.load()) return Status::Ok();
       ++refused_;
@@ -265,6 +265,135 @@ TEST_F(FailingStoreTest, OutageOfTransitionWritesIsWaitedOutAndNothingRunsUntilD
   EXPECT_EQ(runs.load(), 4);
   for (const auto& j : b["jobs"]) EXPECT_EQ(j["attempt"], 1) << j.dump();
   EXPECT_FALSE(run_returned_.load());
+}
+
+// Resident memory of this process, bytes (0 where /proc is missing).
+int64_t ResidentBytes() {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::stoll(line.substr(6)) * 1024;
+  }
+  return 0;
+}
+
+// A raw client socket that sends requests without waiting for replies.
+class RawClient {
+ public:
+  explicit RawClient(const std::string& endpoint) : sock_(ctx_, zmq::socket_type::dealer) {
+    sock_.set(zmq::sockopt::linger, 0);
+    sock_.connect(endpoint);
+  }
+  // False when our queue is full (the scheduler's receive side is too).
+  bool Send(const protocol::Message& m) {
+    auto frames = protocol::Encode(m, false);
+    for (size_t i = 0; i < frames.size(); ++i) {
+      auto sent = sock_.send(zmq::buffer(frames[i]),
+                             (i + 1 < frames.size() ? zmq::send_flags::sndmore
+                                                    : zmq::send_flags::none) |
+                                 zmq::send_flags::dontwait);
+      if (!sent) return false;  // only the first frame can meet a full queue
+    }
+    return true;
+  }
+  // Replies that arrive within `ms` of quiet: {ok replies, rate_limited errors}.
+  std::pair<int, int> Drain(int ms) {
+    int ok = 0, limited = 0;
+    while (true) {
+      zmq::pollitem_t item{static_cast<void*>(sock_), 0, ZMQ_POLLIN, 0};
+      if (zmq::poll(&item, 1, std::chrono::milliseconds(ms)) == 0) break;
+      auto r = protocol::RecvMessage(sock_, false, protocol::Direction::kFromScheduler, nullptr);
+      if (!r.ok()) continue;
+      if (r->type == protocol::Type::kError) {
+        limited += r->body.value("code", "") == "rate_limited";
+      } else {
+        ++ok;
+      }
+    }
+    return {ok, limited};
+  }
+
+ private:
+  zmq::context_t ctx_{1};
+  zmq::socket_t sock_;
+};
+
+class SmallBudgetTest : public LoopTest {
+ protected:
+  void Tune(SchedulerOptions& o) override {
+    o.client_requests_per_s = 10;
+    o.client_request_burst = 100;
+  }
+};
+
+TEST_F(SmallBudgetTest, ClientOverItsRequestBudgetGetsRateLimitedRepliesAndOthersAreServed) {
+  std::string run = Submit("none", 3);  // no worker takes kind "none": the run stays active
+  RawClient flood(scheduler_->endpoint());
+  const protocol::Message status = protocol::Make(protocol::Type::kStatus, {{"run", run}});
+  int ok = 0, limited = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int batch = 0; batch < 6; ++batch) {
+    for (int i = 0; i < 50; ++i) ASSERT_TRUE(flood.Send(status));
+    auto [o, l] = flood.Drain(100);
+    ok += o;
+    limited += l;
+  }
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  // The burst of 100 answered in full, plus 10 a second refilled; the rest
+  // refused cheaply; every request got exactly one reply.
+  EXPECT_EQ(ok + limited, 300);
+  EXPECT_GE(ok, 100);
+  EXPECT_LE(ok, 100 + static_cast<int>(10 * secs) + 1) << secs << " s";
+  // Another client has its own budget.
+  auto r = Ask(protocol::Type::kStatus, {{"run", run}});
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_EQ(r->body["run"], run);
+}
+
+TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
+  std::atomic<int> runs{0};
+  HandlerRegistry reg;
+  reg.Register("short", [&runs](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ++runs;
+    return JobResult{};
+  });
+  StartWorker(&reg, 2);
+  std::string run = Submit("short", 40);
+  const int64_t rss_before = ResidentBytes();
+  std::atomic<bool> stop_flood{false};
+  std::atomic<int64_t> sent{0};
+  std::thread flooder([&] {
+    RawClient flood(scheduler_->endpoint());
+    const protocol::Message status = protocol::Make(protocol::Type::kStatus, {{"run", run}});
+    while (!stop_flood.load()) {
+      if (flood.Send(status)) {  // and never reads a reply
+        ++sent;
+      } else {
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      }
+    }
+  });
+  json b = WaitRun(run);
+  // The flood goes on: what the scheduler holds for the client must level
+  // off (replies past the high-water mark are dropped, requests past the
+  // budget answered with a small error), not grow with the requests.
+  std::this_thread::sleep_for(std::chrono::seconds(1));
+  const int64_t rss_1s = ResidentBytes(), sent_1s = sent.load();
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  const int64_t rss_4s = ResidentBytes(), sent_4s = sent.load();
+  stop_flood = true;
+  flooder.join();
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  EXPECT_EQ(runs.load(), 40);
+  EXPECT_GT(sent_4s - sent_1s, 3000) << "the flood was not a flood";
+  // With the earlier high-water mark of 100,000 messages and no budget, each
+  // request was answered with a full run status and held: it kept growing.
+  EXPECT_LT(rss_4s - rss_1s, int64_t{16} << 20)
+      << "grew from " << (rss_1s - rss_before) / (1 << 20) << " MB to "
+      << (rss_4s - rss_before) / (1 << 20) << " MB while " << sent_4s - sent_1s
+      << " more requests came";
+  EXPECT_LT(rss_4s - rss_before, int64_t{256} << 20);
 }
 
 }  // namespace
