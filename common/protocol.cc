@@ -118,6 +118,7 @@ Status ValidateRunning(const json& body, const std::string& where, bool required
     RETURN_IF_ERROR(f.Need("job", Kind::kString));
     RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
     RETURN_IF_ERROR(f.May("stage", Kind::kString));
+    RETURN_IF_ERROR(f.May("queued", Kind::kBool));  // prefetched, not started
     return f.May("progress", Kind::kNumber);
   });
 }
@@ -195,6 +196,11 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.Need("slots", Kind::kInt));
       RETURN_IF_ERROR(f.NonNegative("slots"));
       if (b["slots"].get<int64_t>() > 1024) return InvalidArgument(where + ": slots > 1024");
+      RETURN_IF_ERROR(f.May("prefetch", Kind::kInt));
+      if (b.contains("prefetch")) {
+        RETURN_IF_ERROR(f.NonNegative("prefetch"));
+        if (b["prefetch"].get<int64_t>() > 64) return InvalidArgument(where + ": prefetch > 64");
+      }
       RETURN_IF_ERROR(f.May("host", Kind::kString));
       RETURN_IF_ERROR(f.May("device", Kind::kString));
       RETURN_IF_ERROR(f.May("gpu_mem_mb", Kind::kNumber));

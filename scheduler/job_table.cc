@@ -250,6 +250,7 @@ void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& 
   w.host = info.host;
   w.device = info.device;
   w.slots = info.slots;
+  w.prefetch = info.prefetch;
   w.kinds = info.kinds;
   w.any_kind = info.any_kind;
   w.draining = info.draining;
@@ -317,41 +318,55 @@ bool JobTable::WorkerTakes(const WorkerInfo& w, const std::string& kind) const {
 
 std::vector<Assignment> JobTable::Dispatch() {
   std::vector<Assignment> out;
-  std::vector<WorkerInfo*> free;
-  int total_free = 0;
+  if (ready_.empty()) return out;
+  std::vector<WorkerInfo*> eligible;
   for (auto& [id, w] : workers_) {
-    int f = w.slots - static_cast<int>(w.jobs.size());
-    if (w.registered && !w.draining && f > 0) {
-      free.push_back(&w);
-      total_free += f;
-    }
+    if (w.registered && !w.draining) eligible.push_back(&w);
   }
-  if (free.empty() || ready_.empty()) return out;
+  if (eligible.empty()) return out;
   int64_t now = clock_->NowMs();
   std::vector<std::string> chosen_jobs;
   std::vector<WorkerInfo*> chosen_workers;
-  for (const auto& key : ready_) {
-    if (total_free == 0) break;
-    const std::string& id = std::get<3>(key);
-    const Entry& e = jobs_.at(id);
-    // The worker with most free slots, then the one assigned to longest ago:
-    // spreads work evenly over single-slot workers.
-    WorkerInfo* best = nullptr;
-    int best_free = 0;
-    for (WorkerInfo* w : free) {
-      int f = w->slots - static_cast<int>(w->jobs.size());
-      if (f <= 0 || !WorkerTakes(*w, e.rec.kind)) continue;
-      if (!best || f > best_free || (f == best_free && w->assigned_seq < best->assigned_seq)) {
-        best = w;
-        best_free = f;
-      }
+  std::set<std::string> chosen;
+  // One pass over the ready jobs in order, each to the eligible worker with
+  // the most room under `capacity`, then the one assigned to longest ago
+  // (spreads work evenly over single-slot workers).
+  auto pass = [&](auto capacity) {
+    int room = 0;
+    for (WorkerInfo* w : eligible) {
+      room += std::max(0, capacity(*w) - static_cast<int>(w->jobs.size()));
     }
-    if (!best) continue;
-    best->jobs.insert(id);  // reserve the slot now; the loop below fills in the rest
-    best->assigned_seq = ++next_assign_seq_;
-    --total_free;
-    chosen_jobs.push_back(id);
-    chosen_workers.push_back(best);
+    for (const auto& key : ready_) {
+      if (room == 0) break;
+      const std::string& id = std::get<3>(key);
+      if (chosen.count(id)) continue;
+      const Entry& e = jobs_.at(id);
+      WorkerInfo* best = nullptr;
+      int best_free = 0;
+      for (WorkerInfo* w : eligible) {
+        int f = capacity(*w) - static_cast<int>(w->jobs.size());
+        if (f <= 0 || !WorkerTakes(*w, e.rec.kind)) continue;
+        if (!best || f > best_free || (f == best_free && w->assigned_seq < best->assigned_seq)) {
+          best = w;
+          best_free = f;
+        }
+      }
+      if (!best) continue;
+      best->jobs.insert(id);  // reserve the slot now; the loop below fills in the rest
+      best->assigned_seq = ++next_assign_seq_;
+      --room;
+      chosen.insert(id);
+      chosen_jobs.push_back(id);
+      chosen_workers.push_back(best);
+    }
+  };
+  pass([](const WorkerInfo& w) { return w.slots; });
+  // Prefetch: a job held on a busy worker starts the moment its slot frees.
+  // Only while the queue still has a job for every worker: then no worker
+  // that frees up later lacks work because one was held elsewhere (near the
+  // end of a run, when it matters, held jobs would wait while others idle).
+  if (ready_.size() - chosen.size() >= eligible.size()) {
+    pass([](const WorkerInfo& w) { return w.slots + w.prefetch; });
   }
   for (size_t i = 0; i < chosen_jobs.size(); ++i) {
     Entry& e = jobs_.at(chosen_jobs[i]);

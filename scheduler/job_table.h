@@ -45,6 +45,7 @@ struct WorkerInfo {
   std::string host;
   std::string device;
   int slots = 0;
+  int prefetch = 0;         // jobs it holds beyond its slots, unstarted (see Dispatch)
   bool registered = false;  // false: known only from recovered leases
   bool draining = false;
   bool any_kind = true;            // false: only `kinds` (a worker lists its handlers)
@@ -70,6 +71,7 @@ struct HeartbeatEntry {
   int attempt = 0;
   std::string stage;
   double progress = 0;
+  bool queued = false;  // prefetched on the worker, not started
 };
 
 class JobTable {

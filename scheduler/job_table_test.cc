@@ -367,5 +367,46 @@ TEST_F(JobTableTest, WritesCarryEveryTransitionOnce) {
   EXPECT_EQ(table_.RunState("r1"), "succeeded");
 }
 
+TEST_F(JobTableTest, PrefetchHoldsOneMoreJobPerWorkerOnlyWhileTheQueueCoversEveryWorker) {
+  std::vector<JobRecord> jobs;
+  for (int i = 0; i < 5; ++i) jobs.push_back(Job("j" + std::to_string(i)));
+  table_.AddJobs(jobs);
+  WorkerInfo a = Worker("a", 1), b = Worker("b", 1);
+  a.prefetch = b.prefetch = 1;
+  table_.Hello(a, {});
+  table_.Hello(b, {});
+  // 5 ready, 2 workers: one each to run, then 3 left >= 2 workers: one each held.
+  EXPECT_EQ(DispatchIds(), (std::vector<std::string>{"j0", "j1", "j2", "j3"}));
+  EXPECT_EQ(table_.workers().at("a").jobs.size(), 2u);
+  EXPECT_EQ(table_.workers().at("b").jobs.size(), 2u);
+  EXPECT_TRUE(DispatchIds().empty());  // full: slots + prefetch
+  // j0 done on a: 1 ready job left < 2 workers: a gets no new held job.
+  table_.ApplySucceeded(table_.SucceededRecord("j0"));
+  EXPECT_TRUE(DispatchIds().empty());
+  // A worker without prefetch is never given more than its slots.
+  table_.ApplySucceeded(table_.SucceededRecord("j2"));  // a's held job ran and finished
+  WorkerInfo c = Worker("c", 1);
+  table_.Hello(c, {});
+  auto next = DispatchIds();  // a has a free slot, c too: j4 to one of them, as a run
+  ASSERT_EQ(next.size(), 1u);
+  EXPECT_EQ(next[0], "j4");
+}
+
+TEST_F(JobTableTest, UnassignQueuesTheJobAgainWithItsAttemptAsBefore) {
+  table_.AddJobs({Job("j")});
+  table_.Hello(Worker("a", 1), {});
+  auto as = table_.Dispatch();
+  ASSERT_EQ(as.size(), 1u);
+  EXPECT_EQ(as[0].job.attempt, 1);
+  EXPECT_TRUE(table_.Unassign(as[0], "not sent"));
+  EXPECT_EQ(State("j"), JobState::kQueued);
+  EXPECT_EQ(table_.Find("j")->attempt, 0);
+  EXPECT_TRUE(table_.workers().at("a").jobs.empty());
+  EXPECT_FALSE(table_.Unassign(as[0], "again"));  // no longer current
+  auto again = table_.Dispatch();
+  ASSERT_EQ(again.size(), 1u);
+  EXPECT_EQ(again[0].job.attempt, 1);
+}
+
 }  // namespace
 }  // namespace fleetcal::scheduler

@@ -308,7 +308,7 @@ std::vector<HeartbeatEntry> RunningEntries(const json& body) {
   if (!body.contains("running")) return out;
   for (const auto& r : body["running"]) {
     out.push_back({r["job"].get<std::string>(), r["attempt"].get<int>(), r.value("stage", ""),
-                   r.value("progress", 0.0)});
+                   r.value("progress", 0.0), r.value("queued", false)});
   }
   return out;
 }
@@ -321,6 +321,7 @@ void Scheduler::Impl::HandleHello(const Message& m) {
   w.host = m.body.value("host", "");
   w.device = m.body.value("device", "");
   w.slots = m.body["slots"].get<int>();
+  w.prefetch = m.body.value("prefetch", 0);
   // A worker that lists its kinds gets only those (none when it has none).
   w.any_kind = !m.body.contains("kinds");
   w.kinds = m.body.value("kinds", std::vector<std::string>{});
@@ -348,6 +349,18 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
   Message beat = protocol::Make(Type::kHeartbeat);
   beat.identity = m.identity;
   SendNow(beat);
+  if (m.body.value("draining", false)) {
+    // A draining worker starts none of its prefetched jobs: they go back to
+    // the queue now, at no cost of an attempt (the loop below cancels them there).
+    for (const auto& e : entries) {
+      if (!e.queued) continue;
+      Assignment a;
+      a.worker = m.identity;
+      a.job.id = e.job;
+      a.job.attempt = e.attempt;
+      table.Unassign(a, "handed back unstarted by draining worker " + m.identity);
+    }
+  }
   // Stale attempts stop (with their uploads); the attempt keeps a newer
   // attempt of the same job on this worker running.
   for (const auto& e : entries) {

@@ -226,6 +226,54 @@ TEST_F(LoopTest, CancelStopsARunningJobAndItsResultIsDropped) {
   EXPECT_EQ(WaitRun(run)["state"], "cancelled");
 }
 
+// A single-slot worker with the default prefetch of 1 holds the next job
+// while it runs one: never two handlers at once, every job once, and a held
+// job that is cancelled never starts.
+TEST_F(LoopTest, PrefetchedJobsRunOneAtATimeInTheSlotAndACancelledOneNeverStarts) {
+  std::atomic<int> now{0}, peak{0}, calls{0};
+  HandlerRegistry reg;
+  reg.Register("short", [&](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    int n = ++now;
+    for (int p = peak.load(); n > p && !peak.compare_exchange_weak(p, n);) {
+    }
+    ++calls;
+    std::this_thread::sleep_for(std::chrono::milliseconds(30));
+    --now;
+    return JobResult{};
+  });
+  reg.Register("slow", [&](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
+    ++calls;
+    for (int i = 0; i < 300 && !ctx.cancelled(); ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return JobResult{};
+  });
+  StartWorker(&reg, 1);
+  std::string run = Submit("short", 8);
+  json b = WaitRun(run);
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  EXPECT_EQ(calls.load(), 8);
+  EXPECT_EQ(peak.load(), 1);
+  for (const auto& j : b["jobs"]) EXPECT_EQ(j["attempt"], 1) << j.dump();
+
+  calls = 0;
+  run = Submit("slow", 3);  // one runs, one is held on the worker, one waits here
+  bool held = false;
+  for (int i = 0; i < 100 && !held; ++i) {
+    auto r = Ask(protocol::Type::kStatus, {{"run", run}});
+    held = r.ok() && r->body["counts"]["running"] == 2;
+    if (!held) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_TRUE(held) << "the worker did not hold a second job";
+  ASSERT_TRUE(Ask(protocol::Type::kCancel, {{"id", run}}).ok());
+  EXPECT_EQ(WaitRun(run)["state"], "cancelled");
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EXPECT_EQ(calls.load(), 1) << "a cancelled held job started";
+  // The worker is free again: a new run completes.
+  run = Submit("short", 2);
+  EXPECT_EQ(WaitRun(run)["state"], "succeeded");
+}
+
 // The store refuses the scheduler's transition writes for longer than the
 // old give-up point (50 tries 100 ms apart): the scheduler keeps going, sends
 // no assignment whose transition is not durable, and once the store works

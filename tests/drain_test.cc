@@ -26,6 +26,17 @@ class DrainTest : public testing::LoopbackClusterTest {
     }
     return n;
   }
+  // How often `worker`, draining, handed `job` back unstarted (prefetched).
+  static int HandedBack(storage::Store& store, const std::string& job, const std::string& worker) {
+    auto events = store.ListEvents(job);
+    int n = 0;
+    if (events.ok()) {
+      for (const auto& e : *events) {
+        n += e.what == "handed back unstarted by draining worker " + worker;
+      }
+    }
+    return n;
+  }
 };
 
 TEST_F(DrainTest, WorkerSigtermFinishesItsJobTakesNoNewOneAndExitsZero) {
@@ -62,12 +73,20 @@ TEST_F(DrainTest, WorkerSigtermFinishesItsJobTakesNoNewOneAndExitsZero) {
   ASSERT_TRUE(store);
   auto jobs = store->ListJobs(run);
   ASSERT_TRUE(jobs.ok());
+  int handed_back = 0;
   for (const auto& j : *jobs) {
-    EXPECT_EQ(Assignments(*store, j.id, "a"), j.id == job ? 1 : 0) << j.id;
+    handed_back += HandedBack(*store, j.id, "a");
+    // The running job once; a waiting one at most prefetched to `a` and then
+    // handed back unstarted (its attempt above is still 1).
+    EXPECT_EQ(Assignments(*store, j.id, "a") - HandedBack(*store, j.id, "a"), j.id == job ? 1 : 0)
+        << j.id;
+    EXPECT_LE(Assignments(*store, j.id, "a"), 1) << j.id;
     auto arts = store->ListArtifacts(j.id);
     ASSERT_TRUE(arts.ok());
     EXPECT_EQ(arts->size(), 1u) << j.id;
   }
+  // `a` (prefetch 1) held one waiting job while it ran its first.
+  EXPECT_EQ(handed_back, 1);
   ExpectStoreChecks(*store);
 }
 

@@ -132,6 +132,9 @@ int RunMemory(const MemoryOptions& o) {
     wo.connect = cluster.endpoint();
     wo.id = "mem-w" + std::to_string(i);
     wo.slots = o.jobs / o.workers + (i < o.jobs % o.workers ? 1 : 0);
+    // Every job waits at the barrier for all the others: each must start at
+    // once, so none may be held unstarted behind a slot.
+    wo.prefetch = 0;
     wo.heartbeat_ms = 1000;
     wo.scratch_root = (dir / wo.id).string();
     workers.push_back(std::make_unique<worker::Worker>(wo, &registry));

@@ -44,6 +44,7 @@ struct BenchOptions {
   int fleet_segments = 500;
   int fleet_workers = 16;
   int fleet_sleep_ms = 200;
+  int prefetch = worker::WorkerOptions{}.prefetch;  // per worker, as `fleetcal worker --prefetch`
 };
 
 double Percentile(std::vector<double> v, double p) {
@@ -87,6 +88,7 @@ class LatencyProbe {
 // A scheduler on a free loopback port in a thread, and workers in threads.
 class Harness {
  public:
+  explicit Harness(int prefetch) : prefetch_(prefetch) {}
   Status Start(int workers, const HandlerRegistry* registry,
                std::function<void(worker::WorkerOptions&, int)> tune, bool curve) {
     dir_ = std::filesystem::temp_directory_path() / ("fleetcal-bench-" + RandomHex(4));
@@ -123,6 +125,7 @@ class Harness {
       wo.heartbeat_ms = 500;
       wo.scratch_root = (dir_ / wo.id).string();
       wo.curve_keys = worker_keys;
+      wo.prefetch = prefetch_;
       tune(wo, i);
       workers_.push_back(std::make_unique<worker::Worker>(wo, registry));
     }
@@ -182,6 +185,7 @@ class Harness {
   std::thread sched_thread_;
   std::vector<std::unique_ptr<worker::Worker>> workers_;
   std::vector<std::thread> threads_;
+  int prefetch_;
 };
 
 int RunThroughput(const BenchOptions& o) {
@@ -190,7 +194,7 @@ int RunThroughput(const BenchOptions& o) {
     return JobResult{};
   });
   LatencyProbe probe(o.workers);
-  Harness h;
+  Harness h(o.prefetch);
   Status st = h.Start(o.workers, &registry,
                       [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); }, o.curve);
   if (!st.ok()) {
@@ -258,7 +262,7 @@ int RunFleet(const BenchOptions& o) {
   registry.Register("fleet_calibrate", sleeper(cal_ms));
   registry.Register("fleet_evaluate", sleeper(eval_ms));
   LatencyProbe probe(o.fleet_workers);
-  Harness h;
+  Harness h(o.prefetch);
   Status st = h.Start(o.fleet_workers, &registry,
                       [&](worker::WorkerOptions& wo, int i) { probe.Attach(wo, i); }, o.curve);
   if (!st.ok()) {
@@ -292,14 +296,14 @@ int RunFleet(const BenchOptions& o) {
                       {"dispatch_mean_ms", gap_mean}, {"handler_busy_s", busy_s},
                       {"first_start_s", head_s}, {"after_last_end_s", tail_s},
                       {"idle_per_worker_s", idle_s},
-                      {"segments", o.fleet_segments}, {"workers", o.fleet_workers},
+                      {"segments", o.fleet_segments}, {"workers", o.fleet_workers}, {"prefetch", o.prefetch},
                       {"calibrate_ms", cal_ms}, {"evaluate_ms", eval_ms}}
                      .dump()
               << "\n";
   } else {
     std::printf("bench scheduler --fleet: %d segments (calibrate %d ms -> evaluate %d ms), "
-                "%d single-slot workers\n",
-                o.fleet_segments, cal_ms, eval_ms, o.fleet_workers);
+                "%d single-slot workers, prefetch %d\n",
+                o.fleet_segments, cal_ms, eval_ms, o.fleet_workers, o.prefetch);
     std::printf("  makespan %.3f s, ideal %.3f s: %.1f %% of ideal (goal >= 98 %%)\n", makespan,
                 ideal, pct);
     std::printf("  result -> next assignment p50 / p99 / mean: %.3f / %.3f / %.3f ms\n", gap_p50,
@@ -324,6 +328,8 @@ Command kBenchScheduler("bench scheduler",
   app->add_option("--fleet-segments", o->fleet_segments, "segments for --fleet")
       ->capture_default_str();
   app->add_option("--fleet-workers", o->fleet_workers, "workers for --fleet")
+      ->capture_default_str();
+  app->add_option("--prefetch", o->prefetch, "jobs each worker holds beyond its slot")
       ->capture_default_str();
   app->add_option("--fleet-sleep-ms", o->fleet_sleep_ms, "calibrate job length for --fleet")
       ->capture_default_str();

@@ -51,6 +51,9 @@ Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
                   "scheduler endpoint (default: $FLEETCAL_SCHEDULER or tcp://127.0.0.1:5555)");
   app->add_option("--device", o->device, "auto, cpu or cuda:N")->capture_default_str();
   app->add_option("--slots", o->slots, "jobs run at once")->capture_default_str();
+  app->add_option("--prefetch", o->prefetch,
+                  "jobs held beyond the slots, started as a slot frees (0: none)")
+      ->capture_default_str();
   app->add_option("--id", o->id, "worker name (default host-pid-random)");
   app->add_option("--heartbeat-ms", o->heartbeat_ms, "heartbeat interval")->capture_default_str();
   app->add_option("--liveness", o->liveness, "silent heartbeats before reconnecting")

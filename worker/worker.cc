@@ -15,6 +15,7 @@ std::string DefaultWorkerId() {
 Status WorkerOptions::Check() const {
   if (connect.empty()) return InvalidArgument("worker: --connect must name the scheduler");
   if (slots < 1 || slots > 1024) return InvalidArgument("worker: --slots must be in 1..1024");
+  if (prefetch < 0 || prefetch > 64) return InvalidArgument("worker: --prefetch must be in 0..64");
   if (heartbeat_ms <= 0) return InvalidArgument("worker: heartbeat interval must be positive");
   if (liveness < 2) return InvalidArgument("worker: liveness must be at least 2 heartbeats");
   if (reconnect_initial_ms <= 0 || reconnect_max_ms < reconnect_initial_ms) {
@@ -78,8 +79,13 @@ json Worker::Impl::RunningList() {
     if (s.dropped) continue;
     auto [stage, fraction] = s.ctx->Snapshot();
     if (s.finished) stage = "upload";
-    running.push_back({{"job", s.spec.job}, {"attempt", s.spec.attempt}, {"stage", stage},
-                       {"progress", fraction}});
+    json entry = {{"job", s.spec.job}, {"attempt", s.spec.attempt}, {"stage", stage},
+                  {"progress", fraction}};
+    if (!s.started && !s.finished) {
+      entry["stage"] = "queued";
+      entry["queued"] = true;  // prefetched: a draining worker hands it back unstarted
+    }
+    running.push_back(std::move(entry));
   }
   return running;
 }
@@ -89,6 +95,7 @@ void Worker::Impl::SendHello() {
   gethostname(host, sizeof(host) - 1);
   Send(protocol::Make(Type::kHello, {{"worker", options.id},
                                      {"host", host},
+                                     {"prefetch", options.prefetch},
                                      {"device", options.device},
                                      {"slots", options.slots},
                                      {"kinds", registry->Kinds()},
@@ -119,6 +126,7 @@ void Worker::Impl::HandleMessage(const Message& m) {
                      s.spec.attempt);
         s.ctx->Cancel();
         s.dropped = true;
+        if (!s.started) s.finished = true;  // never ran: nothing to wait for
       }
       return;
     }
@@ -173,7 +181,24 @@ void Worker::Impl::StartJob(const Message& m) {
     s.status = Unavailable("worker " + options.id + " is shutting down");
     return;
   }
+  waiting.push_back(key);
+  StartWaiting();
+}
+
+void Worker::Impl::StartThread(const std::string& key, Slot& s) {
+  s.started = true;
+  ++active;
   s.thread = std::thread([this, key] { RunJob(key); });
+}
+
+void Worker::Impl::StartWaiting() {
+  while (active < options.slots && !no_new_starts && !waiting.empty()) {
+    std::string key = std::move(waiting.front());
+    waiting.pop_front();
+    auto it = slots.find(key);
+    if (it == slots.end() || it->second.started || it->second.finished) continue;  // cancelled
+    StartThread(key, it->second);
+  }
 }
 
 void Worker::Impl::RunJob(const std::string& key) {
@@ -226,6 +251,10 @@ void Worker::Impl::RunJob(const std::string& key) {
   }
   {
     std::lock_guard<std::mutex> l(mu);
+    --active;
+    // The next prefetched job starts here, on this thread, with no round
+    // trip to the scheduler or the I/O thread.
+    StartWaiting();
     auto it = slots.find(key);
     if (it == slots.end()) return;
     Slot& s = it->second;
@@ -293,6 +322,10 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
     int64_t now = NowMs();
     if (stop.load() && !draining) {
       draining = true;
+      {
+        std::lock_guard<std::mutex> l(mu);
+        no_new_starts = true;  // prefetched jobs go back unstarted (the heartbeat says so)
+      }
       drain_deadline = now + options.drain_timeout_ms;
       spdlog::info("worker {}: draining: no new work, finishing {} jobs", options.id, slots.size());
       SendHeartbeat();
@@ -301,7 +334,9 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
       bool idle;
       {
         std::lock_guard<std::mutex> l(mu);
-        idle = slots.empty();
+        // Only unstarted (prefetched) jobs left: BYE hands them back.
+        idle = std::all_of(slots.begin(), slots.end(),
+                           [](const auto& kv) { return !kv.second.started; });
       }
       if (idle || now >= drain_deadline) break;
     }
@@ -372,8 +407,9 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
   for (bool all_returned = false; !all_returned && NowMs() < grace_end;) {
     {
       std::lock_guard<std::mutex> l(mu);
-      all_returned = std::all_of(slots.begin(), slots.end(),
-                                 [](const auto& kv) { return kv.second.finished; });
+      all_returned = std::all_of(slots.begin(), slots.end(), [](const auto& kv) {
+        return kv.second.finished || !kv.second.started;
+      });
     }
     if (!all_returned) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }

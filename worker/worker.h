@@ -26,6 +26,11 @@ struct WorkerOptions {
   std::string id;                      // routing id; default "<host>-<pid>-<hex>"
   std::string device = "cpu";
   int slots = 1;
+  // Jobs the scheduler may assign beyond the slots, held here unstarted and
+  // started the moment a slot frees (no round trip between two short jobs).
+  // The scheduler uses it only while its queue holds a job for every worker,
+  // so a held job never waits while another worker idles for lack of work.
+  int prefetch = 1;
   int64_t heartbeat_ms = 1000;
   int liveness = 5;                    // silent heartbeat periods before reconnecting
   int64_t reconnect_initial_ms = 250;  // backoff doubles up to the max, with jitter

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <deque>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
@@ -93,6 +94,7 @@ struct Slot {
   JobSpec spec;
   std::shared_ptr<Context> ctx;
   std::thread thread;
+  bool started = false;   // its thread runs or ran (false: prefetched, waiting for a slot)
   bool finished = false;  // the handler returned (guarded by Impl::mu)
   bool dropped = false;   // cancelled: its result is not sent
   Status status;          // when the handler failed
@@ -126,6 +128,8 @@ struct Worker::Impl {
   void HandleMessage(const Message& m);
   void StartJob(const Message& m);
   void RunJob(const std::string& job);  // compute thread
+  void StartThread(const std::string& key, Slot& s);  // mu held
+  void StartWaiting();                                  // mu held: fill free slots
   // Inputs of a job (an evaluate job's adapter): fetched by artifact id over a
   // connection of the compute thread, checksum-verified, cached by SHA-256.
   Status FetchInputs(JobSpec& spec);
@@ -149,6 +153,9 @@ struct Worker::Impl {
   // mu guards the slots' fields that compute threads write.
   std::mutex mu;
   std::map<std::string, Slot> slots;
+  std::deque<std::string> waiting;  // prefetched slots in arrival order (mu)
+  int active = 0;                   // started slots whose handler runs (mu)
+  bool no_new_starts = false;       // draining: waiting slots stay unstarted (mu)
 
   bool draining = false;
   int detached_threads = 0;  // drain: handlers that ignored cancellation
