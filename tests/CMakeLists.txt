@@ -56,6 +56,9 @@ add_dependencies(curve_cli_test fleetcal)
 # Issue 6 nightly: a clean rerun exits 0, a planted regression exits 1 and is named.
 add_test(NAME e2e_nightly COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_nightly.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_nightly PROPERTIES TIMEOUT 600 LABELS e2e)
+# `fleetcal study` (the science figures of issue 6) on two small segments.
+add_test(NAME e2e_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_study.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_study PROPERTIES TIMEOUT 600 LABELS e2e)
 
 # Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.
 fleetcal_add_test(store_faults_test
