@@ -2,6 +2,7 @@
 # Never links libtorch: common + storage + ZeroMQ only.
 add_library(fleetcal_scheduler STATIC
   job_table.cc
+  job_table_workers.cc
   run_graph.cc
   scheduler.cc
   scheduler_requests.cc
