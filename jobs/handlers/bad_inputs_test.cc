@@ -40,6 +40,7 @@ class QuietContext : public JobContext {
 
 class BadInputsTest : public testing::Test {
  protected:
+  static void TearDownTestSuite() { testutil::RemoveSuiteRoot(root_); }
   static void SetUpTestSuite() {
     root_ = testutil::MakeSuiteRoot("bad_inputs_test");
     data::SynthOptions so = testutil::SmallSynthOptions();

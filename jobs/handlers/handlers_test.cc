@@ -55,6 +55,7 @@ class TestContext : public JobContext {
 
 class HandlersTest : public testing::Test {
  protected:
+  static void TearDownTestSuite() { testutil::RemoveSuiteRoot(root_); }
   static void SetUpTestSuite() {
     root_ = testutil::MakeSuiteRoot("handlers_test");
     data::SynthOptions so = testutil::SmallSynthOptions();

@@ -25,6 +25,14 @@ inline std::string MakeSuiteRoot(const std::string& suite) {
   return root;
 }
 
+// Removes what MakeSuiteRoot made (from TearDownTestSuite), unless
+// FLEETCAL_KEEP_TEST_DIRS is set for a look afterwards.
+inline void RemoveSuiteRoot(const std::string& root) {
+  if (root.empty() || std::getenv("FLEETCAL_KEEP_TEST_DIRS") != nullptr) return;
+  std::error_code ec;
+  std::filesystem::remove_all(root, ec);
+}
+
 // 40 frames of 64x48 without moving cars: enough for calibration's sampling.
 inline data::SynthOptions SmallSynthOptions() {
   data::SynthOptions so;
