@@ -25,7 +25,8 @@ model=$(e2e_base_model)
 config() {  # EPOCHS LR LR_MIN -> a run config (20 calibration and 20 test frames)
   cat <<JSON
 {"model": "$model", "calib_split": 100, "calib_images": 4, "threads": 1, "device": "cpu",
- "pseudo": {"keep_fraction": 0.3}, "train": {"epochs": $1, "lr": $2, "lr_min": $3},
+ "align": {"conf_transform": "none"}, "pseudo": {"keep_fraction": 0.3},
+ "train": {"epochs": $1, "lr": $2, "lr_min": $3},
  "eval": {"every": 1, "max_frames": 5}}
 JSON
 }

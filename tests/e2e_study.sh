@@ -17,7 +17,7 @@ e2e_init "${1:-build}" e2e-study
 model=$(e2e_base_model)
 cat > "$work/run.json" <<JSON
 {"model": "$model", "calib_split": 100, "calib_images": 4, "threads": 1, "device": "cpu",
- "pseudo": {"keep_fraction": 0.3}, "train": {"epochs": 2},
+ "align": {"conf_transform": "none"}, "pseudo": {"keep_fraction": 0.3}, "train": {"epochs": 2},
  "eval": {"every": 1, "max_frames": 5}}
 JSON
 study() {  # LOG -> runs the study over $work/study

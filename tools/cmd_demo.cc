@@ -74,10 +74,12 @@ int RunDemo(const DemoOptions& o) {
     }
   }
   if (o.config.empty()) {
-    // The shipped tiny model's confidences sit just above 1 (log C ~ 0.06), far
-    // below DUSt3R's: the paper's absolute thresholds (exclude < 0.5, keep > 1.5
-    // on log C) would exclude every pixel. Keep the ranking, make it relative.
-    config["align"] = {{"exclude_below", 0.0}};
+    // The shipped tiny model's confidences are far below DUSt3R's: on most
+    // pixels C is 1 to float precision (log C = 0), so the paper's log
+    // transform and absolute thresholds (exclude < 0.5, keep > 1.5 on log C)
+    // would weigh and keep almost nothing. Weigh by C itself, and keep the
+    // ranking but make the selection relative.
+    config["align"] = {{"exclude_below", 0.0}, {"conf_transform", "none"}};
     config["pseudo"] = {{"keep_fraction", 0.3}};
   }
   // Two workers share the machine: one torch thread each unless told otherwise.
