@@ -36,8 +36,11 @@ std::string Trim(const std::string& s) {
 }
 
 // Every key line of a key file, with its line number.
-StatusOr<std::vector<std::pair<int, std::string>>> KeyLines(const std::string& path,
-                                                           const std::string& what) {
+// `bindings` non-null (the allowlist): a key may be followed by
+// "worker=NAME", which binds it to that worker id; the id goes there by key.
+StatusOr<std::vector<std::pair<int, std::string>>> KeyLines(
+    const std::string& path, const std::string& what,
+    std::map<std::string, std::string>* bindings = nullptr) {
   auto text = ReadFile(path);
   if (!text.ok()) {
     return InvalidArgument(what + " " + path + " cannot be read: " + text.status().message());
@@ -61,9 +64,21 @@ StatusOr<std::vector<std::pair<int, std::string>>> KeyLines(const std::string& p
                              ": not a CURVE key (40 Z85 characters, as `fleetcal keygen` "
                              "writes them)");
     }
-    if (!rest.empty() && rest[0] != '#') {
-      return InvalidArgument(what + " " + path + " line " + std::to_string(n) +
-                             ": text after the key (one key per line; '#' starts a comment)");
+    std::string tail = rest;
+    if (bindings && tail.rfind("worker=", 0) == 0) {
+      const size_t end = tail.find_first_of(" \t");
+      const std::string name = tail.substr(7, end == std::string::npos ? end : end - 7);
+      if (name.empty() || name[0] == '#') {
+        return InvalidArgument(what + " " + path + " line " + std::to_string(n) +
+                               ": 'worker=' needs the worker id the key is bound to");
+      }
+      (*bindings)[word] = name;
+      tail = end == std::string::npos ? "" : Trim(tail.substr(end));
+    }
+    if (!tail.empty() && tail[0] != '#') {
+      return InvalidArgument(what + " " + path + " line " + std::to_string(n) + ": text after the key (" +
+                             (bindings ? "a key, then optionally worker=ID; " : "one key per line; ") +
+                             "'#' starts a comment)");
     }
     out.emplace_back(n, word);
   }
@@ -162,8 +177,11 @@ StatusOr<KeyPair> ReadSecretKeyFile(const std::string& path) {
   return pair;
 }
 
-StatusOr<std::set<std::string>> ReadAllowlistFile(const std::string& path) {
-  ASSIGN_OR_RETURN(auto lines, KeyLines(path, "allowlist"));
+StatusOr<std::set<std::string>> ReadAllowlistFile(const std::string& path,
+                                                  std::map<std::string, std::string>* bound) {
+  std::map<std::string, std::string> bindings;
+  ASSIGN_OR_RETURN(auto lines, KeyLines(path, "allowlist", &bindings));
+  if (bound) *bound = std::move(bindings);
   std::set<std::string> keys;
   for (const auto& [n, key] : lines) keys.insert(key);
   if (keys.empty()) {
@@ -234,7 +252,7 @@ StatusOr<ServerKeys> LoadServerKeys(const KeyFiles& given) {
         "allowed_keys");
   }
   ASSIGN_OR_RETURN(keys.own, ReadSecretKeyFile(secret));
-  ASSIGN_OR_RETURN(keys.allowed, ReadAllowlistFile(allowed));
+  ASSIGN_OR_RETURN(keys.allowed, ReadAllowlistFile(allowed, &keys.bound));
   return keys;
 }
 

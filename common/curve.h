@@ -5,6 +5,7 @@
 // is shared with the worker and the clients, so it knows no store or loop.
 #pragma once
 
+#include <map>
 #include <set>
 #include <string>
 
@@ -43,9 +44,13 @@ StatusOr<std::string> ReadPublicKeyFile(const std::string& path);
 // read or write it (group access is allowed: Kubernetes secret volumes with
 // fsGroup are group-readable). The public half is derived from the secret.
 StatusOr<KeyPair> ReadSecretKeyFile(const std::string& path);
-// The allowlist: one Z85 public key per line, comments as above. A bad line
-// is reported with its number; an empty list is refused (it would admit no one).
-StatusOr<std::set<std::string>> ReadAllowlistFile(const std::string& path);
+// The allowlist: one Z85 public key per line, comments as above. A key may be
+// followed by "worker=ID": that key may then act as that worker only (its
+// HELLO, heartbeats and results under any other id are refused); `bound`
+// (may be null) receives key -> ID. A bad line is reported with its number;
+// an empty list is refused (it would admit no one).
+StatusOr<std::set<std::string>> ReadAllowlistFile(
+    const std::string& path, std::map<std::string, std::string>* bound = nullptr);
 
 // The key files of one end. Explicit files win over `dir`; `dir` (the
 // deploy/README.md layout) gives dir/scheduler.key and dir/<role>.key_secret
@@ -84,6 +89,7 @@ Status ApplyClientKeys(zmq::socket_t& socket, const ClientKeys& keys);
 struct ServerKeys {
   KeyPair own;
   std::set<std::string> allowed;  // Z85 public keys
+  std::map<std::string, std::string> bound;  // key -> the only worker id it may use
   bool enabled() const { return !own.secret_key.empty(); }
 };
 StatusOr<ServerKeys> LoadServerKeys(const KeyFiles& files);

@@ -163,6 +163,29 @@ TEST_F(CurveTest, AllowlistSkipsCommentsAndNamesABadLine) {
   EXPECT_NE(r.status().message().find("admit no one"), std::string::npos) << r.status();
 }
 
+TEST_F(CurveTest, AllowlistBindsAKeyToAWorkerIdAndRefusesAnEmptyBinding) {
+  auto a = *NewKeyPair();
+  auto b = *NewKeyPair();
+  std::string ok = Write("bound_keys", a.public_key + " worker=gpu-1  # rack 3\n" + b.public_key + "\n",
+                         0644);
+  std::map<std::string, std::string> bound;
+  auto list = ReadAllowlistFile(ok, &bound);
+  ASSERT_TRUE(list.ok()) << list.status();
+  EXPECT_EQ(*list, (std::set<std::string>{a.public_key, b.public_key}));
+  EXPECT_EQ(bound, (std::map<std::string, std::string>{{a.public_key, "gpu-1"}}));
+
+  for (const std::string tail : {" worker=", " worker= # x", " gpu-1", " worker=gpu-1 extra"}) {
+    SCOPED_TRACE(tail);
+    std::string bad = Write("bad_bound", a.public_key + tail + "\n", 0644);
+    auto r = ReadAllowlistFile(bad, &bound);
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find(bad + " line 1"), std::string::npos) << r.status();
+  }
+  // A public key file takes no binding.
+  std::string key_file = Write("w.key", a.public_key + " worker=gpu-1\n", 0644);
+  EXPECT_FALSE(ReadPublicKeyFile(key_file).ok());
+}
+
 TEST_F(CurveTest, KeyFolderLayoutOfEachRole) {
   const std::string keys = dir_.string();
   auto sched = *NewKeyPair();

@@ -450,8 +450,9 @@ Status SendMessage(zmq::socket_t& socket, const Message& message, bool with_iden
 }
 
 StatusOr<Message> RecvMessage(zmq::socket_t& socket, bool with_identity, Direction direction,
-                              std::string* identity_out) {
+                              std::string* identity_out, std::string* user_id_out) {
   std::vector<std::string> frames;
+  if (user_id_out) user_id_out->clear();
   try {
     while (true) {
       zmq::message_t part;
@@ -464,6 +465,12 @@ StatusOr<Message> RecvMessage(zmq::socket_t& socket, bool with_identity, Directi
       // Keep reading to the end of an oversized message so the next one starts
       // at a frame boundary, but do not keep its bytes.
       if (frames.size() <= kMaxFrames + 4) frames.emplace_back(part.data<char>(), part.size());
+      // The ROUTER makes the identity frame itself, without the peer's
+      // metadata: take the property from the first frame that has it.
+      if (user_id_out && user_id_out->empty()) {
+        const char* user = zmq_msg_gets(part.handle(), "User-Id");
+        if (user) *user_id_out = user;
+      }
       if (!part.more()) break;
     }
   } catch (const zmq::error_t& e) {

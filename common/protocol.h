@@ -97,7 +97,10 @@ Status SendMessage(zmq::socket_t& socket, const Message& message, bool with_iden
 // Receives one whole multipart message without blocking (call after a poll).
 // Returns NotFound when nothing is waiting; a decode failure carries the peer's
 // identity in `identity_out` (when with_identity) so the caller can reply ERROR.
+// `user_id_out` (may be null) receives the ZAP user id of the peer (libzmq's
+// "User-Id" message property; empty without CURVE or when none was given).
 StatusOr<Message> RecvMessage(zmq::socket_t& socket, bool with_identity, Direction direction,
-                              std::string* identity_out = nullptr);
+                              std::string* identity_out = nullptr,
+                              std::string* user_id_out = nullptr);
 
 }  // namespace fleetcal::protocol

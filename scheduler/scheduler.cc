@@ -16,6 +16,16 @@ using nlohmann::json;
 using protocol::Message;
 using protocol::Type;
 
+namespace {
+
+// What only a worker sends (a key bound to a worker id is checked on these).
+bool IsWorkerMessage(Type t) {
+  return t == Type::kHello || t == Type::kHeartbeat || t == Type::kResult ||
+         t == Type::kChunk || t == Type::kLog || t == Type::kBye;
+}
+
+}  // namespace
+
 Status SchedulerOptions::Check() const {
   if (db.empty()) return InvalidArgument("scheduler: --db must name a database file");
   if (bind.empty()) return InvalidArgument("scheduler: --bind must name an endpoint");
@@ -152,8 +162,9 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
     }
     // Drain what is waiting, bounded so timers still run under a flood.
     for (int i = 0; i < 2000; ++i) {
-      std::string identity;
-      auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler, &identity);
+      std::string identity, user_id;
+      auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler, &identity,
+                                     &user_id);
       if (!m.ok()) {
         if (m.status().code() == StatusCode::kNotFound) break;
         spdlog::warn("scheduler: malformed message from peer: {}", m.status().message());
@@ -162,6 +173,16 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
           err.identity = identity;
           SendNow(err);
         }
+        continue;
+      }
+      if (!user_id.empty() && user_id != identity && IsWorkerMessage(m->type)) {
+        // A key bound to a worker id (allowlist "worker=ID") acts as that
+        // worker only: no other worker's id, leases or results.
+        if (m->type == Type::kHello) {
+          spdlog::warn("scheduler: refused HELLO as worker {}: its key is bound to worker {}",
+                       identity, user_id);
+        }
+        ReplyError(*m, "forbidden", "this key may act as worker " + user_id + " only");
         continue;
       }
       Handle(*m);

@@ -29,6 +29,16 @@ std::string ZapVerdict(const std::vector<std::string>& request,
   return allowed.count(z85) ? "200" : "400";
 }
 
+std::string ZapUserId(const std::vector<std::string>& request,
+                      const std::map<std::string, std::string>& bound) {
+  if (request.size() != kCredentials + 1 || request[kCredentials].size() != 32) return "";
+  char z85[curve::kZ85KeyChars + 1] = {0};
+  const std::string& key = request[kCredentials];
+  if (!zmq_z85_encode(z85, reinterpret_cast<const uint8_t*>(key.data()), key.size())) return "";
+  auto it = bound.find(z85);
+  return it == bound.end() ? "" : it->second;
+}
+
 CurveServer::CurveServer(zmq::context_t& context, curve::ServerKeys keys)
     : keys_(std::move(keys)), handler_(context, zmq::socket_type::rep) {}
 
@@ -114,8 +124,12 @@ void CurveServer::Answer(const std::vector<std::string>& request) {
   }
   // The reply must go out even for a malformed request: a REP that skips
   // one answers nothing after it, and every later handshake would hang.
+  // The user id of an admitted key bound to a worker id (allowlist
+  // "worker=ID"): libzmq puts it on every message of that peer ("User-Id"),
+  // and the scheduler lets the peer act as that worker only.
+  const std::string user = code == "200" ? ZapUserId(request, keys_.bound) : "";
   const std::vector<std::string> reply = {"1.0", id, code, code == "200" ? "OK" : "refused",
-                                          "", ""};
+                                          user, ""};
   try {
     for (size_t i = 0; i < reply.size(); ++i) {
       handler_.send(zmq::buffer(reply[i]),

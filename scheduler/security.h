@@ -64,5 +64,8 @@ class CurveServer {
 // `allowed` (Z85); "400" otherwise; "500" for a request that is not RFC 27.
 std::string ZapVerdict(const std::vector<std::string>& request,
                        const std::set<std::string>& allowed);
+// The ZAP user id for `request`'s key: the worker id it is bound to, or "".
+std::string ZapUserId(const std::vector<std::string>& request,
+                      const std::map<std::string, std::string>& bound);
 
 }  // namespace fleetcal::scheduler

@@ -186,6 +186,49 @@ TEST_F(CurveSchedulerTest, OnlyAListedWorkerGetsJobs) {
   EXPECT_EQ(ran.load(), 1);
 }
 
+TEST_F(CurveSchedulerTest, KeyBoundToAWorkerIdActsAsThatWorkerOnly) {
+  std::ofstream(keys_ + "/allowed_keys")
+      << *curve::ReadPublicKeyFile(keys_ + "/worker.key") << " worker=gpu-7  # bound\n"
+      << *curve::ReadPublicKeyFile(keys_ + "/client.key") << "\n";
+  StartScheduler();
+  std::atomic<int>& ran = ran_;
+  HandlerRegistry& reg = registry_;
+  reg.Register("echo", [&ran](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
+    ++ran;
+    JobResult r;
+    r.artifacts.push_back({"adapter", "a.bin", "bytes of " + spec.job, "", spec.scenes});
+    return r;
+  });
+  // The bound key under another worker's id: admitted by CURVE, but its
+  // HELLO (and everything after) is refused, so it never holds a job.
+  StartWorker("gpu-8", Keys("worker"), &reg);
+  auto sub = Ask(Keys("client"), protocol::Type::kSubmit, SubmitBody("echo", "w"));
+  ASSERT_TRUE(sub.ok()) << sub.status();
+  const std::string run = sub->body["run"].get<std::string>();
+  std::this_thread::sleep_for(std::chrono::milliseconds(kRefusedWaitMs));
+  auto st = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
+  ASSERT_TRUE(st.ok()) << st.status();
+  EXPECT_EQ(st->body["workers"].size(), 0u) << st->body.dump();
+  EXPECT_EQ(st->body["counts"]["queued"], 1) << st->body.dump();
+  EXPECT_EQ(ran.load(), 0);
+
+  // The same key under its own id is served.
+  StartWorker("gpu-7", Keys("worker"), &reg);
+  json b;
+  for (int i = 0; i < 200; ++i) {
+    auto r = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
+    if (r.ok()) {
+      b = r->body;
+      if (b["state"] != "active") break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_EQ(b["state"], "succeeded") << b.dump();
+  ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
+  EXPECT_EQ(b["workers"][0]["id"], "gpu-7");
+  EXPECT_EQ(ran.load(), 1);
+}
+
 TEST_F(CurveSchedulerTest, BadKeyFilesStopStartUpBeforeTheStoreIsTouched) {
   ::chmod(options_.secret_key_file.c_str(), 0644);
   auto s = Scheduler::Create(options_, &clock_);
