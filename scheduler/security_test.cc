@@ -92,6 +92,29 @@ class CurveSchedulerTest : public ::testing::Test {
     worker::Worker* w = workers_.back().get();
     worker_threads_.emplace_back([this, w] { (void)w->Run(stop_workers_); });
   }
+  // registry_ with kind "echo": counts its runs in ran_, returns an adapter.
+  HandlerRegistry& EchoRegistry() {
+    registry_.Register("echo", [this](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
+      ++ran_;
+      JobResult r;
+      r.artifacts.push_back({"adapter", "a.bin", "bytes of " + spec.job, "", spec.scenes});
+      return r;
+    });
+    return registry_;
+  }
+  // The run's status once it is no longer active (or the last one seen, 10 s on).
+  json WaitForEnd(const std::string& run) {
+    json b;
+    for (int i = 0; i < 200; ++i) {
+      auto r = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
+      if (r.ok()) {
+        b = r->body;
+        if (b["state"] != "active") break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return b;
+  }
   // Runs in the store, read through a connection of its own.
   std::vector<storage::RunRecord> StoredRuns() {
     storage::StoreOptions so;
@@ -151,13 +174,7 @@ TEST_F(CurveSchedulerTest, ListedClientIsServedOthersAreRefusedAndChangeNothing)
 TEST_F(CurveSchedulerTest, OnlyAListedWorkerGetsJobs) {
   StartScheduler();
   std::atomic<int>& ran = ran_;
-  HandlerRegistry& reg = registry_;
-  reg.Register("echo", [&ran](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
-    ++ran;
-    JobResult r;
-    r.artifacts.push_back({"adapter", "a.bin", "bytes of " + spec.job, "", spec.scenes});
-    return r;
-  });
+  HandlerRegistry& reg = EchoRegistry();
   StartWorker("intruder", Keys("stranger"), &reg);
   auto sub = Ask(Keys("client"), protocol::Type::kSubmit, SubmitBody("echo", "w"));
   ASSERT_TRUE(sub.ok()) << sub.status();
@@ -171,15 +188,7 @@ TEST_F(CurveSchedulerTest, OnlyAListedWorkerGetsJobs) {
   EXPECT_EQ(ran.load(), 0);
 
   StartWorker("listed", Keys("worker"), &reg);
-  json b;
-  for (int i = 0; i < 200; ++i) {
-    auto r = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
-    if (r.ok()) {
-      b = r->body;
-      if (b["state"] != "active") break;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
+  json b = WaitForEnd(run);
   EXPECT_EQ(b["state"], "succeeded") << b.dump();
   ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
   EXPECT_EQ(b["workers"][0]["id"], "listed");
@@ -192,13 +201,7 @@ TEST_F(CurveSchedulerTest, KeyBoundToAWorkerIdActsAsThatWorkerOnly) {
       << *curve::ReadPublicKeyFile(keys_ + "/client.key") << "\n";
   StartScheduler();
   std::atomic<int>& ran = ran_;
-  HandlerRegistry& reg = registry_;
-  reg.Register("echo", [&ran](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
-    ++ran;
-    JobResult r;
-    r.artifacts.push_back({"adapter", "a.bin", "bytes of " + spec.job, "", spec.scenes});
-    return r;
-  });
+  HandlerRegistry& reg = EchoRegistry();
   // The bound key under another worker's id: admitted by CURVE, but its
   // HELLO (and everything after) is refused, so it never holds a job.
   StartWorker("gpu-8", Keys("worker"), &reg);
@@ -214,15 +217,7 @@ TEST_F(CurveSchedulerTest, KeyBoundToAWorkerIdActsAsThatWorkerOnly) {
 
   // The same key under its own id is served.
   StartWorker("gpu-7", Keys("worker"), &reg);
-  json b;
-  for (int i = 0; i < 200; ++i) {
-    auto r = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
-    if (r.ok()) {
-      b = r->body;
-      if (b["state"] != "active") break;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
+  json b = WaitForEnd(run);
   EXPECT_EQ(b["state"], "succeeded") << b.dump();
   ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
   EXPECT_EQ(b["workers"][0]["id"], "gpu-7");
