@@ -43,6 +43,7 @@
 #include "common/sha256.h"
 #include "scheduler/client.h"
 #include "storage/store.h"
+#include "tools/child_process.h"
 #include "tools/command.h"
 #include "tools/local_cluster.h"
 #include "worker/worker.h"
@@ -181,55 +182,7 @@ int RunWorkerChild(const ChaosOptions& o) {
 // ---------------------------------------------------------------------------
 // The trial driver.
 
-// One child process, its output appended to a log file.
-class Child {
- public:
-  Child() = default;
-  Child(const Child&) = delete;
-  Child& operator=(const Child&) = delete;
-  ~Child() { Kill(); }
-
-  Status Start(const std::vector<std::string>& args, const std::string& log) {
-    ASSIGN_OR_RETURN(pid_, SpawnWithLog(args, log));
-    return Status::Ok();
-  }
-  // Whether it still runs (reaps it when it has exited).
-  bool Alive() {
-    if (pid_ <= 0) return false;
-    int st = 0;
-    if (::waitpid(pid_, &st, WNOHANG) == pid_) {
-      pid_ = -1;
-      exit_code_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-      return false;
-    }
-    return true;
-  }
-  void Kill() {
-    if (pid_ <= 0) return;
-    ::kill(pid_, SIGKILL);
-    int st = 0;
-    ::waitpid(pid_, &st, 0);
-    pid_ = -1;
-    exit_code_ = 137;
-  }
-  // SIGTERM, then the exit code; SIGKILL (and -1) after `grace_ms`.
-  int Terminate(int grace_ms) {
-    if (pid_ <= 0) return exit_code_;
-    ::kill(pid_, SIGTERM);
-    auto end = Clock::now() + std::chrono::milliseconds(grace_ms);
-    while (Clock::now() < end) {
-      if (!Alive()) return exit_code_;
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    Kill();
-    return -1;
-  }
-  int exit_code() const { return exit_code_; }
-
- private:
-  pid_t pid_ = -1;
-  int exit_code_ = -1;
-};
+using Child = ChildProcess;
 
 struct TrialResult {
   int trial = 0;

@@ -4,7 +4,6 @@
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -14,8 +13,8 @@
 
 #include "common/fs.h"
 #include "scheduler/client.h"
+#include "tools/child_process.h"
 
-extern char** environ;
 
 namespace fleetcal::tools {
 
@@ -47,19 +46,7 @@ StatusOr<pid_t> LocalCluster::Spawn(const std::vector<std::string>& args, const 
 }
 
 StatusOr<pid_t> SpawnWithLog(const std::vector<std::string>& args, const std::string& log) {
-  std::vector<char*> argv;
-  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = -1;
-  int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  if (rc != 0) return Internal("cannot start " + args[0] + ": " + std::strerror(rc));
-  return pid;
+  return SpawnLogged(args, log);
 }
 
 Status LocalCluster::Start() {
