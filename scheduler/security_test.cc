@@ -115,6 +115,31 @@ class CurveSchedulerTest : public ::testing::Test {
     }
     return b;
   }
+  // A worker `refused_id` starts first and must never hold the submitted
+  // echo job; then `served_id` starts and runs it, exactly once.
+  void ExpectOnlyTheSecondWorkerRuns(const std::string& refused_id,
+                                     const curve::ClientKeys& refused_keys,
+                                     const std::string& served_id,
+                                     const curve::ClientKeys& served_keys) {
+    HandlerRegistry& reg = EchoRegistry();
+    StartWorker(refused_id, refused_keys, &reg);
+    auto sub = Ask(Keys("client"), protocol::Type::kSubmit, SubmitBody("echo", "w"));
+    ASSERT_TRUE(sub.ok()) << sub.status();
+    const std::string run = sub->body["run"].get<std::string>();
+    std::this_thread::sleep_for(std::chrono::milliseconds(kRefusedWaitMs));
+    auto st = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
+    ASSERT_TRUE(st.ok()) << st.status();
+    EXPECT_EQ(st->body["workers"].size(), 0u) << st->body.dump();
+    EXPECT_EQ(st->body["counts"]["queued"], 1) << st->body.dump();
+    EXPECT_EQ(ran_.load(), 0);
+
+    StartWorker(served_id, served_keys, &reg);
+    json b = WaitForEnd(run);
+    EXPECT_EQ(b["state"], "succeeded") << b.dump();
+    ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
+    EXPECT_EQ(b["workers"][0]["id"], served_id);
+    EXPECT_EQ(ran_.load(), 1);
+  }
   // Runs in the store, read through a connection of its own.
   std::vector<storage::RunRecord> StoredRuns() {
     storage::StoreOptions so;
@@ -173,26 +198,8 @@ TEST_F(CurveSchedulerTest, ListedClientIsServedOthersAreRefusedAndChangeNothing)
 
 TEST_F(CurveSchedulerTest, OnlyAListedWorkerGetsJobs) {
   StartScheduler();
-  std::atomic<int>& ran = ran_;
-  HandlerRegistry& reg = EchoRegistry();
-  StartWorker("intruder", Keys("stranger"), &reg);
-  auto sub = Ask(Keys("client"), protocol::Type::kSubmit, SubmitBody("echo", "w"));
-  ASSERT_TRUE(sub.ok()) << sub.status();
-  const std::string run = sub->body["run"].get<std::string>();
-  // The unlisted worker never registers, so the job waits.
-  std::this_thread::sleep_for(std::chrono::milliseconds(kRefusedWaitMs));
-  auto st = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
-  ASSERT_TRUE(st.ok()) << st.status();
-  EXPECT_EQ(st->body["workers"].size(), 0u) << st->body.dump();
-  EXPECT_EQ(st->body["counts"]["queued"], 1) << st->body.dump();
-  EXPECT_EQ(ran.load(), 0);
-
-  StartWorker("listed", Keys("worker"), &reg);
-  json b = WaitForEnd(run);
-  EXPECT_EQ(b["state"], "succeeded") << b.dump();
-  ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
-  EXPECT_EQ(b["workers"][0]["id"], "listed");
-  EXPECT_EQ(ran.load(), 1);
+  // The unlisted worker never registers, so the job waits for the listed one.
+  ExpectOnlyTheSecondWorkerRuns("intruder", Keys("stranger"), "listed", Keys("worker"));
 }
 
 TEST_F(CurveSchedulerTest, KeyBoundToAWorkerIdActsAsThatWorkerOnly) {
@@ -200,28 +207,10 @@ TEST_F(CurveSchedulerTest, KeyBoundToAWorkerIdActsAsThatWorkerOnly) {
       << *curve::ReadPublicKeyFile(keys_ + "/worker.key") << " worker=gpu-7  # bound\n"
       << *curve::ReadPublicKeyFile(keys_ + "/client.key") << "\n";
   StartScheduler();
-  std::atomic<int>& ran = ran_;
-  HandlerRegistry& reg = EchoRegistry();
-  // The bound key under another worker's id: admitted by CURVE, but its
-  // HELLO (and everything after) is refused, so it never holds a job.
-  StartWorker("gpu-8", Keys("worker"), &reg);
-  auto sub = Ask(Keys("client"), protocol::Type::kSubmit, SubmitBody("echo", "w"));
-  ASSERT_TRUE(sub.ok()) << sub.status();
-  const std::string run = sub->body["run"].get<std::string>();
-  std::this_thread::sleep_for(std::chrono::milliseconds(kRefusedWaitMs));
-  auto st = Ask(Keys("client"), protocol::Type::kStatus, {{"run", run}});
-  ASSERT_TRUE(st.ok()) << st.status();
-  EXPECT_EQ(st->body["workers"].size(), 0u) << st->body.dump();
-  EXPECT_EQ(st->body["counts"]["queued"], 1) << st->body.dump();
-  EXPECT_EQ(ran.load(), 0);
-
-  // The same key under its own id is served.
-  StartWorker("gpu-7", Keys("worker"), &reg);
-  json b = WaitForEnd(run);
-  EXPECT_EQ(b["state"], "succeeded") << b.dump();
-  ASSERT_EQ(b["workers"].size(), 1u) << b.dump();
-  EXPECT_EQ(b["workers"][0]["id"], "gpu-7");
-  EXPECT_EQ(ran.load(), 1);
+  // The bound key under another worker's id is admitted by CURVE, but its
+  // HELLO (and everything after) is refused, so it never holds a job; under
+  // its own id the same key is served.
+  ExpectOnlyTheSecondWorkerRuns("gpu-8", Keys("worker"), "gpu-7", Keys("worker"));
 }
 
 TEST_F(CurveSchedulerTest, BadKeyFilesStopStartUpBeforeTheStoreIsTouched) {
