@@ -9,8 +9,9 @@
 #      stdout and the JSON summary name the regressed scenes and metrics, the
 #      HTML report has them and inline SVG plots. Which metrics regress depends
 #      on the base model: with the shipped tiny model ATE sits near its ceiling
-#      (the test trajectory's spread) either way, while the pairwise point
-#      error of the wrecked adapter is 14-42 % worse on every scene.
+#      (the test trajectory's spread) either way; the wrecked adapter raised
+#      dusk-5-001's AFE from 35.2 % to 44.8 % (the earlier 200-step model
+#      showed it in the pairwise point error instead, 14-42 % worse).
 #   4. the good config again -> exit 0, compared with run 2: a nightly that
 #      regressed never becomes the reference
 #   tests/e2e_nightly.sh BUILD_DIR
