@@ -57,8 +57,25 @@ double Percentile(std::vector<double> v, double p) {
 // Per worker: when it last sent a result; its next ASSIGN closes the sample.
 class LatencyProbe {
  public:
-  explicit LatencyProbe(int workers) : sent_(workers), waiting_(workers, false) {}
+  explicit LatencyProbe(int workers)
+      : sent_(workers), waiting_(workers, false), ended_(workers), idle_(workers, false) {}
   void Attach(worker::WorkerOptions& wo, int i) {
+    // How long a slot stays empty: from a handler's return to the next
+    // handler's start on the same (single-slot) worker. With prefetch the
+    // next job is already there; without, this includes the round trip.
+    wo.on_handler_end = [this, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu_);
+      ended_[i] = Clock::now();
+      idle_[i] = true;
+    };
+    wo.on_handler_start = [this, i](const std::string&, int) {
+      std::lock_guard<std::mutex> l(mu_);
+      if (idle_[i]) {
+        slot_idle_.push_back(
+            std::chrono::duration<double, std::milli>(Clock::now() - ended_[i]).count());
+        idle_[i] = false;
+      }
+    };
     wo.on_result_sent = [this, i](const std::string&, int) {
       std::lock_guard<std::mutex> l(mu_);
       sent_[i] = Clock::now();
@@ -77,12 +94,19 @@ class LatencyProbe {
     std::lock_guard<std::mutex> l(mu_);
     return samples_;
   }
+  std::vector<double> SlotIdle() {
+    std::lock_guard<std::mutex> l(mu_);
+    return slot_idle_;
+  }
 
  private:
   std::mutex mu_;
   std::vector<Clock::time_point> sent_;
   std::vector<bool> waiting_;
   std::vector<double> samples_;
+  std::vector<Clock::time_point> ended_;
+  std::vector<bool> idle_;
+  std::vector<double> slot_idle_;
 };
 
 // A scheduler on a free loopback port in a thread, and workers in threads.
@@ -219,9 +243,13 @@ int RunThroughput(const BenchOptions& o) {
   double tps = 2.0 * o.jobs / secs;
   std::vector<double> latencies_ms = probe.Samples();
   double p50 = Percentile(latencies_ms, 0.50), p99 = Percentile(latencies_ms, 0.99);
+  std::vector<double> idle_ms = probe.SlotIdle();
+  double idle50 = Percentile(idle_ms, 0.50), idle99 = Percentile(idle_ms, 0.99);
   if (o.json) {
     std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50},
-                      {"dispatch_p99_ms", p99}, {"jobs", o.jobs}, {"workers", o.workers},
+                      {"dispatch_p99_ms", p99}, {"slot_idle_p50_ms", idle50},
+                      {"slot_idle_p99_ms", idle99}, {"prefetch", o.prefetch},
+                      {"jobs", o.jobs}, {"workers", o.workers},
                       {"submit_s", std::chrono::duration<double>(t_submitted - t0).count()},
                       {"run_s", secs}, {"latency_samples", latencies_ms.size()}}
                      .dump()
@@ -233,8 +261,12 @@ int RunThroughput(const BenchOptions& o) {
                 std::chrono::duration<double>(t_submitted - t0).count());
     std::printf("  run:                        %.3f s\n", secs);
     std::printf("  persisted transitions/s:    %.0f  (goal >= 5000; Slurm: 500 jobs/s)\n", tps);
-    std::printf("  dispatch latency p50 / p99: %.3f / %.3f ms  (goal p99 <= 5 ms; %zu samples)\n",
+    std::printf("  dispatch latency p50 / p99: %.3f / %.3f ms  (goal p99 <= 5 ms; %zu samples;\n"
+                "                              from a result to the worker's next ASSIGN)\n",
                 p50, p99, latencies_ms.size());
+    std::printf("  slot idle p50 / p99:        %.3f / %.3f ms  (a handler's return to the next "
+                "one's start; prefetch %d)\n",
+                idle50, idle99, o.prefetch);
   }
   return kExitOk;
 }

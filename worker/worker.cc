@@ -219,7 +219,9 @@ void Worker::Impl::RunJob(const std::string& key) {
     result = made;
   } else {
     try {
+      if (options.on_handler_start) options.on_handler_start(spec.job, spec.attempt);
       result = handler(spec, *ctx);
+      if (options.on_handler_end) options.on_handler_end(spec.job, spec.attempt);
     } catch (const std::exception& e) {
       result = Internal("handler " + spec.kind + " threw: " + e.what());
     }

@@ -43,6 +43,9 @@ struct WorkerOptions {
   // Test and benchmark hooks, called on the I/O thread.
   std::function<void(const std::string& job, int attempt)> on_assign;
   std::function<void(const std::string& job, int attempt)> on_result_sent;
+  // Benchmark hooks on the compute thread, just before and after the handler.
+  std::function<void(const std::string& job, int attempt)> on_handler_start;
+  std::function<void(const std::string& job, int attempt)> on_handler_end;
   Status Check() const;
 };
 
