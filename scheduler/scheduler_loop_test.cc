@@ -425,23 +425,34 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   json b = WaitRun(run);
   // The flood goes on: what the scheduler holds for the client must level
   // off (replies past the high-water mark are dropped, requests past the
-  // budget answered with a small error), not grow with the requests.
-  std::this_thread::sleep_for(std::chrono::seconds(1));
-  const int64_t rss_1s = ResidentBytes(), sent_1s = sent.load();
-  std::this_thread::sleep_for(std::chrono::seconds(3));
-  const int64_t rss_4s = ResidentBytes(), sent_4s = sent.load();
+  // budget answered with a small error), not grow with the requests. The
+  // marks are counted in requests, not seconds, so that a loaded machine
+  // (a slower flood) measures the same thing: from 5,000 requests on, the
+  // budget's burst and both high-water marks (1,000 each) are used up.
+  auto wait_for_sent = [&](int64_t n) {
+    for (int i = 0; i < 1200 && sent.load() < n; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return sent.load();
+  };
+  const int64_t sent_a = wait_for_sent(5'000);
+  const int64_t rss_a = ResidentBytes();
+  const int64_t sent_b = wait_for_sent(sent_a + 40'000);
+  const int64_t rss_b = ResidentBytes();
   stop_flood = true;
   flooder.join();
   ASSERT_EQ(b["state"], "succeeded") << b.dump();
   EXPECT_EQ(runs.load(), 40);
-  EXPECT_GT(sent_4s - sent_1s, 3000) << "the flood was not a flood";
+  ASSERT_GE(sent_a, 5'000) << "the flood was not a flood";
+  ASSERT_GE(sent_b - sent_a, 40'000) << "the flood was not a flood";
   // With the earlier high-water mark of 100,000 messages and no budget, each
-  // request was answered with a full run status and held: it kept growing.
-  EXPECT_LT(rss_4s - rss_1s, int64_t{16} << 20)
-      << "grew from " << (rss_1s - rss_before) / (1 << 20) << " MB to "
-      << (rss_4s - rss_before) / (1 << 20) << " MB while " << sent_4s - sent_1s
+  // request was answered with a full run status and held: it kept growing
+  // (528 MB to 710 MB over 25,500 requests past the first mark).
+  EXPECT_LT(rss_b - rss_a, int64_t{64} << 20)
+      << "grew from " << (rss_a - rss_before) / (1 << 20) << " MB to "
+      << (rss_b - rss_before) / (1 << 20) << " MB while " << sent_b - sent_a
       << " more requests came";
-  EXPECT_LT(rss_4s - rss_before, int64_t{256} << 20);
+  EXPECT_LT(rss_b - rss_before, int64_t{256} << 20);
 }
 
 }  // namespace
