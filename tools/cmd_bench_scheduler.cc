@@ -54,59 +54,52 @@ double Percentile(std::vector<double> v, double p) {
   return v[std::min(i, v.size() - 1)];
 }
 
-// Per worker: when it last sent a result; its next ASSIGN closes the sample.
-class LatencyProbe {
+// Per worker, the time from an opening event to the next closing one, in ms
+// (a close with no open before it is no sample). Thread-safe.
+class GapSamples {
  public:
-  explicit LatencyProbe(int workers)
-      : sent_(workers), waiting_(workers, false), ended_(workers), idle_(workers, false) {}
-  void Attach(worker::WorkerOptions& wo, int i) {
-    // How long a slot stays empty: from a handler's return to the next
-    // handler's start on the same (single-slot) worker. With prefetch the
-    // next job is already there; without, this includes the round trip.
-    wo.on_handler_end = [this, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu_);
-      ended_[i] = Clock::now();
-      idle_[i] = true;
-    };
-    wo.on_handler_start = [this, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu_);
-      if (idle_[i]) {
-        slot_idle_.push_back(
-            std::chrono::duration<double, std::milli>(Clock::now() - ended_[i]).count());
-        idle_[i] = false;
-      }
-    };
-    wo.on_result_sent = [this, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu_);
-      sent_[i] = Clock::now();
-      waiting_[i] = true;
-    };
-    wo.on_assign = [this, i](const std::string&, int) {
-      std::lock_guard<std::mutex> l(mu_);
-      if (waiting_[i]) {
-        samples_.push_back(
-            std::chrono::duration<double, std::milli>(Clock::now() - sent_[i]).count());
-        waiting_[i] = false;
-      }
-    };
+  explicit GapSamples(int workers) : opened_(workers), open_(workers, false) {}
+  void Open(int i) {
+    std::lock_guard<std::mutex> l(mu_);
+    opened_[i] = Clock::now();
+    open_[i] = true;
+  }
+  void Close(int i) {
+    std::lock_guard<std::mutex> l(mu_);
+    if (!open_[i]) return;
+    samples_.push_back(std::chrono::duration<double, std::milli>(Clock::now() - opened_[i]).count());
+    open_[i] = false;
   }
   std::vector<double> Samples() {
     std::lock_guard<std::mutex> l(mu_);
     return samples_;
   }
-  std::vector<double> SlotIdle() {
-    std::lock_guard<std::mutex> l(mu_);
-    return slot_idle_;
-  }
 
  private:
   std::mutex mu_;
-  std::vector<Clock::time_point> sent_;
-  std::vector<bool> waiting_;
+  std::vector<Clock::time_point> opened_;
+  std::vector<bool> open_;
   std::vector<double> samples_;
-  std::vector<Clock::time_point> ended_;
-  std::vector<bool> idle_;
-  std::vector<double> slot_idle_;
+};
+
+// Dispatch latency: a worker's result to its next ASSIGN. Slot idle: a
+// handler's return to the next handler's start on the same (single-slot)
+// worker; with prefetch the next job is already there, without it this
+// includes the round trip.
+class LatencyProbe {
+ public:
+  explicit LatencyProbe(int workers) : dispatch_(workers), idle_(workers) {}
+  void Attach(worker::WorkerOptions& wo, int i) {
+    wo.on_handler_end = [this, i](const std::string&, int) { idle_.Open(i); };
+    wo.on_handler_start = [this, i](const std::string&, int) { idle_.Close(i); };
+    wo.on_result_sent = [this, i](const std::string&, int) { dispatch_.Open(i); };
+    wo.on_assign = [this, i](const std::string&, int) { dispatch_.Close(i); };
+  }
+  std::vector<double> Samples() { return dispatch_.Samples(); }
+  std::vector<double> SlotIdle() { return idle_.Samples(); }
+
+ private:
+  GapSamples dispatch_, idle_;
 };
 
 // A scheduler on a free loopback port in a thread, and workers in threads.
