@@ -210,6 +210,8 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
     case Type::kHeartbeat:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.May("draining", Kind::kBool));
+      RETURN_IF_ERROR(f.May("beat", Kind::kInt));  // the worker's count of beats
+      RETURN_IF_ERROR(f.NonNegative("beat"));
       return ValidateRunning(b, where, true);
     case Type::kResult:
       return ValidateResult(m, where);
@@ -333,6 +335,7 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
     case Type::kError:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.Need("code", Kind::kString));
+      RETURN_IF_ERROR(f.May("beat", Kind::kInt));  // hello_required: the refused beat
       return f.Need("message", Kind::kString);
     default:
       return InvalidArgument(where + ": " + TypeName(m.type) +

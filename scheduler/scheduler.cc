@@ -362,7 +362,11 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
   if (verdict == JobTable::HeartbeatVerdict::kUnknownWorker) {
     // After a scheduler restart ZeroMQ reconnects the worker transparently:
     // ask it to introduce itself again.
-    return ReplyError(m, "hello_required", "unknown worker; send HELLO");
+    // The refused beat's number lets the worker ignore refusals of beats it
+    // sent before its latest HELLO (see Worker::Impl::hello_after_beat).
+    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
+    if (m.body.contains("beat")) e.body["beat"] = m.body["beat"];
+    return Reply(m, std::move(e));
   }
   // At once, not after the iteration's writes: a heartbeat reply states
   // nothing durable, and a worker must not lose the scheduler (and

@@ -5,3 +5,8 @@ add_library(fleetcal_worker STATIC
   worker_transfer.cc
 )
 target_link_libraries(fleetcal_worker PUBLIC fleetcal_common cppzmq)
+
+# The handshake against a scripted scheduler (a bare ROUTER on loopback).
+fleetcal_add_test(worker_test
+  SOURCES worker_handshake_test.cc
+  LIBS fleetcal_worker)

@@ -63,6 +63,14 @@ Status Worker::Impl::Connect() {
   } catch (const zmq::error_t& e) {
     return InvalidArgument("worker: cannot connect to " + options.connect + ": " + e.what());
   }
+  // With `immediate` a message sent before the connection is up is dropped:
+  // give the HELLO a connection to go out on (else the first heartbeat's
+  // refusal brings it, a beat later).
+  zmq::pollitem_t item{static_cast<void*>(*socket), 0, ZMQ_POLLOUT, 0};
+  try {
+    zmq::poll(&item, 1, std::chrono::milliseconds(options.heartbeat_ms));
+  } catch (const zmq::error_t&) {
+  }
   last_heard_ms = NowMs();
   return Status::Ok();
 }
@@ -91,6 +99,7 @@ json Worker::Impl::RunningList() {
 }
 
 void Worker::Impl::SendHello() {
+  hello_after_beat = beats_sent;
   char host[256] = {0};
   gethostname(host, sizeof(host) - 1);
   Send(protocol::Make(Type::kHello, {{"worker", options.id},
@@ -105,7 +114,8 @@ void Worker::Impl::SendHello() {
 }
 
 void Worker::Impl::SendHeartbeat() {
-  Send(protocol::Make(Type::kHeartbeat, {{"running", RunningList()}, {"draining", draining}}));
+  Send(protocol::Make(Type::kHeartbeat,
+                      {{"running", RunningList()}, {"draining", draining}, {"beat", ++beats_sent}}));
 }
 
 void Worker::Impl::HandleMessage(const Message& m) {
@@ -151,7 +161,13 @@ void Worker::Impl::HandleMessage(const Message& m) {
       return;
     }
     case Type::kError:
-      if (m.body["code"] == "hello_required") return SendHello();
+      if (m.body["code"] == "hello_required") {
+        // Without a beat (an older scheduler) every refusal is answered.
+        if (m.body.value("beat", int64_t{-1}) > hello_after_beat || !m.body.contains("beat")) {
+          SendHello();
+        }
+        return;
+      }
       spdlog::warn("worker {}: scheduler says {}: {}", options.id, m.body["code"].get<std::string>(),
                    m.body["message"].get<std::string>());
       return;

@@ -162,6 +162,13 @@ struct Worker::Impl {
   int64_t last_heard_ms = 0;
   int64_t next_beat_ms = 0;
   int64_t backoff_ms = 0;
+  // Heartbeats are numbered; a HELLO remembers the last number sent before
+  // it. The scheduler's hello_required names the beat it refused: one sent
+  // before our latest HELLO is answered by that HELLO already (a second one
+  // would list the jobs held before the first one's assignments arrived, and
+  // the scheduler would requeue jobs this worker is running).
+  int64_t beats_sent = 0;
+  int64_t hello_after_beat = 0;
 };
 
 }  // namespace fleetcal::worker

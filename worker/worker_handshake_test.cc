@@ -1,0 +1,137 @@
+// The worker's side of the handshake against a scripted scheduler (a bare
+// ROUTER on loopback): which refusals of a heartbeat it answers with HELLO.
+#include <chrono>
+#include <filesystem>
+#include <optional>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "common/ids.h"
+#include "common/protocol.h"
+#include "worker/worker.h"
+
+namespace fleetcal::worker {
+namespace {
+
+namespace fs = std::filesystem;
+using protocol::Message;
+using protocol::Type;
+
+class HandshakeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-handshake-" + RandomHex(4));
+    router_.set(zmq::sockopt::router_mandatory, 1);
+    router_.bind("tcp://127.0.0.1:*");
+    WorkerOptions wo;
+    wo.id = "w0";
+    wo.connect = router_.get(zmq::sockopt::last_endpoint);
+    wo.heartbeat_ms = 100;
+    wo.liveness = 100;  // it never gives up on this scheduler during the test
+    wo.scratch_root = (dir_ / "w0").string();
+    worker_ = std::make_unique<Worker>(wo, &registry_);
+    thread_ = std::thread([this] { (void)worker_->Run(stop_); });
+  }
+  void TearDown() override {
+    stop_ = true;
+    thread_.join();
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  // The next message from the worker within `ms`.
+  std::optional<Message> Next(int ms) {
+    zmq::pollitem_t item{static_cast<void*>(router_), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, std::chrono::milliseconds(ms));
+    if (!(item.revents & ZMQ_POLLIN)) return std::nullopt;
+    auto m = protocol::RecvMessage(router_, true, protocol::Direction::kToScheduler);
+    EXPECT_TRUE(m.ok()) << m.status();
+    if (!m.ok()) return std::nullopt;
+    return *m;
+  }
+  // Every message the worker sends during `ms`.
+  std::vector<Message> During(int ms) {
+    std::vector<Message> out;
+    const auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
+    while (std::chrono::steady_clock::now() < end) {
+      int left = static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(
+                                      end - std::chrono::steady_clock::now())
+                                      .count());
+      if (auto m = Next(std::max(left, 1))) out.push_back(*m);
+    }
+    return out;
+  }
+  void Refuse(int64_t beat) {
+    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
+    e.body["beat"] = beat;
+    e.identity = "w0";
+    ASSERT_TRUE(protocol::SendMessage(router_, e, true).ok());
+  }
+  static int Hellos(const std::vector<Message>& ms) {
+    int n = 0;
+    for (const auto& m : ms) n += m.type == Type::kHello;
+    return n;
+  }
+
+  fs::path dir_;
+  zmq::context_t context_;
+  zmq::socket_t router_{context_, zmq::socket_type::router};
+  HandlerRegistry registry_;
+  std::unique_ptr<Worker> worker_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
+TEST_F(HandshakeTest, RefusedBeatsFromBeforeItsHelloGetOneHelloNotOneEach) {
+  // A busy scheduler reads three beats before the worker's HELLO (or the
+  // HELLO was lost) and refuses each. One HELLO answers them all: a second
+  // one, read after the first one's assignments were sent, would list none
+  // of them and the scheduler would requeue jobs the worker is running.
+  std::vector<int64_t> beats;
+  for (int i = 0; i < 100 && beats.size() < 3; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHeartbeat) {
+      ASSERT_TRUE(m->body.contains("beat")) << m->body.dump();
+      beats.push_back(m->body["beat"].get<int64_t>());
+    }
+  }
+  ASSERT_EQ(beats.size(), 3u) << "the worker did not beat";
+  EXPECT_LT(beats[0], beats[1]);
+  EXPECT_LT(beats[1], beats[2]);
+  for (int64_t b : beats) Refuse(b);
+  auto answered = During(600);
+  EXPECT_EQ(Hellos(answered), 1);
+
+  // A refusal of a beat from before that HELLO, arriving late, is not answered.
+  Refuse(beats[0]);
+  EXPECT_EQ(Hellos(During(400)), 0);
+
+  // A beat sent after the HELLO and refused means the scheduler has lost the
+  // worker (a restart): that one is answered.
+  std::optional<int64_t> fresh;
+  for (int i = 0; i < 50 && !fresh; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHeartbeat) fresh = m->body["beat"].get<int64_t>();
+  }
+  ASSERT_TRUE(fresh);
+  Refuse(*fresh);
+  EXPECT_EQ(Hellos(During(400)), 1);
+}
+
+TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
+  // An older scheduler does not echo the beat: every refusal gets a HELLO.
+  for (int i = 0; i < 50; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHeartbeat) break;
+  }
+  for (int i = 0; i < 2; ++i) {
+    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
+    e.identity = "w0";
+    ASSERT_TRUE(protocol::SendMessage(router_, e, true).ok());
+  }
+  EXPECT_EQ(Hellos(During(500)), 2);
+}
+
+}  // namespace
+}  // namespace fleetcal::worker
