@@ -33,6 +33,7 @@ if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal
   fleetcal_reuse_torch_pch(fleetcal_jobs_handlers)
   target_link_libraries(fleetcal_jobs INTERFACE fleetcal_jobs_handlers)
   fleetcal_add_test(jobs_handlers_test SOURCES handlers/handlers_test.cc handlers/bad_inputs_test.cc
+    handlers/oracle_test.cc
     LIBS fleetcal_jobs_handlers opencv_imgcodecs)
   fleetcal_reuse_torch_pch(jobs_handlers_test)
 endif()
