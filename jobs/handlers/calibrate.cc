@@ -10,6 +10,7 @@
 
 #include "common/fs.h"
 #include "common/safetensors.h"
+#include "jobs/eval/metrics.h"
 #include "jobs/handlers/handlers.h"
 #include "jobs/handlers/pipeline.h"
 #include "jobs/model/lora.h"
@@ -45,6 +46,10 @@ struct SceneDiag {
   double conf_mean_raw = 0;     // transformed raw confidence, mean
   double weight_mean = 0;       // calibrated weight, mean
   double pseudo_cutoff = 0;     // the score cutoff used
+  // With ground-truth poses: the ATE (m) of the calibration frames' aligned
+  // trajectory, i.e. how good the geometry behind the pseudo-labels is. NaN
+  // without poses.
+  double align_ate_m = std::nan("");
   double seconds_load = 0, seconds_predict = 0, seconds_align = 0;
 };
 
@@ -100,6 +105,11 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     if (!aligned.ok()) return aligned.status().WithContext("scene " + ref.scene + ": global alignment");
     d.seconds_align = Seconds(t2);
     d.align_loss = aligned->final_loss;
+    if (views.gt_world_from_cam.size() == aligned->views.size()) {
+      std::vector<Eigen::Matrix4d> est;
+      for (const auto& v : aligned->views) est.push_back(v.world_from_cam);
+      if (auto ate = eval::ComputeAteFromPoses(est, views.gt_world_from_cam); ate.ok()) d.align_ate_m = ate->rmse;
+    }
     ctx.Progress("align" + stage_suffix, 1);
 
     // Eq. 10: pseudo-labels where the calibrated weight passes the cutoff (or,
@@ -225,6 +235,10 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                               {"conf_mean_before", d.conf_mean_raw}, {"weight_mean_after", d.weight_mean},
                               {"seconds_load", d.seconds_load}, {"seconds_predict", d.seconds_predict},
                               {"seconds_align", d.seconds_align}});
+    if (std::isfinite(d.align_ate_m)) {
+      diag["scenes"].back()["align_ate_m"] = d.align_ate_m;
+      result.metrics.push_back({d.scene, "calibration", "align_ate_m", d.align_ate_m});
+    }
     for (const auto& [name, value] :
          std::vector<std::pair<std::string, double>>{{"pseudo_coverage", d.pseudo_coverage},
                                                      {"align_loss", d.align_loss},

@@ -167,6 +167,22 @@ TEST_F(HandlersTest, CalibrateThenEvaluateAreConsistent) {
       EXPECT_LE(m.value, 1.0);
     }
   EXPECT_TRUE(has_coverage);
+  // The segment has poses: the calibration frames' alignment is scored
+  // against them (the geometry behind the pseudo-labels), in the metrics and
+  // in the diagnostics alike.
+  const JobArtifact* diag = Find(*cal, "calibrate_diagnostics.json");
+  ASSERT_NE(diag, nullptr);
+  const auto diag_json = nlohmann::json::parse(diag->bytes);
+  ASSERT_TRUE(diag_json["scenes"][0].contains("align_ate_m")) << diag->bytes;
+  int align_ates = 0;
+  for (const auto& m : cal->metrics)
+    if (m.name == "align_ate_m") {
+      ++align_ates;
+      EXPECT_EQ(m.variant, "calibration");
+      EXPECT_DOUBLE_EQ(m.value, diag_json["scenes"][0]["align_ate_m"].get<double>());
+      EXPECT_GE(m.value, 0.0);
+    }
+  EXPECT_EQ(align_ates, 1);
 
   JobSpec ev = Spec("evaluate", "j.e");
   ev.spec["calibrate_job"] = "j.c";
