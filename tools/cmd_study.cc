@@ -30,6 +30,7 @@
 #include "common/fs.h"
 #include "common/segment_list.h"
 #include "jobs/data/synth.h"
+#include "jobs/eval/metrics.h"
 #include "jobs/handlers/handlers.h"
 #include "jobs/run_config.h"
 #include "tools/command.h"
@@ -146,9 +147,8 @@ double Median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-// The ATE of a trajectory collapsed to one point (every camera at the same
-// place): the RMS distance of the ground-truth centres from their mean. An
-// estimate near it has recovered no motion at all.
+// The ATE of a trajectory collapsed to one point, from a TUM file of the
+// ground truth (eval::CollapsedAte).
 double CollapsedAte(const std::string& tum_file) {
   auto text = ReadFile(tum_file);
   if (!text.ok()) return NAN;
@@ -162,12 +162,7 @@ double CollapsedAte(const std::string& tum_file) {
     Eigen::Vector3d p;
     if (l >> t >> p.x() >> p.y() >> p.z()) c.push_back(p);
   }
-  if (c.empty()) return NAN;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& p : c) mean += p / double(c.size());
-  double sq = 0;
-  for (const auto& p : c) sq += (p - mean).squaredNorm() / double(c.size());
-  return std::sqrt(sq);
+  return eval::CollapsedAte(c);
 }
 
 // The per-segment table and the aggregate figures of every finished segment.
@@ -182,14 +177,14 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   std::map<std::string, int> improved, counted;
   std::vector<double> ate_pre_all, afe_pre_all, ate_collapsed_all;
   if (print)
-    std::printf("\n%-14s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s\n", "scene", "ATE pre", "ATE cal",
-                "ATE raw", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw", "cover");
+    std::printf("\n%-14s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s %6s\n", "scene", "ATE pre", "ATE cal",
+                "ATE raw", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw", "cover", "GA/1pt");
   for (const auto& seg : segments) {
     auto text = ReadFile(results_dir + "/" + seg.scene + ".json");
     if (!text.ok()) continue;
     json r = json::parse(*text, nullptr, false);
     if (!r.is_object()) continue;
-    double ate_pre = NAN, afe_pre = NAN, pe_pre = NAN, cover = NAN;
+    double ate_pre = NAN, afe_pre = NAN, pe_pre = NAN, cover = NAN, calib_ga = NAN;
     std::map<std::string, double> ate, afe, pe;
     for (const auto& v : variants) {
       if (!r.contains(v.key)) continue;
@@ -203,7 +198,11 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
       ate[v.key] = metric("calibrated/ate_m");
       afe[v.key] = metric("calibrated/afe_pct");
       pe[v.key] = metric("calibrated/point_err");
-      if (v.key == "calibrated") cover = Get(r[v.key], "calibrate", "calibration/pseudo_coverage");
+      if (v.key == "calibrated") {
+        cover = Get(r[v.key], "calibrate", "calibration/pseudo_coverage");
+        calib_ga = Get(r[v.key], "calibrate", "calibration/align_ate_m") /
+                   Get(r[v.key], "calibrate", "calibration/align_ate_collapsed_m");
+      }
       if (std::isfinite(ate_pre) && std::isfinite(ate[v.key])) {
         ++counted[v.key];
         improved[v.key] += ate[v.key] < ate_pre;
@@ -222,9 +221,10 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
     r["ate_collapsed_m"] = collapsed;
     ate_collapsed_all.push_back(collapsed);
     if (print)
-      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f\n", seg.scene.c_str(),
-                  ate_pre, val(ate, "calibrated"), val(ate, "raw"), collapsed, afe_pre, val(afe, "calibrated"),
-                  val(afe, "raw"), pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover);
+      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f %6.2f\n",
+                  seg.scene.c_str(), ate_pre, val(ate, "calibrated"), val(ate, "raw"), collapsed, afe_pre,
+                  val(afe, "calibrated"), val(afe, "raw"), pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover,
+                  calib_ga);
     summary["segments"].push_back(r);
   }
   json agg = json::object();
@@ -248,7 +248,8 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   if (print)
     std::printf("pretrained: median ATE %.3f m (all cameras at one point: %.3f m), median AFE %.2f %%\n"
                 "(ATE in m; AFE in %%; PE: pairwise point error, Eq. 11-12; ATE 1pt: the ATE of a trajectory collapsed "
-                "to one point; cover: pseudo-label share)\n",
+                "to one point; cover: pseudo-label share; GA/1pt: the ATE of the calibration frames' alignment, the "
+                "geometry of the pseudo-labels, over that of those frames collapsed to one point)\n",
                 Median(ate_pre_all), Median(ate_collapsed_all), Median(afe_pre_all));
   summary["aggregate"] = agg;
   return summary;

@@ -108,6 +108,15 @@ StatusOr<AteResult> ComputeAteFromPoses(const std::vector<Eigen::Matrix4d>& est,
   return ComputeAte(a, b);
 }
 
+double CollapsedAte(const std::vector<Eigen::Vector3d>& c) {
+  if (c.empty()) return std::nan("");
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : c) mean += p / double(c.size());
+  double sq = 0;
+  for (const auto& p : c) sq += (p - mean).squaredNorm() / double(c.size());
+  return std::sqrt(sq);
+}
+
 StatusOr<double> MeanRelativeFocalError(const std::vector<double>& est, const std::vector<double>& gt) {
   if (est.size() != gt.size() || est.empty())
     return InvalidArgument("AFE: " + std::to_string(est.size()) + " estimated vs " +

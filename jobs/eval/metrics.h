@@ -29,6 +29,11 @@ StatusOr<AteResult> ComputeAte(const std::vector<Eigen::Vector3d>& est_centres,
 StatusOr<AteResult> ComputeAteFromPoses(const std::vector<Eigen::Matrix4d>& est_world_from_cam,
                                         const std::vector<Eigen::Matrix4d>& gt_world_from_cam);
 
+// The ATE of a trajectory collapsed to one point (every camera at the same
+// place): the RMS distance of the ground-truth centres from their mean. An
+// estimate near it has recovered no motion at all. NaN for no poses.
+double CollapsedAte(const std::vector<Eigen::Vector3d>& gt_centres);
+
 // Mean of |f - f_gt| / f_gt (a fraction; AFE in % is 100x).
 StatusOr<double> MeanRelativeFocalError(const std::vector<double>& est, const std::vector<double>& gt);
 

@@ -71,6 +71,17 @@ TEST(AteTest, FromPosesUsesCameraCentres) {
   EXPECT_LT(ate->rmse, 1e-9);
 }
 
+TEST(AteTest, CollapsedIsTheAteOfAOnePointEstimate) {
+  // Centres 0, 1, ..., 4 m along z: RMS distance from the mean (2 m) is sqrt(2).
+  std::vector<Eigen::Vector3d> gt;
+  for (int k = 0; k < 5; ++k) gt.emplace_back(0, 0, k);
+  EXPECT_NEAR(CollapsedAte(gt), std::sqrt(2.0), 1e-12);
+  // Translation does not matter, the spread does.
+  for (auto& p : gt) p = 3.0 * p + Eigen::Vector3d(5, -1, 2);
+  EXPECT_NEAR(CollapsedAte(gt), 3.0 * std::sqrt(2.0), 1e-12);
+  EXPECT_TRUE(std::isnan(CollapsedAte({})));
+}
+
 TEST(FocalErrorTest, MeanRelative) {
   auto e = MeanRelativeFocalError({110, 90, 100}, {100, 100, 100});
   ASSERT_TRUE(e.ok());

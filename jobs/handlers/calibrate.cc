@@ -50,6 +50,7 @@ struct SceneDiag {
   // trajectory, i.e. how good the geometry behind the pseudo-labels is. NaN
   // without poses.
   double align_ate_m = std::nan("");
+  double align_ate_collapsed_m = std::nan("");  // the same cameras all at one point
   double seconds_load = 0, seconds_predict = 0, seconds_align = 0;
 };
 
@@ -109,6 +110,9 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       std::vector<Eigen::Matrix4d> est;
       for (const auto& v : aligned->views) est.push_back(v.world_from_cam);
       if (auto ate = eval::ComputeAteFromPoses(est, views.gt_world_from_cam); ate.ok()) d.align_ate_m = ate->rmse;
+      std::vector<Eigen::Vector3d> centres;
+      for (const auto& T : views.gt_world_from_cam) centres.push_back(T.topRightCorner<3, 1>());
+      d.align_ate_collapsed_m = eval::CollapsedAte(centres);
     }
     ctx.Progress("align" + stage_suffix, 1);
 
@@ -237,7 +241,9 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                               {"seconds_align", d.seconds_align}});
     if (std::isfinite(d.align_ate_m)) {
       diag["scenes"].back()["align_ate_m"] = d.align_ate_m;
+      diag["scenes"].back()["align_ate_collapsed_m"] = d.align_ate_collapsed_m;
       result.metrics.push_back({d.scene, "calibration", "align_ate_m", d.align_ate_m});
+      result.metrics.push_back({d.scene, "calibration", "align_ate_collapsed_m", d.align_ate_collapsed_m});
     }
     for (const auto& [name, value] :
          std::vector<std::pair<std::string, double>>{{"pseudo_coverage", d.pseudo_coverage},

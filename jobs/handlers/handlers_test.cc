@@ -183,6 +183,7 @@ TEST_F(HandlersTest, CalibrateThenEvaluateAreConsistent) {
       EXPECT_GE(m.value, 0.0);
     }
   EXPECT_EQ(align_ates, 1);
+  EXPECT_GT(diag_json["scenes"][0]["align_ate_collapsed_m"].get<double>(), 0.0);
 
   JobSpec ev = Spec("evaluate", "j.e");
   ev.spec["calibrate_job"] = "j.c";
