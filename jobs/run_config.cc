@@ -87,6 +87,7 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
   r.Field("calib_split", &c.calib_split);
   r.Field("calib_images", &c.calib_images);
   r.Field("sample_seed", &c.sample_seed);
+  r.Field("calib_sampling", &c.calib_sampling);
   r.Field("image_size", &c.image_size);
   r.Field("pair_graph", &c.pair_graph);
   r.Field("device", &c.device);
@@ -151,6 +152,8 @@ StatusOr<RunConfig> RunConfig::FromFile(const std::string& path) {
 Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(calib_split >= 2, "calib_split must be >= 2"));
   RETURN_IF_ERROR(Require(calib_images >= 2 && calib_images <= 64, "calib_images must be in [2, 64]"));
+  RETURN_IF_ERROR(Require(calib_sampling == "random" || calib_sampling == "even",
+                          "calib_sampling must be \"random\" or \"even\", got \"" + calib_sampling + "\""));
   RETURN_IF_ERROR(Require(image_size == 0 || (image_size >= 32 && image_size <= 2048 && image_size % 16 == 0),
                           "image_size must be 0 (the model's size) or a multiple of 16 in [32, 2048]"));
   bool graph_ok = pair_graph == "complete";
@@ -199,6 +202,9 @@ nlohmann::json RunConfig::ToJson() const {
   j["calib_split"] = calib_split;
   j["calib_images"] = calib_images;
   j["sample_seed"] = sample_seed;
+  // Only when not the default, so that the hash (the lineage) of every
+  // config written before the field existed stays what it was.
+  if (calib_sampling != "random") j["calib_sampling"] = calib_sampling;
   j["image_size"] = image_size;
   j["pair_graph"] = pair_graph;
   j["device"] = device;

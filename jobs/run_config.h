@@ -69,6 +69,10 @@ struct RunConfig {
   int calib_split = 100;       // first N frames are the calibration split
   int calib_images = 10;       // sampled from the calibration split
   int sample_seed = 0;
+  // How the calibration images are drawn from the split: "random" (the
+  // paper: a uniform sample, seed sample_seed) or "even" (every
+  // split/calib_images-th frame, the spacing of the test frames).
+  std::string calib_sampling = "random";
   int image_size = 0;          // long side in pixels; 0 = the model's own size
   std::string pair_graph = "complete";  // "complete" (all ordered pairs) or "swin-K"
   std::string device = "auto";

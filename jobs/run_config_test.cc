@@ -31,6 +31,23 @@ TEST(RunConfigTest, OverridesAndRoundTrips) {
   EXPECT_NE(def->Hash(), c->Hash());
 }
 
+TEST(RunConfigTest, CalibSamplingKeepsTheHashOfConfigsWithoutIt) {
+  auto def = RunConfig::FromJson(json::object());
+  ASSERT_TRUE(def.ok());
+  EXPECT_EQ(def->calib_sampling, "random");
+  EXPECT_FALSE(def->ToJson().contains("calib_sampling"));
+  auto random = RunConfig::FromJson(json::parse(R"({"calib_sampling":"random"})"));
+  ASSERT_TRUE(random.ok());
+  EXPECT_EQ(random->Hash(), def->Hash());
+  auto even = RunConfig::FromJson(json::parse(R"({"calib_sampling":"even"})"));
+  ASSERT_TRUE(even.ok()) << even.status();
+  EXPECT_NE(even->Hash(), def->Hash());
+  auto again = RunConfig::FromJson(even->ToJson());
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(again->calib_sampling, "even");
+  EXPECT_EQ(again->Hash(), even->Hash());
+}
+
 TEST(RunConfigTest, BadValuesNameTheKey) {
   struct Case {
     const char* text;
@@ -45,6 +62,7 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
       {R"({"image_size":100})", "image_size"},
       {R"({"align":3})", "align"},
       {R"({"bogus":1})", "bogus"},
+      {R"({"calib_sampling":"every"})", "calib_sampling"},
   };
   for (const auto& c : cases) {
     auto r = RunConfig::FromJson(json::parse(c.text));

@@ -8,13 +8,28 @@
 #
 #   bash scripts/study.sh [OUT] [extra `fleetcal study` options]
 #   FLEETCAL=build/fleetcal PROCS=2 bash scripts/study.sh study-out --segments 20
+#
+# The run config is scripts/study_tiny_model.json unless CONFIG names another
+# (CONFIG= for the paper's defaults). It departs from the paper's defaults
+# where the shipped tiny model needs it:
+#   - conf_transform none: its confidences are near 1, so log C is ~0 and the
+#     paper's absolute thresholds on log C would keep nothing;
+#   - pair_graph swin-2: it cannot relate frames 30-90 apart (the complete
+#     graph's far pairs); on the 20 segments its pretrained median ATE falls
+#     from 26.7 to 21.1 m (collapsed trajectory: 29.7 m);
+#   - calib_images 20: the calibration frames' alignment is the geometry of the
+#     pseudo-labels, and with 10 frames (about 10 apart) it is little better
+#     than a collapsed trajectory (the study's GA/1pt column: 0.7-1.0); 20
+#     frames, about 5 apart, align better (the paper's Fig. 7d: more
+#     calibration images help until the pair graph is well constrained).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FLEETCAL=${FLEETCAL:-build/fleetcal}
 OUT=${1:-fleetcal-study}
 shift || true
 PROCS=${PROCS:-$(nproc)}
-common=(--out "$OUT" --ablation --threads 1 "$@")
+CONFIG=${CONFIG-scripts/study_tiny_model.json}
+common=(--out "$OUT" --ablation --threads 1 ${CONFIG:+--config "$CONFIG"} "$@")
 # The segments first, once, so the shards only read them.
 "$FLEETCAL" study "${common[@]}" --prepare
 pids=()

@@ -219,6 +219,20 @@ TEST_F(HandlersTest, CalibrateThenEvaluateAreConsistent) {
     if (m.variant == "pretrained") EXPECT_DOUBLE_EQ(m.value, pre[m.name]) << m.name;
 }
 
+TEST_F(HandlersTest, EvenCalibSamplingTakesEveryKthFrameOfTheSplit) {
+  // 40 frames with calib_split 100 of 200: a calibration split of 20 frames;
+  // 4 images from it are frames 0, 5, 10, 15 (random: a seeded sample).
+  JobSpec spec = Spec("calibrate", "j.even");
+  spec.spec["config"]["calib_split"] = 100;
+  spec.spec["config"]["calib_sampling"] = "even";
+  TestContext ctx(root_ + "/scratch_even");
+  auto cal = RunCalibrate(spec, ctx);
+  ASSERT_TRUE(cal.ok()) << cal.status();
+  const JobArtifact* diag = Find(*cal, "calibrate_diagnostics.json");
+  ASSERT_NE(diag, nullptr);
+  EXPECT_EQ(nlohmann::json::parse(diag->bytes)["scenes"][0]["frames"], nlohmann::json({0, 5, 10, 15}));
+}
+
 TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {
   TestContext ctx(root_ + "/scratch_bad");
   JobSpec s = Spec("calibrate", "j.bad");
