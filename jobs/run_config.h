@@ -37,7 +37,10 @@ struct PseudoLabelConfig {
   // 0: the absolute cutoff above (the paper's). > 0: keep this top fraction of
   // each scene's pixels by the selecting score instead, for models whose
   // confidence scale is not DUSt3R's (the shipped tiny model's log-confidence
-  // sits near 0.06, so an absolute 1.5 keeps nothing).
+  // sits near 0.06, so an absolute 1.5 keeps nothing). The cutoff becomes the
+  // score at that quantile and pixels strictly above it are kept, so ties at
+  // the cutoff (e.g. many weight-0 pixels) keep fewer than the fraction: a
+  // pixel of weight 0 is never a label.
   double keep_fraction = 0;
 };
 
