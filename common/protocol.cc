@@ -205,6 +205,8 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("device", Kind::kString));
       RETURN_IF_ERROR(f.May("gpu_mem_mb", Kind::kNumber));
       RETURN_IF_ERROR(f.May("build", Kind::kString));
+      RETURN_IF_ERROR(f.May("assigned_seq", Kind::kInt));  // the highest ASSIGN seq received
+      RETURN_IF_ERROR(f.NonNegative("assigned_seq"));
       RETURN_IF_ERROR(f.Strings("kinds", false));
       return ValidateRunning(b, where, false);
     case Type::kHeartbeat:
@@ -313,6 +315,7 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
       RETURN_IF_ERROR(f.Need("kind", Kind::kString));
       RETURN_IF_ERROR(f.Need("spec", Kind::kObject));
+      RETURN_IF_ERROR(f.May("seq", Kind::kInt));  // see JobTable::Hello
       return f.Strings("scenes", false);
     case Type::kCancel:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));

@@ -22,7 +22,12 @@ Status Policy::Check() const {
 }
 
 JobTable::JobTable(const Clock* clock, Policy policy)
-    : clock_(clock), policy_(policy), rng_(policy.seed ? policy.seed : std::random_device{}()) {}
+    : clock_(clock),
+      policy_(policy),
+      rng_(policy.seed ? policy.seed : std::random_device{}()),
+      // From the clock, so that a restarted scheduler's assignments number
+      // above its predecessor's (a worker's HELLO reports the highest it saw).
+      next_assign_seq_(std::max<int64_t>(0, clock->NowMs()) * 1000) {}
 
 const JobRecord* JobTable::Find(const std::string& job) const {
   auto it = jobs_.find(job);

@@ -58,6 +58,7 @@ struct WorkerInfo {
 struct Assignment {
   std::string worker;
   JobRecord job;  // as running, with the new attempt
+  int64_t seq = 0;  // ASSIGN's `seq`: increasing over the scheduler's assignments
 };
 
 struct Progress {
@@ -91,8 +92,11 @@ class JobTable {
 
   // --- workers -----------------------------------------------------------
   // A (re)connecting worker. `running`: the jobs it still runs; jobs it held a
-  // lease on and no longer lists are requeued at once.
-  void Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& running);
+  // lease on and no longer lists are requeued at once, except those assigned
+  // after `seen_seq` (the highest ASSIGN seq the worker has received; -1:
+  // unknown): their ASSIGN may still be on its way, so they stay (a lost one
+  // is requeued when its lease expires).
+  void Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& running, int64_t seen_seq = -1);
   enum class HeartbeatVerdict { kOk, kUnknownWorker };
   // Renews the leases of the listed current attempts. `cancel_out` gets the
   // listed jobs the worker should stop (stale attempts, cancelled jobs).
@@ -172,6 +176,7 @@ class JobTable {
     JobRecord rec;
     int64_t order = 0;  // FIFO within a priority
     int64_t persisted_lease_ms = 0;
+    int64_t assign_seq = 0;  // of the current attempt's assignment (0: recovered)
   };
   struct RunInfo {
     std::vector<std::string> jobs;

@@ -408,5 +408,34 @@ TEST_F(JobTableTest, UnassignQueuesTheJobAgainWithItsAttemptAsBefore) {
   EXPECT_EQ(again[0].job.attempt, 1);
 }
 
+TEST_F(JobTableTest, AHelloDoesNotRequeueJobsWhoseAssignCrossedIt) {
+  table_.AddJobs({Job("a"), Job("b")});
+  table_.Hello(Worker("w", 1), {});
+  auto first = table_.Dispatch();
+  ASSERT_EQ(first.size(), 1u);
+  // A second HELLO sent before the worker received that ASSIGN: it reports
+  // an older seq and lists nothing; the job stays with it.
+  table_.Hello(Worker("w", 1), {}, first[0].seq - 1);
+  EXPECT_EQ(State(first[0].job.id), JobState::kRunning);
+  EXPECT_EQ(table_.Find(first[0].job.id)->attempt, 1);
+  // Having received it and not listing it, the worker has lost it: requeued.
+  table_.Hello(Worker("w", 1), {}, first[0].seq);
+  EXPECT_EQ(State(first[0].job.id), JobState::kQueued);
+  // Without a seq (an older worker, or a fresh process), unlisted means lost.
+  auto second = table_.Dispatch();
+  ASSERT_EQ(second.size(), 1u);
+  EXPECT_GT(second[0].seq, first[0].seq);
+  table_.Hello(Worker("w", 1), {});
+  EXPECT_EQ(State(second[0].job.id), JobState::kQueued);
+  // A restarted scheduler numbers its assignments above its predecessor's.
+  clock_.Advance(1);
+  JobTable restarted(&clock_, MakePolicy());
+  restarted.AddJobs({Job("c")});
+  restarted.Hello(Worker("w", 1), {});
+  auto third = restarted.Dispatch();
+  ASSERT_EQ(third.size(), 1u);
+  EXPECT_GT(third[0].seq, second[0].seq);
+}
+
 }  // namespace
 }  // namespace fleetcal::scheduler

@@ -14,7 +14,7 @@ bool JobTable::IsWorkerKnown(const std::string& worker) const {
   return it != workers_.end() && it->second.registered;
 }
 
-void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& running) {
+void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& running, int64_t seen_seq) {
   WorkerInfo& w = workers_[info.id];
   std::set<std::string> held = w.jobs;
   w.id = info.id;
@@ -34,7 +34,9 @@ void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& 
   for (const auto& id : held) {
     if (listed.count(id)) continue;
     auto it = jobs_.find(id);
-    if (it != jobs_.end()) Requeue(it->second, "worker " + info.id + " reconnected without it");
+    if (it == jobs_.end()) continue;
+    if (seen_seq >= 0 && it->second.assign_seq > seen_seq) continue;  // its ASSIGN is in flight
+    Requeue(it->second, "worker " + info.id + " reconnected without it");
   }
   std::vector<std::string> ignored;
   Heartbeat(info.id, running, info.draining, &ignored);
@@ -98,6 +100,7 @@ std::vector<Assignment> JobTable::Dispatch() {
   int64_t now = clock_->NowMs();
   std::vector<std::string> chosen_jobs;
   std::vector<WorkerInfo*> chosen_workers;
+  std::vector<int64_t> chosen_seqs;
   std::set<std::string> chosen;
   // One pass over the ready jobs in order, each to the eligible worker with
   // the most room under `capacity`, then the one assigned to longest ago
@@ -129,6 +132,7 @@ std::vector<Assignment> JobTable::Dispatch() {
       chosen.insert(id);
       chosen_jobs.push_back(id);
       chosen_workers.push_back(best);
+      chosen_seqs.push_back(best->assigned_seq);
     }
   };
   pass([](const WorkerInfo& w) { return w.slots; });
@@ -146,10 +150,11 @@ std::vector<Assignment> JobTable::Dispatch() {
     e.rec.lease_owner = chosen_workers[i]->id;
     e.rec.lease_expires_ms = now + policy_.lease_ms;
     e.persisted_lease_ms = e.rec.lease_expires_ms;
+    e.assign_seq = chosen_seqs[i];
     running_.insert(e.rec.id);
     SetState(e, JobState::kRunning,
              "assigned to " + e.rec.lease_owner + " (attempt " + std::to_string(e.rec.attempt) + ")");
-    out.push_back({e.rec.lease_owner, e.rec});
+    out.push_back({e.rec.lease_owner, e.rec, e.assign_seq});
   }
   return out;
 }

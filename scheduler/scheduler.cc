@@ -239,6 +239,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
                                                  {"attempt", a.job.attempt},
                                                  {"kind", a.job.kind},
                                                  {"scenes", a.job.scenes},
+                                                 {"seq", a.seq},
                                                  {"spec", WithInputs(a.job)}});
       m.identity = a.worker;
       Send(std::move(m));
@@ -348,7 +349,7 @@ void Scheduler::Impl::HandleHello(const Message& m) {
   w.kinds = m.body.value("kinds", std::vector<std::string>{});
   w.draining = m.body.value("draining", false);
   bool known = table.IsWorkerKnown(w.id);
-  table.Hello(w, RunningEntries(m.body));
+  table.Hello(w, RunningEntries(m.body), m.body.value("assigned_seq", int64_t{-1}));
   spdlog::info("scheduler: worker {} {} (host {}, device {}, {} slots)", w.id,
                known ? "reconnected" : "joined", w.host, w.device, w.slots);
   Reply(m, protocol::Make(Type::kWelcome, {{"heartbeat_ms", options.heartbeat_ms},

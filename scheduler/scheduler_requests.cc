@@ -195,7 +195,13 @@ void Scheduler::Impl::HandleSubmit(const Message& m) {
                graph->scenes.size(), graph->jobs.size(), graph->run.tag);
   json jobs = json::array();
   for (const auto& j : graph->jobs) jobs.push_back(j.id);
-  Reply(m, protocol::Make(Type::kSubmit, {{"run", run_id}, {"jobs", jobs}}));
+  // At once, not after the iteration's writes: CreateRun has made the run and
+  // its jobs durable already, and while the store refuses transition writes
+  // (an outage the loop waits out) a held reply would time the client out
+  // on a run that exists.
+  Message reply = protocol::Make(Type::kSubmit, {{"run", run_id}, {"jobs", jobs}});
+  reply.identity = m.identity;
+  SendNow(reply);
 }
 
 void Scheduler::Impl::HandleStatus(const Message& m) {

@@ -102,7 +102,7 @@ void Worker::Impl::SendHello() {
   hello_after_beat = beats_sent;
   char host[256] = {0};
   gethostname(host, sizeof(host) - 1);
-  Send(protocol::Make(Type::kHello, {{"worker", options.id},
+  Message hello = protocol::Make(Type::kHello, {{"worker", options.id},
                                      {"host", host},
                                      {"prefetch", options.prefetch},
                                      {"device", options.device},
@@ -110,7 +110,9 @@ void Worker::Impl::SendHello() {
                                      {"kinds", registry->Kinds()},
                                      {"build", "fleetcal/" + std::string(protocol::kProtocol)},
                                      {"draining", draining},
-                                     {"running", RunningList()}}));
+                                     {"running", RunningList()}});
+  if (assigned_seq > 0) hello.body["assigned_seq"] = assigned_seq;
+  Send(hello);
 }
 
 void Worker::Impl::SendHeartbeat() {
@@ -180,6 +182,7 @@ void Worker::Impl::StartJob(const Message& m) {
   JobSpec spec;
   spec.job = m.body["job"].get<std::string>();
   spec.attempt = m.body["attempt"].get<int>();
+  assigned_seq = std::max(assigned_seq, m.body.value("seq", int64_t{0}));
   spec.kind = m.body["kind"].get<std::string>();
   spec.scenes = m.body.value("scenes", std::vector<std::string>{});
   spec.spec = m.body["spec"];

@@ -30,6 +30,7 @@ class HandshakeTest : public ::testing::Test {
     wo.connect = router_.get(zmq::sockopt::last_endpoint);
     wo.heartbeat_ms = 100;
     wo.liveness = 100;  // it never gives up on this scheduler during the test
+    wo.drain_timeout_ms = 200;  // results nobody acknowledges do not hold up the stop
     wo.scratch_root = (dir_ / "w0").string();
     worker_ = std::make_unique<Worker>(wo, &registry_);
     thread_ = std::thread([this] { (void)worker_->Run(stop_); });
@@ -131,6 +132,51 @@ TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
     ASSERT_TRUE(protocol::SendMessage(router_, e, true).ok());
   }
   EXPECT_EQ(Hellos(During(500)), 2);
+}
+
+TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
+  // Before any ASSIGN the HELLO says nothing of it (the scheduler then
+  // requeues whatever it held for this worker and the worker does not list).
+  std::optional<int64_t> beat;
+  for (int i = 0; i < 50 && !beat; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHeartbeat) beat = m->body["beat"].get<int64_t>();
+  }
+  ASSERT_TRUE(beat);
+  Refuse(*beat);
+  std::optional<Message> hello;
+  for (int i = 0; i < 20 && !hello; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHello) hello = m;
+  }
+  ASSERT_TRUE(hello);
+  EXPECT_FALSE(hello->body.contains("assigned_seq")) << hello->body.dump();
+  for (int64_t seq : {int64_t{1'700'000'000'000'123}, int64_t{1'700'000'000'000'077}}) {
+    Message assign = protocol::Make(Type::kAssign, {{"job", "j" + std::to_string(seq)},
+                                                     {"attempt", 1},
+                                                     {"kind", "none"},
+                                                     {"seq", seq},
+                                                     {"spec", nlohmann::json::object()}});
+    assign.identity = "w0";
+    ASSERT_TRUE(protocol::SendMessage(router_, assign, true).ok());
+  }
+  // A beat sent after both arrived, refused: the HELLO reports the higher seq.
+  std::optional<int64_t> later;
+  for (int i = 0; i < 50 && !later; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHeartbeat && m->body["beat"].get<int64_t>() > *beat + 1) {
+      later = m->body["beat"].get<int64_t>();
+    }
+  }
+  ASSERT_TRUE(later);
+  Refuse(*later);
+  hello.reset();
+  for (int i = 0; i < 20 && !hello; ++i) {
+    auto m = Next(100);
+    if (m && m->type == Type::kHello) hello = m;
+  }
+  ASSERT_TRUE(hello);
+  EXPECT_EQ(hello->body.value("assigned_seq", int64_t{0}), int64_t{1'700'000'000'000'123});
 }
 
 }  // namespace

@@ -169,6 +169,10 @@ struct Worker::Impl {
   // the scheduler would requeue jobs this worker is running).
   int64_t beats_sent = 0;
   int64_t hello_after_beat = 0;
+  // The highest ASSIGN seq received (0: none yet, e.g. a fresh process). A
+  // HELLO reports it, so the scheduler does not requeue jobs whose ASSIGN
+  // crossed the HELLO on the wire.
+  int64_t assigned_seq = 0;
 };
 
 }  // namespace fleetcal::worker
