@@ -51,6 +51,14 @@ class HandshakeTest : public ::testing::Test {
     if (!m.ok()) return std::nullopt;
     return *m;
   }
+  // The next message of `type` within `tries` polls of 100 ms (others skipped).
+  std::optional<Message> NextOf(Type type, int tries = 50) {
+    for (int i = 0; i < tries; ++i) {
+      auto m = Next(100);
+      if (m && m->type == type) return m;
+    }
+    return std::nullopt;
+  }
   // Every message the worker sends during `ms`.
   std::vector<Message> During(int ms) {
     std::vector<Message> out;
@@ -110,22 +118,15 @@ TEST_F(HandshakeTest, RefusedBeatsFromBeforeItsHelloGetOneHelloNotOneEach) {
 
   // A beat sent after the HELLO and refused means the scheduler has lost the
   // worker (a restart): that one is answered.
-  std::optional<int64_t> fresh;
-  for (int i = 0; i < 50 && !fresh; ++i) {
-    auto m = Next(100);
-    if (m && m->type == Type::kHeartbeat) fresh = m->body["beat"].get<int64_t>();
-  }
+  auto fresh = NextOf(Type::kHeartbeat);
   ASSERT_TRUE(fresh);
-  Refuse(*fresh);
+  Refuse(fresh->body["beat"].get<int64_t>());
   EXPECT_EQ(Hellos(During(400)), 1);
 }
 
 TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
   // An older scheduler does not echo the beat: every refusal gets a HELLO.
-  for (int i = 0; i < 50; ++i) {
-    auto m = Next(100);
-    if (m && m->type == Type::kHeartbeat) break;
-  }
+  ASSERT_TRUE(NextOf(Type::kHeartbeat));
   for (int i = 0; i < 2; ++i) {
     Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
     e.identity = "w0";
@@ -137,18 +138,11 @@ TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
 TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
   // Before any ASSIGN the HELLO says nothing of it (the scheduler then
   // requeues whatever it held for this worker and the worker does not list).
-  std::optional<int64_t> beat;
-  for (int i = 0; i < 50 && !beat; ++i) {
-    auto m = Next(100);
-    if (m && m->type == Type::kHeartbeat) beat = m->body["beat"].get<int64_t>();
-  }
-  ASSERT_TRUE(beat);
-  Refuse(*beat);
-  std::optional<Message> hello;
-  for (int i = 0; i < 20 && !hello; ++i) {
-    auto m = Next(100);
-    if (m && m->type == Type::kHello) hello = m;
-  }
+  auto first = NextOf(Type::kHeartbeat);
+  ASSERT_TRUE(first);
+  const int64_t beat = first->body["beat"].get<int64_t>();
+  Refuse(beat);
+  auto hello = NextOf(Type::kHello, 20);
   ASSERT_TRUE(hello);
   EXPECT_FALSE(hello->body.contains("assigned_seq")) << hello->body.dump();
   for (int64_t seq : {int64_t{1'700'000'000'000'123}, int64_t{1'700'000'000'000'077}}) {
@@ -164,17 +158,13 @@ TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
   std::optional<int64_t> later;
   for (int i = 0; i < 50 && !later; ++i) {
     auto m = Next(100);
-    if (m && m->type == Type::kHeartbeat && m->body["beat"].get<int64_t>() > *beat + 1) {
+    if (m && m->type == Type::kHeartbeat && m->body["beat"].get<int64_t>() > beat + 1) {
       later = m->body["beat"].get<int64_t>();
     }
   }
   ASSERT_TRUE(later);
   Refuse(*later);
-  hello.reset();
-  for (int i = 0; i < 20 && !hello; ++i) {
-    auto m = Next(100);
-    if (m && m->type == Type::kHello) hello = m;
-  }
+  hello = NextOf(Type::kHello, 20);
   ASSERT_TRUE(hello);
   EXPECT_EQ(hello->body.value("assigned_seq", int64_t{0}), int64_t{1'700'000'000'000'123});
 }
