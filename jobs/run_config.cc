@@ -108,6 +108,7 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
     a.Field("cutoff", &c.pseudo.cutoff);
     a.Field("select", &c.pseudo.select);
     a.Field("keep_fraction", &c.pseudo.keep_fraction);
+    a.Field("source", &c.pseudo.source);
     return a.Finish();
   });
   r.Object("lora", [&](const json& o, const std::string& w) {
@@ -180,6 +181,8 @@ Status RunConfig::Check() const {
                           "pseudo.select must be \"calibrated\" or \"raw\""));
   RETURN_IF_ERROR(Require(pseudo.keep_fraction >= 0 && pseudo.keep_fraction <= 1,
                           "pseudo.keep_fraction must be in [0, 1]"));
+  RETURN_IF_ERROR(Require(pseudo.source == "alignment" || pseudo.source == "ground_truth",
+                          "pseudo.source must be \"alignment\" or \"ground_truth\", got \"" + pseudo.source + "\""));
   RETURN_IF_ERROR(Require(lora.rank >= 1 && lora.rank <= 1024, "lora.rank must be in [1, 1024]"));
   RETURN_IF_ERROR(Require(lora.alpha > 0, "lora.alpha must be > 0"));
   RETURN_IF_ERROR(Require(lora.targets == "attn", "lora.targets must be \"attn\" (every attention linear)"));
@@ -214,6 +217,7 @@ nlohmann::json RunConfig::ToJson() const {
                 {"exclude_below", align.exclude_below}, {"conf_transform", align.conf_transform},
                 {"robust", align.robust}};
   j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}, {"keep_fraction", pseudo.keep_fraction}};
+  if (pseudo.source != "alignment") j["pseudo"]["source"] = pseudo.source;  // as calib_sampling
   j["lora"] = {{"rank", lora.rank}, {"alpha", lora.alpha}, {"targets", lora.targets}, {"dtype", lora.dtype}};
   j["train"] = {{"epochs", train.epochs}, {"batch", train.batch}, {"lr", train.lr},
                 {"lr_min", train.lr_min}, {"weight_decay", train.weight_decay},

@@ -42,6 +42,11 @@ struct PseudoLabelConfig {
   // the cutoff (e.g. many weight-0 pixels) keep fewer than the fraction: a
   // pixel of weight 0 is never a label.
   double keep_fraction = 0;
+  // Where the labels' geometry comes from: "alignment" (the method, Eq. 10)
+  // or "ground_truth" (a research upper bound: the segment's depth and poses
+  // in place of the aligned geometry, at the same selected pixels; the
+  // segment must have them).
+  std::string source = "alignment";
 };
 
 struct LoraConfig {

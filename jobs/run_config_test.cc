@@ -36,6 +36,11 @@ TEST(RunConfigTest, CalibSamplingKeepsTheHashOfConfigsWithoutIt) {
   ASSERT_TRUE(def.ok());
   EXPECT_EQ(def->calib_sampling, "random");
   EXPECT_FALSE(def->ToJson().contains("calib_sampling"));
+  EXPECT_FALSE(def->ToJson()["pseudo"].contains("source"));
+  auto gt = RunConfig::FromJson(json::parse(R"({"pseudo":{"source":"ground_truth"}})"));
+  ASSERT_TRUE(gt.ok()) << gt.status();
+  EXPECT_NE(gt->Hash(), def->Hash());
+  EXPECT_EQ(RunConfig::FromJson(gt->ToJson())->pseudo.source, "ground_truth");
   auto random = RunConfig::FromJson(json::parse(R"({"calib_sampling":"random"})"));
   ASSERT_TRUE(random.ok());
   EXPECT_EQ(random->Hash(), def->Hash());
@@ -63,6 +68,7 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
       {R"({"align":3})", "align"},
       {R"({"bogus":1})", "bogus"},
       {R"({"calib_sampling":"every"})", "calib_sampling"},
+      {R"({"pseudo":{"source":"oracle"}})", "pseudo.source"},
   };
   for (const auto& c : cases) {
     auto r = RunConfig::FromJson(json::parse(c.text));

@@ -144,6 +144,12 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       std::nth_element(all.begin(), all.begin() + k, all.end());
       cutoff = all[k];
     }
+    const bool gt_labels = cfg.pseudo.source == "ground_truth";
+    if (gt_labels && (views.gt_depth.size() != views.images.size() ||
+                      views.gt_world_from_cam.size() != views.images.size() ||
+                      views.gt_focal.size() != views.images.size()))
+      return InvalidArgument("scene " + ref.scene + ": pseudo.source \"ground_truth\" needs the segment's depth, "
+                             "poses and intrinsics; " + ref.path + " lacks some");
     double kept = 0, total = 0, conf_sum = 0, weight_sum = 0;
     for (size_t e = 0; e < problem.edges.size(); ++e) {
       const auto& pred = problem.edges[e];
@@ -160,8 +166,22 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       train::PairSample s;
       s.img1 = views.images[pred.i];
       s.img2 = views.images[pred.j];
-      s.pts1 = ToTensor(pair.label_i, {h, w, 3});
-      s.pts2 = ToTensor(pair.label_j, {h, w, 3});
+      if (gt_labels) {
+        std::vector<float> gi, gj;
+        std::vector<uint8_t> vi, vj;
+        GtPointsInCam(views, pred.i, pred.i, &gi, &vi);
+        GtPointsInCam(views, pred.i, pred.j, &gj, &vj);
+        for (int64_t p = 0; p < hw; ++p) {
+          kept -= (valid_i[p] && !vi[p]) + (valid_j[p] && !vj[p]);
+          valid_i[p] = valid_i[p] && vi[p];
+          valid_j[p] = valid_j[p] && vj[p];
+        }
+        s.pts1 = ToTensor(gi, {h, w, 3});
+        s.pts2 = ToTensor(gj, {h, w, 3});
+      } else {
+        s.pts1 = ToTensor(pair.label_i, {h, w, 3});
+        s.pts2 = ToTensor(pair.label_j, {h, w, 3});
+      }
       s.mask1 = ToMask(valid_i, {h, w});
       s.mask2 = ToMask(valid_j, {h, w});
       samples.push_back(std::move(s));

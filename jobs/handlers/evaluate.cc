@@ -31,27 +31,6 @@ struct VariantResult {
   std::vector<eval::ColoredPoint> cloud;
 };
 
-// Ground-truth points of view j in camera i's frame ([H*W*3]) and validity.
-void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid) {
-  const int h = v.height, w = v.width;
-  pts->assign(static_cast<size_t>(h) * w * 3, 0.f);
-  valid->assign(static_cast<size_t>(h) * w, 0);
-  Eigen::Matrix4d cam_i_from_cam_j = v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j];
-  const cv::Mat& depth = v.gt_depth[j];
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x) {
-      float d = depth.at<float>(y, x);
-      if (!(d > 0)) continue;
-      Eigen::Vector3d p = align::BackProject(x, y, d, v.gt_focal[j], w, h);
-      Eigen::Vector3d q = cam_i_from_cam_j.topLeftCorner<3, 3>() * p + cam_i_from_cam_j.topRightCorner<3, 1>();
-      size_t k = static_cast<size_t>(y) * w + x;
-      (*pts)[3 * k] = static_cast<float>(q.x());
-      (*pts)[3 * k + 1] = static_cast<float>(q.y());
-      (*pts)[3 * k + 2] = static_cast<float>(q.z());
-      (*valid)[k] = 1;
-    }
-}
-
 StatusOr<VariantResult> EvaluateModel(model::Dust3rImpl& net, const ViewSet& views,
                                       const std::vector<std::pair<int, int>>& edges, const RunConfig& cfg,
                                       const std::string& device, JobContext& ctx, const std::string& variant) {

@@ -233,6 +233,26 @@ TEST_F(HandlersTest, EvenCalibSamplingTakesEveryKthFrameOfTheSplit) {
   EXPECT_EQ(nlohmann::json::parse(diag->bytes)["scenes"][0]["frames"], nlohmann::json({0, 5, 10, 15}));
 }
 
+TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
+  // The research upper bound trains on the segment's own geometry.
+  JobSpec spec = Spec("calibrate", "j.gt");
+  spec.spec["config"]["pseudo"] = {{"source", "ground_truth"}};
+  TestContext ctx(root_ + "/scratch_gt");
+  auto cal = RunCalibrate(spec, ctx);
+  ASSERT_TRUE(cal.ok()) << cal.status();
+  EXPECT_NE(Find(*cal, "adapter.safetensors"), nullptr);
+  // Without depth it is a clear error naming the scene, not labels from nothing.
+  fs::copy(root_ + "/seg", root_ + "/seg_nodepth", fs::copy_options::recursive);
+  fs::remove_all(root_ + "/seg_nodepth/depth");
+  spec.spec["segments"] = {{{"scene", "nodepth"}, {"path", root_ + "/seg_nodepth"}}};
+  spec.scenes = {"nodepth"};
+  auto refused = RunCalibrate(spec, ctx);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(refused.status().message().find("nodepth"), std::string::npos) << refused.status();
+  EXPECT_NE(refused.status().message().find("ground_truth"), std::string::npos) << refused.status();
+}
+
 TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {
   TestContext ctx(root_ + "/scratch_bad");
   JobSpec s = Spec("calibrate", "j.bad");

@@ -43,6 +43,10 @@ struct ViewSet {
 StatusOr<ViewSet> LoadViews(const data::Segment& segment, const std::vector<int>& positions,
                             int image_size, int patch_size);
 
+// Ground-truth points of view j in camera i's frame ([H*W*3]) and where they
+// are valid (ground-truth depth > 0). Needs the views' GT depth, focal, poses.
+void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid);
+
 // Ordered edges of the pair graph: "complete" (all ordered pairs) or "swin-K"
 // (each view with its K successors in sequence, both directions).
 StatusOr<std::vector<std::pair<int, int>>> PairGraph(int num_views, const std::string& graph);
