@@ -330,4 +330,11 @@ std::vector<int> SampleFrames(const std::vector<int>& pool, int count, uint64_t 
   return v;
 }
 
+std::vector<int> EvenFrames(const std::vector<int>& pool, int count) {
+  const size_t n = pool.size(), k = std::min(n, static_cast<size_t>(std::max(count, 0)));
+  std::vector<int> v;
+  for (size_t i = 0; i < k; ++i) v.push_back(pool[i * n / k]);
+  return v;
+}
+
 }  // namespace fleetcal::data

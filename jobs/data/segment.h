@@ -96,6 +96,9 @@ Split SplitFrames(size_t num_frames, const SplitOptions& options = {});
 // seed gives the same frames on every platform (own Fisher-Yates on mt19937_64,
 // no std::uniform_int_distribution). All of `pool` when it is not larger.
 std::vector<int> SampleFrames(const std::vector<int>& pool, int count = 10, uint64_t seed = 0);
+// `count` positions evenly spaced over `pool` (every pool/count-th, from the
+// first), in order; all of `pool` when it is not larger.
+std::vector<int> EvenFrames(const std::vector<int>& pool, int count);
 
 // Parses poses.txt text ("frame r00 r01 r02 t0 r10 r11 r12 t1 r20 r21 r22 t2" per
 // line, '#' comments). `what` names the file in errors.

@@ -321,5 +321,14 @@ TEST(SplitTest, SampleFramesIsSeededDistinctSortedSubset) {
   EXPECT_EQ(seen.size(), pool.size());
 }
 
+TEST(SplitTest, EvenFramesAreEveryKthOfThePool) {
+  std::vector<int> pool;
+  for (int i = 0; i < 100; ++i) pool.push_back(i);
+  EXPECT_EQ(EvenFrames(pool, 10), (std::vector<int>{0, 10, 20, 30, 40, 50, 60, 70, 80, 90}));
+  EXPECT_EQ(EvenFrames({0, 1, 2, 3, 4, 5, 6}, 3), (std::vector<int>{0, 2, 4}));
+  EXPECT_EQ(EvenFrames({7, 9}, 5), (std::vector<int>{7, 9}));  // all of a small pool
+  EXPECT_TRUE(EvenFrames(pool, 0).empty());
+}
+
 }  // namespace
 }  // namespace fleetcal::data

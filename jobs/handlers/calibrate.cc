@@ -88,13 +88,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     if (static_cast<int>(split.calibration.size()) < 2)
       return InvalidArgument("scene " + ref.scene + ": segment " + ref.path + " has " +
                              std::to_string(seg->frames.size()) + " frames, too few for a calibration split");
-    if (cfg.calib_sampling == "even") {
-      const size_t n = split.calibration.size(), count = std::min<size_t>(n, cfg.calib_images);
-      d.frames.clear();
-      for (size_t k = 0; k < count; ++k) d.frames.push_back(split.calibration[k * n / count]);
-    } else {
-      d.frames = data::SampleFrames(split.calibration, cfg.calib_images, cfg.sample_seed);
-    }
+    d.frames = cfg.calib_sampling == "even" ? data::EvenFrames(split.calibration, cfg.calib_images)
+                                            : data::SampleFrames(split.calibration, cfg.calib_images, cfg.sample_seed);
     ASSIGN_OR_RETURN(ViewSet views, LoadViews(*seg, d.frames, size, mc.patch_size));
     d.seconds_load = Seconds(t0);
 
