@@ -16,30 +16,23 @@
 namespace fleetcal::jobs {
 namespace {
 
-struct Views {
-  int width = 0, height = 0;
-  double focal = 0;
-  std::vector<cv::Mat> depth;
-  std::vector<Eigen::Matrix4d> world_from_cam;
-};
-
 // Frames 100, 110, ..., 190 of a 200-frame segment at 128x96 (the shipped
 // model's size): the study's test frames.
-Views TestFrames(uint64_t scene_seed) {
+ViewSet TestFrames(uint64_t scene_seed) {
   data::SynthOptions so;
   so.frames = 200;
   so.width = 128;
   so.height = 96;
   so.domain = data::SynthDomain::kDusk;
   auto scene = data::SynthScene::Generate(scene_seed, so);
-  Views v;
+  ViewSet v;
   v.width = so.width;
   v.height = so.height;
-  v.focal = scene->intrinsics().fx;
   for (int f = 100; f < 200; f += 10) {
     data::SynthFrame fr = scene->Render(f);
-    v.depth.push_back(fr.depth);
-    v.world_from_cam.push_back(fr.world_from_cam);
+    v.gt_depth.push_back(fr.depth);
+    v.gt_world_from_cam.push_back(fr.world_from_cam);
+    v.gt_focal.push_back(scene->intrinsics().fx);
   }
   return v;
 }
@@ -48,29 +41,24 @@ Views TestFrames(uint64_t scene_seed) {
 // pair at its own scale (normalized by its mean distance, as the model's
 // training targets, Eq. 12), with 1 % range noise; confident where there is
 // depth (sky: no points, confidence 1 = log 0).
-align::AlignProblem OracleProblem(const Views& v, const std::vector<std::pair<int, int>>& edges) {
+align::AlignProblem OracleProblem(const ViewSet& v, const std::vector<std::pair<int, int>>& edges) {
   std::mt19937 rng(7);
   std::normal_distribution<float> noise(1.f, 0.01f);
   align::AlignProblem p;
-  p.num_views = static_cast<int>(v.depth.size());
+  p.num_views = static_cast<int>(v.gt_depth.size());
   p.width = v.width;
   p.height = v.height;
   const size_t n = static_cast<size_t>(v.width) * v.height;
   auto points = [&](int i, int j, std::vector<float>* pts, std::vector<float>* conf) {
-    pts->assign(3 * n, 0.f);
+    std::vector<uint8_t> valid;
+    GtPointsInCam(v, i, j, pts, &valid);
     conf->assign(n, 1.f);
-    const Eigen::Matrix4d i_from_j = v.world_from_cam[i].inverse() * v.world_from_cam[j];
-    for (int y = 0; y < v.height; ++y)
-      for (int x = 0; x < v.width; ++x) {
-        const float d = v.depth[j].at<float>(y, x);
-        if (!(d > 0)) continue;
-        const Eigen::Vector3d q = i_from_j.topLeftCorner<3, 3>() * align::BackProject(x, y, d, v.focal, v.width, v.height) +
-                                  i_from_j.topRightCorner<3, 1>();
-        const size_t k = static_cast<size_t>(y) * v.width + x;
-        const float r = noise(rng);
-        for (int c = 0; c < 3; ++c) (*pts)[3 * k + c] = r * static_cast<float>(q[c]);
-        (*conf)[k] = 7.4f;  // log C = 2
-      }
+    for (size_t k = 0; k < n; ++k) {
+      if (!valid[k]) continue;
+      const float r = noise(rng);
+      for (int c = 0; c < 3; ++c) (*pts)[3 * k + c] *= r;
+      (*conf)[k] = 7.4f;  // log C = 2
+    }
   };
   for (const auto& [i, j] : edges) {
     align::PairPrediction e;
@@ -104,11 +92,11 @@ double PathLength(const std::vector<Eigen::Matrix4d>& poses) {
 
 TEST(OracleEvaluationTest, GroundTruthPointMapsGiveTheTrajectoryOnBothPairGraphs) {
   for (uint64_t seed : {data::SynthSceneSeed(300, 1)}) {
-    const Views v = TestFrames(seed);
-    const double length = PathLength(v.world_from_cam);
+    const ViewSet v = TestFrames(seed);
+    const double length = PathLength(v.gt_world_from_cam);
     ASSERT_GT(length, 30.0) << "the test frames should span tens of metres";
     for (const char* graph : {"complete", "swin-2"}) {
-      auto edges = PairGraph(static_cast<int>(v.depth.size()), graph);
+      auto edges = PairGraph(static_cast<int>(v.gt_depth.size()), graph);
       ASSERT_TRUE(edges.ok()) << edges.status();
       align::AlignOptions o;  // the run config's defaults
       auto r = align::GlobalAlign(OracleProblem(v, *edges), o);
@@ -118,9 +106,9 @@ TEST(OracleEvaluationTest, GroundTruthPointMapsGiveTheTrajectoryOnBothPairGraphs
       for (const auto& view : r->views) {
         est.push_back(view.world_from_cam);
         focals.push_back(view.focal);
-        gt_focals.push_back(v.focal);
+        gt_focals.push_back(v.gt_focal[0]);
       }
-      auto ate = eval::ComputeAteFromPoses(est, v.world_from_cam);
+      auto ate = eval::ComputeAteFromPoses(est, v.gt_world_from_cam);
       ASSERT_TRUE(ate.ok()) << ate.status();
       auto afe = eval::MeanRelativeFocalError(focals, gt_focals);
       ASSERT_TRUE(afe.ok());
