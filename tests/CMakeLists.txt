@@ -73,3 +73,7 @@ add_dependencies(store_faults_test fleetcal fleetcal_test_worker)
 # Issue 4: `fleetcal bench model --json` covers config A and the tiny model at 1 and 2 threads.
 add_test(NAME bench_model_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_model_check.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_model_check PROPERTIES TIMEOUT 300)
+
+# Issue 2: `fleetcal bench scheduler --json` prints exactly its three figures.
+add_test(NAME bench_scheduler_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_scheduler_check.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(bench_scheduler_check PROPERTIES TIMEOUT 120)

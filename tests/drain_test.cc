@@ -135,6 +135,31 @@ TEST_F(DrainTest, WorkerSigtermWithTheSchedulerGoneExitsZeroWithinItsDrainTimeou
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));
 }
 
+// A SIGTERM that arrives while the binary still loads its libraries (the
+// first ~0.3 s, before main) used to kill it (exit 143): the product's worker
+// and scheduler, spawned with the stop signals blocked, now drain on it.
+TEST_F(DrainTest, SigtermWhileStartingStillDrainsAndExitsZero) {
+  for (int delay_ms : {0, 50, 300}) {
+    Process worker;
+    ASSERT_TRUE(worker.Start({FLEETCAL_BIN, "worker", "--connect", endpoint_, "--id", "early",
+                              "--device", "cpu", "--scratch", (dir_ / "early-scratch").string()},
+                             (dir_ / "early-worker.log").string()));
+    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    worker.Signal(SIGTERM);
+    EXPECT_EQ(worker.Wait(20'000), 0) << "worker, SIGTERM after " << delay_ms << " ms";
+
+    Process sched;
+    ASSERT_TRUE(sched.Start({FLEETCAL_BIN, "scheduler", "--db", db_, "--bind", endpoint_},
+                            (dir_ / "early-scheduler.log").string()));
+    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    sched.Signal(SIGTERM);
+    EXPECT_EQ(sched.Wait(20'000), 0) << "scheduler, SIGTERM after " << delay_ms << " ms";
+  }
+  auto store = OpenStore();
+  ASSERT_TRUE(store);
+  ExpectStoreChecks(*store);
+}
+
 TEST_F(DrainTest, SchedulerSigtermPersistsExitsZeroAndARestartCompletesTheRun) {
   StartScheduler(3000);
   StartWorker("wa", 2, 250);

@@ -14,6 +14,7 @@
 
 #include "common/job.h"
 #include "common/logging.h"
+#include "tools/child_process.h"
 #include "worker/worker.h"
 
 namespace {
@@ -57,6 +58,7 @@ fleetcal::StatusOr<fleetcal::JobResult> Sleep(const fleetcal::JobSpec& spec,
 }  // namespace
 
 int main(int argc, char** argv) {
+  fleetcal::tools::CatchStopSignals(OnSignal);  // spawned with both blocked
   CLI::App app{"fleetcal test worker (sleep kind)"};
   fleetcal::worker::WorkerOptions o;
   app.add_option("--connect", o.connect);
@@ -73,8 +75,6 @@ int main(int argc, char** argv) {
   app.add_option("--kinds", kinds, "kinds the sleep handler takes (default: sleep)")->delimiter(',');
   CLI11_PARSE(app, argc, argv);
   (void)fleetcal::InitLogging("info", false, "test-worker");
-  std::signal(SIGTERM, OnSignal);
-  std::signal(SIGINT, OnSignal);
   fleetcal::HandlerRegistry registry;
   for (const auto& kind : kinds) registry.Register(kind, Sleep);
   fleetcal::worker::Worker w(o, &registry);

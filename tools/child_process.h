@@ -22,8 +22,28 @@ extern char** environ;
 
 namespace fleetcal::tools {
 
+// Installs `handler` for SIGINT and SIGTERM, then unblocks both. A process
+// started by SpawnLogged begins with them blocked, so a SIGTERM sent while it
+// still loads its libraries (libtorch takes ~0.3 s) waits, pending, until it
+// can drain instead of killing it; its main calls this first.
+inline void CatchStopSignals(void (*handler)(int)) {
+  struct sigaction sa {};
+  sa.sa_handler = handler;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  sigprocmask(SIG_UNBLOCK, &set, nullptr);
+}
+
 // Starts `args` (args[0] a path); stdout to `log`, stderr to `err_log`
-// (empty: also `log`), both appended.
+// (empty: also `log`), both appended. The child starts with SIGINT and
+// SIGTERM blocked and default actions: the programs spawned here (fleetcal,
+// the test worker) unblock them once their handlers are in
+// (CatchStopSignals).
 inline StatusOr<pid_t> SpawnLogged(const std::vector<std::string>& args, const std::string& log,
                                    const std::string& err_log = "") {
   if (args.empty()) return InvalidArgument("spawn: no program given");
@@ -39,8 +59,21 @@ inline StatusOr<pid_t> SpawnLogged(const std::vector<std::string>& args, const s
   } else {
     posix_spawn_file_actions_addopen(&fa, 2, err_log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
   }
+  posix_spawnattr_t attr;
+  posix_spawnattr_init(&attr);
+  sigset_t blocked, defaults;
+  sigemptyset(&blocked);
+  sigaddset(&blocked, SIGINT);
+  sigaddset(&blocked, SIGTERM);
+  sigemptyset(&defaults);
+  sigaddset(&defaults, SIGINT);
+  sigaddset(&defaults, SIGTERM);
+  posix_spawnattr_setsigmask(&attr, &blocked);
+  posix_spawnattr_setsigdefault(&attr, &defaults);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
   pid_t pid = -1;
-  int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  int rc = posix_spawn(&pid, argv[0], &fa, &attr, argv.data(), environ);
+  posix_spawnattr_destroy(&attr);
   posix_spawn_file_actions_destroy(&fa);
   if (rc != 0) return Internal("cannot start " + args[0] + ": " + std::strerror(rc));
   return pid;

@@ -239,12 +239,8 @@ int RunThroughput(const BenchOptions& o) {
   std::vector<double> idle_ms = probe.SlotIdle();
   double idle50 = Percentile(idle_ms, 0.50), idle99 = Percentile(idle_ms, 0.99);
   if (o.json) {
-    std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50},
-                      {"dispatch_p99_ms", p99}, {"slot_idle_p50_ms", idle50},
-                      {"slot_idle_p99_ms", idle99}, {"prefetch", o.prefetch},
-                      {"jobs", o.jobs}, {"workers", o.workers},
-                      {"submit_s", std::chrono::duration<double>(t_submitted - t0).count()},
-                      {"run_s", secs}, {"latency_samples", latencies_ms.size()}}
+    // Exactly the three figures; the text output has the rest.
+    std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50}, {"dispatch_p99_ms", p99}}
                      .dump()
               << "\n";
   } else {

@@ -90,8 +90,6 @@ struct ChaosOptions {
 // ---------------------------------------------------------------------------
 // The worker side: the two chaos kinds.
 
-std::atomic<bool> g_worker_stop{false};
-void OnWorkerSignal(int) { g_worker_stop = true; }
 
 // The first line of every chaos blob; the store check parses it back.
 std::string BlobHeader(const std::string& job, int attempt) {
@@ -161,8 +159,6 @@ int RunWorkerChild(const ChaosOptions& o) {
     spdlog::error("{}", st.message());
     return kExitUsage;
   }
-  std::signal(SIGTERM, OnWorkerSignal);
-  std::signal(SIGINT, OnWorkerSignal);
   HandlerRegistry registry;
   registry.Register(kCalibrateKind, [](const JobSpec& s, JobContext& c) {
     return ChaosJob(s, c, false);
@@ -171,7 +167,7 @@ int RunWorkerChild(const ChaosOptions& o) {
     return ChaosJob(s, c, true);
   });
   worker::Worker w(wo, &registry);
-  Status st = w.Run(g_worker_stop);
+  Status st = w.Run(StopRequested());
   if (!st.ok()) {
     spdlog::error("{}", st.ToString());
     return kExitFailed;
@@ -500,6 +496,7 @@ class Trial {
 
 int RunChaos(const ChaosOptions& o) {
   if (o.worker_child) return RunWorkerChild(o);
+  RestoreDefaultStopSignals();  // the driver itself: Ctrl-C stops it
   if (Status st = o.Check(); !st.ok()) {
     std::cerr << st.message() << "\n";
     return kExitUsage;
@@ -556,7 +553,7 @@ Command kChaos("chaos", "Kill workers and the scheduler at random during runs; c
   app->add_option("--id", o->id)->group("");
   app->add_option("--scratch", o->scratch)->group("");
   return [o] { return RunChaos(*o); };
-});
+}, OnStopSignal::kDrain);
 
 }  // namespace
 }  // namespace fleetcal::tools

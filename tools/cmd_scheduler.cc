@@ -10,19 +10,15 @@
 namespace fleetcal::tools {
 namespace {
 
-std::atomic<bool> g_stop{false};
-void OnSignal(int) { g_stop = true; }
-
 int RunScheduler(const scheduler::SchedulerOptions& o) {
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+  // SIGTERM: stop accepting, persist, exit 0 (a kDrain command).
   scheduler::SystemClock clock;
   auto s = scheduler::Scheduler::Create(o, &clock);
   if (!s.ok()) {
     spdlog::error("{}", s.status().ToString());
     return s.status().code() == StatusCode::kInvalidArgument ? kExitUsage : kExitFailed;
   }
-  Status st = (*s)->Run(g_stop);
+  Status st = (*s)->Run(StopRequested());
   if (!st.ok()) {
     spdlog::error("{}", st.ToString());
     return kExitFailed;
@@ -71,7 +67,7 @@ Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite s
     opts.allowed_keys_file = files.allowed_keys;
     return RunScheduler(opts);
   };
-});
+}, OnStopSignal::kDrain);
 
 }  // namespace
 }  // namespace fleetcal::tools

@@ -13,9 +13,6 @@
 namespace fleetcal::tools {
 namespace {
 
-std::atomic<bool> g_stop{false};
-void OnSignal(int) { g_stop = true; }
-
 int RunWorker(worker::WorkerOptions o, double drain_s) {
   if (o.device == "auto") o.device = torch::cuda::is_available() ? "cuda:0" : "cpu";
   if (o.device != "cpu" && o.device.rfind("cuda", 0) != 0) {
@@ -27,12 +24,11 @@ int RunWorker(worker::WorkerOptions o, double drain_s) {
     spdlog::error("{}", st.message());
     return kExitUsage;
   }
-  // SIGTERM drains: no new work, finish (or hand back) what runs, then exit.
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
+  // SIGTERM drains: no new work, finish (or hand back) what runs, then exit
+  // (a kDrain command: main() catches the signal from its first line).
   jobs::RegisterJobHandlers(ProductHandlers());
   worker::Worker w(o, &ProductHandlers());
-  Status st = w.Run(g_stop);
+  Status st = w.Run(StopRequested());
   if (!st.ok()) {
     spdlog::error("{}", st.ToString());
     return kExitFailed;
@@ -79,7 +75,7 @@ Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
     opts.curve_keys = std::move(*loaded);
     return RunWorker(opts, *drain_s);
   };
-});
+}, OnStopSignal::kDrain);
 
 }  // namespace
 }  // namespace fleetcal::tools

@@ -12,6 +12,7 @@
 // returns the process exit code: 0 ok, 1 the work failed, 2 bad usage or input.
 #pragma once
 
+#include <atomic>
 #include <functional>
 #include <string>
 #include <vector>
@@ -23,20 +24,35 @@ namespace fleetcal::tools {
 using RunFn = std::function<int()>;
 using SetupFn = std::function<RunFn(CLI::App*)>;
 
+// What SIGINT and SIGTERM do while the command runs. main() catches both
+// from its first line; a kDrain command polls StopRequested() and drains
+// (finishes or hands back its work, exits 0); for a kDefault command main()
+// restores the default action before running it (and re-raises a signal that
+// came while the binary was starting).
+enum class OnStopSignal { kDefault, kDrain };
+
 struct CommandEntry {
   std::string name;
   std::string help;
   SetupFn setup;
+  OnStopSignal on_signal = OnStopSignal::kDefault;
 };
 
 std::vector<CommandEntry>& CommandRegistry();
 
 class Command {
  public:
-  Command(std::string name, std::string help, SetupFn setup) {
-    CommandRegistry().push_back({std::move(name), std::move(help), std::move(setup)});
+  Command(std::string name, std::string help, SetupFn setup,
+          OnStopSignal on_signal = OnStopSignal::kDefault) {
+    CommandRegistry().push_back({std::move(name), std::move(help), std::move(setup), on_signal});
   }
 };
+
+// Set once SIGINT or SIGTERM arrived, also before the command started.
+std::atomic<bool>& StopRequested();
+// For a kDrain command that turns out not to drain (`chaos` as the driver,
+// not as a worker child): the default actions back, an early signal re-raised.
+void RestoreDefaultStopSignals();
 
 // Exit codes of the binary.
 constexpr int kExitOk = 0;

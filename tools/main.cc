@@ -1,10 +1,12 @@
 // The fleetcal binary: one executable, subcommands registered by tools/cmd_*.cc.
 #include <algorithm>
+#include <csignal>
 #include <iostream>
 #include <map>
 #include <memory>
 
 #include "common/logging.h"
+#include "tools/child_process.h"
 #include "tools/command.h"
 
 namespace fleetcal::tools {
@@ -12,12 +14,33 @@ std::vector<CommandEntry>& CommandRegistry() {
   static std::vector<CommandEntry> registry;
   return registry;
 }
+
+namespace {
+std::atomic<bool> g_stop{false};
+volatile std::sig_atomic_t g_stop_signal = 0;
+void RecordStopSignal(int sig) {
+  g_stop_signal = sig;
+  g_stop = true;
+}
+}  // namespace
+
+std::atomic<bool>& StopRequested() { return g_stop; }
+
+void RestoreDefaultStopSignals() {
+  std::signal(SIGINT, SIG_DFL);
+  std::signal(SIGTERM, SIG_DFL);
+  if (g_stop_signal != 0) std::raise(g_stop_signal);
+}
 }  // namespace fleetcal::tools
 
 int main(int argc, char** argv) {
   using namespace fleetcal::tools;
+  CatchStopSignals(RecordStopSignal);
   CLI::App app{"fleetcal: self-calibrates DUSt3R to every driving segment of a fleet (LoRA3D)"};
   app.require_subcommand(1);
+  // --log-level and --log-json may also follow the subcommand
+  // (`fleetcal scheduler --log-level debug`); subcommands inherit this.
+  app.fallthrough();
   std::string log_level = "info";
   bool log_json = false;
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")
@@ -57,8 +80,10 @@ int main(int argc, char** argv) {
     std::cerr << "fleetcal: " << st.message() << "\n";
     return kExitUsage;
   }
-  for (auto& [sub, run] : runs) {
-    if (sub->parsed()) return run();
+  for (size_t k = 0; k < runs.size(); ++k) {
+    if (!runs[k].first->parsed()) continue;
+    if (entries[k].on_signal == OnStopSignal::kDefault) RestoreDefaultStopSignals();
+    return runs[k].second();
   }
   return kExitUsage;
 }

@@ -43,6 +43,9 @@ struct SceneDiag {
   int pairs = 0;
   double align_loss = 0;
   double pseudo_coverage = 0;   // fraction of predicted pixels kept
+  // The same per view of a pair: view 1 is the pair's reference image (its
+  // own depth), view 2 the other image in view 1's frame (the pair's motion).
+  double pseudo_coverage_view1 = 0, pseudo_coverage_view2 = 0;
   double conf_mean_raw = 0;     // transformed raw confidence, mean
   double weight_mean = 0;       // calibrated weight, mean
   double pseudo_cutoff = 0;     // the score cutoff used
@@ -145,7 +148,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                       views.gt_focal.size() != views.images.size()))
       return InvalidArgument("scene " + ref.scene + ": pseudo.source \"ground_truth\" needs the segment's depth, "
                              "poses and intrinsics; " + ref.path + " lacks some");
-    double kept = 0, total = 0, conf_sum = 0, weight_sum = 0;
+    double kept = 0, total = 0, conf_sum = 0, weight_sum = 0, kept_view2 = 0;
     for (size_t e = 0; e < problem.edges.size(); ++e) {
       const auto& pred = problem.edges[e];
       const auto& pair = aligned->pairs[e];
@@ -177,12 +180,15 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
         s.pts1 = ToTensor(pair.label_i, {h, w, 3});
         s.pts2 = ToTensor(pair.label_j, {h, w, 3});
       }
+      for (int64_t p = 0; p < hw; ++p) kept_view2 += valid_j[p];
       s.mask1 = ToMask(valid_i, {h, w});
       s.mask2 = ToMask(valid_j, {h, w});
       samples.push_back(std::move(s));
     }
     d.pseudo_cutoff = cutoff;
     d.pseudo_coverage = total > 0 ? kept / total : 0;
+    d.pseudo_coverage_view1 = total > 0 ? 2 * (kept - kept_view2) / total : 0;
+    d.pseudo_coverage_view2 = total > 0 ? 2 * kept_view2 / total : 0;
     d.conf_mean_raw = total > 0 ? conf_sum / total : 0;
     d.weight_mean = total > 0 ? weight_sum / total : 0;
     ctx.Log("calibrate: scene " + ref.scene + ": " + std::to_string(d.pairs) + " pairs, align loss " +
@@ -257,6 +263,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
   for (const auto& d : diags) {
     diag["scenes"].push_back({{"scene", d.scene}, {"frames", d.frames}, {"pairs", d.pairs},
                               {"align_loss", d.align_loss}, {"pseudo_coverage", d.pseudo_coverage},
+                              {"pseudo_coverage_view1", d.pseudo_coverage_view1},
+                              {"pseudo_coverage_view2", d.pseudo_coverage_view2},
                               {"conf_mean_before", d.conf_mean_raw}, {"weight_mean_after", d.weight_mean},
                               {"seconds_load", d.seconds_load}, {"seconds_predict", d.seconds_predict},
                               {"seconds_align", d.seconds_align}});
@@ -268,6 +276,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     }
     for (const auto& [name, value] :
          std::vector<std::pair<std::string, double>>{{"pseudo_coverage", d.pseudo_coverage},
+                                                     {"pseudo_coverage_view1", d.pseudo_coverage_view1},
+                                                     {"pseudo_coverage_view2", d.pseudo_coverage_view2},
                                                      {"align_loss", d.align_loss},
                                                      {"conf_mean_before", d.conf_mean_raw},
                                                      {"weight_mean_after", d.weight_mean},
