@@ -96,8 +96,7 @@ StatusOr<ServerKeys> LoadServerKeys(const KeyFiles& files);
 // Makes `socket` a CURVE server in kZapDomain and asks libzmq to enforce the
 // domain (ZMQ_ZAP_ENFORCE_DOMAIN: refuse when no ZAP handler answers).
 // `*enforced` (may be null) tells whether this libzmq build knows that option;
-// where it does not (a stable build without the draft API), failing closed
-// rests on the handler being bound before the socket and outliving it.
+// the scheduler refuses to start CURVE where it does not (CurveServer::Secure).
 // Call before bind.
 Status ApplyServerKeys(zmq::socket_t& socket, const KeyPair& own, bool* enforced);
 

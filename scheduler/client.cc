@@ -1,6 +1,7 @@
 #include "scheduler/client.h"
 
 #include <chrono>
+#include <thread>
 #include <cstdlib>
 
 #include <zmq.hpp>
@@ -50,6 +51,10 @@ StatusOr<std::unique_ptr<Client>> Client::Connect(const std::string& endpoint, i
     c->sock_ = std::make_unique<Sock>(*c->context_);
     c->sock_->s.set(zmq::sockopt::linger, 0);
     c->sock_->s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
+    // Explicit marks: a client has one request in flight; a scheduler that
+    // answers a burst (late replies) is held to this many messages.
+    c->sock_->s.set(zmq::sockopt::sndhwm, 100);
+    c->sock_->s.set(zmq::sockopt::rcvhwm, 100);
     RETURN_IF_ERROR(curve::ApplyClientKeys(c->sock_->s, *keys));
     c->sock_->s.connect(endpoint);
   } catch (const zmq::error_t& e) {
@@ -62,14 +67,21 @@ StatusOr<protocol::Message> Client::Request(const protocol::Message& request) {
   zmq::socket_t& s = sock_->s;
   // Blocking send: the DEALER queues it until the connection is up.
   std::vector<std::string> frames = protocol::Encode(request, false);
-  try {
-    for (size_t i = 0; i < frames.size(); ++i) {
-      s.send(zmq::buffer(frames[i]),
-             i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+  auto send = [&]() -> Status {
+    try {
+      for (size_t i = 0; i < frames.size(); ++i) {
+        s.send(zmq::buffer(frames[i]),
+               i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
+      }
+    } catch (const zmq::error_t& e) {
+      return Unavailable(std::string("send to scheduler: ") + e.what());
     }
-  } catch (const zmq::error_t& e) {
-    return Unavailable(std::string("send to scheduler: ") + e.what());
-  }
+    return Status::Ok();
+  };
+  RETURN_IF_ERROR(send());
+  // A "rate_limited" answer (this client asked for too much too fast) is
+  // waited out and the request sent again, until the timeout.
+  int64_t backoff_ms = 20;
   auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms_);
   while (true) {
     auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
@@ -99,6 +111,13 @@ StatusOr<protocol::Message> Client::Request(const protocol::Message& request) {
     if (m->type == protocol::Type::kError) {
       std::string code = m->body["code"].get<std::string>();
       std::string msg = m->body["message"].get<std::string>();
+      if (code == "rate_limited" && std::chrono::steady_clock::now() +
+                                            std::chrono::milliseconds(backoff_ms) < deadline) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));
+        backoff_ms = std::min<int64_t>(backoff_ms * 2, 1000);
+        RETURN_IF_ERROR(send());
+        continue;
+      }
       if (code == "not_found") return NotFound(msg);
       if (code == "bad_request") return InvalidArgument(msg);
       return FailedPrecondition(msg);

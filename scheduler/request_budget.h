@@ -2,7 +2,8 @@
 // RETRY): a token bucket per ZeroMQ identity. A client that floods requests
 // gets a cheap "rate_limited" error past its budget instead of a full reply,
 // so it cannot take the loop's time from the workers (issue 7: a slow client
-// cannot stall dispatch). Workers' messages are never budgeted.
+// cannot stall dispatch). Workers' messages are never budgeted. The same
+// bucket, counted in bytes, limits the artifact bytes a client is sent.
 #pragma once
 
 #include <algorithm>
@@ -17,16 +18,17 @@ class RequestBudget {
   // `per_s` requests a second on average, up to `burst` at once.
   RequestBudget(double per_s, double burst) : per_ms_(per_s / 1000.0), burst_(burst) {}
 
-  // Whether `peer` may have one more request answered at `now_ms`.
-  bool Take(const std::string& peer, int64_t now_ms) {
+  // Whether `peer` may have one more request (or `cost` more units) answered
+  // at `now_ms`; a cost above the burst is never granted.
+  bool Take(const std::string& peer, int64_t now_ms, double cost = 1.0) {
     auto [it, fresh] = buckets_.try_emplace(peer, Bucket{burst_, now_ms});
     Bucket& b = it->second;
     if (!fresh) {
       b.tokens = std::min(burst_, b.tokens + per_ms_ * static_cast<double>(now_ms - b.last_ms));
       b.last_ms = now_ms;
     }
-    if (b.tokens < 1.0) return false;
-    b.tokens -= 1.0;
+    if (b.tokens < cost) return false;
+    b.tokens -= cost;
     return true;
   }
   // Drops the buckets of peers idle long enough to be full again: the map

@@ -42,7 +42,20 @@ Status SchedulerOptions::Check() const {
   if (!(client_requests_per_s > 0) || !(client_request_burst >= 1)) {
     return InvalidArgument("scheduler: client request budget needs a rate > 0 and a burst >= 1");
   }
-  if (!http.empty()) RETURN_IF_ERROR(ParseHttpAddress(http).status());
+  if (!(client_pull_bytes_per_s > 0) ||
+      !(client_pull_burst_bytes >= static_cast<double>(protocol::kChunkBytes))) {
+    return InvalidArgument("scheduler: client pull budget needs a rate > 0 and a burst of at least "
+                           "one chunk (" + std::to_string(protocol::kChunkBytes) + " bytes)");
+  }
+  if (!http.empty()) {
+    ASSIGN_OR_RETURN(auto hp, ParseHttpAddress(http));
+    // The web page and JSON API have no authentication (they serve artifact
+    // bytes too): loopback only, CURVE keys or not, unless --http-public.
+    if (!http_public && !IsLoopbackEndpoint("tcp://" + hp.first + ":" + std::to_string(hp.second))) {
+      return InvalidArgument("scheduler: the web page (--http " + http + ") has no authentication "
+                             "and serves loopback only; pass --http-public to serve it on " + hp.first);
+    }
+  }
   if (secret_key_file.empty() != allowed_keys_file.empty()) {
     return InvalidArgument("scheduler: CURVE needs both its secret key (--secret-key) and the "
                            "allowlist (--allowed-keys), or --keys DIR holding both");
@@ -250,6 +263,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       // Once a second: forget quiet clients, and say what was refused or
       // dropped (one line, not one per message of a flood).
       client_budget.ForgetIdle(t);
+      pull_budget.ForgetIdle(t);
       budget_swept_ms = t;
       if (rate_limited > 0 || undelivered > 0) {
         spdlog::warn("scheduler: in the last second {} client requests were over their budget "

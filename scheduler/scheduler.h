@@ -21,6 +21,7 @@ struct SchedulerOptions {
   std::string bind = "tcp://127.0.0.1:5555";
   std::string http;                 // HOST:PORT of the web page, JSON API, /metrics; empty: off
   bool insecure = false;            // allow a non-loopback bind without CURVE keys
+  bool http_public = false;         // allow --http beyond loopback (it has no authentication)
   // CURVE (deploy/README.md "Keys"): this scheduler's secret key file
   // (scheduler.key_secret) and the allowlist of the public keys it admits
   // (allowed_keys). Both or neither; with them every peer must be listed.
@@ -34,13 +35,21 @@ struct SchedulerOptions {
   int credit_chunks = 4;            // chunks in flight per upload (credit window)
   int max_active_uploads = 16;      // chunked uploads receiving credit at once
   // Send and receive high-water marks, messages per peer: what a peer that
-  // never reads can make the scheduler hold is at most this many replies.
-  int hwm = 1000;
+  // never reads can make the scheduler hold is at most this many replies
+  // (of at most one PULL chunk, 256 KiB, each: ~25 MiB per peer). Workers
+  // read continuously on their I/O thread and never have more than a few
+  // messages queued.
+  int hwm = 100;
   // Client requests answered per peer: on average per second, and at once.
   // Past that a request gets a small "rate_limited" error (workers' messages
   // are never limited).
   double client_requests_per_s = 1000;
   double client_request_burst = 1000;
+  // Artifact bytes sent to one client in PULL replies, per second and at
+  // once (at least one chunk). Past it a PULL gets "rate_limited", which the
+  // client waits out; a 20 MB adapter fits in the burst.
+  double client_pull_bytes_per_s = 64 << 20;
+  double client_pull_burst_bytes = 32 << 20;
   std::string endpoint_file;        // when set: the bound endpoint is written here
   uint64_t seed = 0;                // jitter seed; 0: random
   // A failed store write is retried after 100 ms, doubling up to this (and

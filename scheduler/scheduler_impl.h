@@ -68,7 +68,8 @@ struct Scheduler::Impl {
         clock(c),
         table(c, p),
         router(context, zmq::socket_type::router),
-        client_budget(o.client_requests_per_s, o.client_request_burst) {}
+        client_budget(o.client_requests_per_s, o.client_request_burst),
+        pull_budget(o.client_pull_bytes_per_s, o.client_pull_burst_bytes) {}
 
   // scheduler.cc
   Status Recover();
@@ -135,6 +136,7 @@ struct Scheduler::Impl {
   // Finished runs whose status write failed: tried again at the next flush.
   std::vector<std::pair<std::string, std::string>> unfinished_runs;
   RequestBudget client_budget;
+  RequestBudget pull_budget;         // PULL reply bytes per client
   int64_t rate_limited = 0;          // client requests refused by the budget
   int64_t budget_swept_ms = 0;       // when idle peers last left client_budget
   int64_t undelivered = 0;           // replies dropped (a peer's queue full or the peer gone)

@@ -455,5 +455,88 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   EXPECT_LT(rss_b - rss_before, int64_t{256} << 20);
 }
 
+TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
+  // A 3 MB adapter in the store, then a client that asks for its bytes as
+  // fast as it can and never reads, while a 40-job run goes through. Each
+  // PULL reply carries up to a chunk of bytes, so what the scheduler may hold
+  // for that client is bounded by the high-water mark (messages) times the
+  // chunk, and the bytes it reads from disk for it by the pull budget.
+  std::string big(3'000'000, 'a');
+  for (size_t i = 0; i < big.size(); i += 4096) big[i] = static_cast<char>(i >> 12);
+  std::atomic<int> runs{0};
+  HandlerRegistry reg;
+  reg.Register("big", [&big](const JobSpec& spec, JobContext& ctx) -> StatusOr<JobResult> {
+    std::string path = ctx.scratch_dir() + "/adapter.safetensors";
+    std::ofstream(path, std::ios::binary) << big;
+    JobResult r;
+    r.artifacts.push_back({"adapter", "adapter.safetensors", "", path, spec.scenes});
+    return r;
+  });
+  reg.Register("short", [&runs](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ++runs;
+    return JobResult{};
+  });
+  StartWorker(&reg, 2);
+  ASSERT_EQ(WaitRun(Submit("big", 1))["state"], "succeeded");
+  auto first = Ask(protocol::Type::kPull, {{"scene", "s0"}});  // what the flood asks for
+  ASSERT_TRUE(first.ok()) << first.status();
+  ASSERT_EQ(first->frames.size(), 1u);
+  std::string run = Submit("short", 40);
+  const int64_t rss_before = ResidentBytes();
+  std::atomic<bool> stop_flood{false};
+  std::atomic<int64_t> sent{0};
+  std::thread flooder([&] {
+    RawClient flood(scheduler_->endpoint());
+    const protocol::Message pull = protocol::Make(protocol::Type::kPull, {{"scene", "s0"}});
+    while (!stop_flood.load()) {
+      if (flood.Send(pull)) {  // and never reads a reply
+        ++sent;
+      } else {
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      }
+    }
+  });
+  json b = WaitRun(run);
+  auto wait_for_sent = [&](int64_t n) {
+    for (int i = 0; i < 1200 && sent.load() < n; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return sent.load();
+  };
+  const int64_t sent_a = wait_for_sent(3'000);
+  const int64_t rss_a = ResidentBytes();
+  const int64_t sent_b = wait_for_sent(sent_a + 20'000);
+  const int64_t rss_b = ResidentBytes();
+  stop_flood = true;
+  flooder.join();
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  EXPECT_EQ(runs.load(), 40);
+  ASSERT_GE(sent_b - sent_a, 20'000) << "the flood was not a flood";
+  std::cout << "PULL flood: resident memory +" << (rss_a - rss_before) / (1 << 20) << " MB after "
+            << sent_a << " requests, +" << (rss_b - rss_before) / (1 << 20) << " MB after " << sent_b
+            << "\n";
+  // With 1 MiB chunks, a high-water mark of 1,000 and no byte budget the
+  // same flood grew the process by 3.6 GB (and took 15 s).
+  EXPECT_LT(rss_b - rss_before, int64_t{128} << 20)
+      << "grew by " << (rss_a - rss_before) / (1 << 20) << " MB, then to "
+      << (rss_b - rss_before) / (1 << 20) << " MB while " << sent_b - sent_a
+      << " more requests came";
+  // A well-behaved client still pulls the whole adapter, intact.
+  auto c = Client::Connect(scheduler_->endpoint(), 10'000);
+  ASSERT_TRUE(c.ok()) << c.status();
+  std::string got;
+  json req = {{"scene", "s0"}};
+  for (;;) {
+    req["offset"] = static_cast<int64_t>(got.size());
+    auto r = (*c)->Request(protocol::Make(protocol::Type::kPull, req));
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_EQ(r->frames.size(), 1u);
+    got += r->frames[0];
+    if (r->body.value("done", true)) break;
+  }
+  EXPECT_EQ(Sha256Hex(got), Sha256Hex(big));
+}
+
 }  // namespace
 }  // namespace fleetcal::scheduler

@@ -72,8 +72,10 @@ CurveServer::~CurveServer() {
 Status CurveServer::Secure(zmq::socket_t& router) {
   RETURN_IF_ERROR(curve::ApplyServerKeys(router, keys_.own, &enforced_));
   if (!enforced_) {
-    spdlog::info("scheduler: this libzmq has no ZMQ_ZAP_ENFORCE_DOMAIN (draft API off); "
-                 "the ZAP handler, bound first, is what refuses unlisted peers");
+    // Fail closed: without the option libzmq admits a CURVE peer whenever no
+    // ZAP handler answers, so this build cannot promise what --keys means.
+    return FailedPrecondition("scheduler: this libzmq cannot set ZMQ_ZAP_ENFORCE_DOMAIN (built "
+                              "without its draft API); refusing to serve CURVE without it");
   }
   return Status::Ok();
 }

@@ -244,6 +244,29 @@ TEST(SchedulerOptionsTest, PublicBindNeedsKeysOrInsecure) {
   EXPECT_TRUE(insecure.Check().ok());
 }
 
+TEST(SchedulerOptionsTest, PublicWebPageNeedsHttpPublicEvenWithKeys) {
+  // The web page and JSON API have no authentication and serve artifacts:
+  // CURVE keys on the ZeroMQ socket do not cover them, nor does --insecure.
+  SchedulerOptions o;
+  o.secret_key_file = "scheduler.key_secret";
+  o.allowed_keys_file = "allowed_keys";
+  o.bind = "tcp://0.0.0.0:5555";
+  for (const std::string http : {"127.0.0.1:8080", "8080", "localhost:0", "[::1]:8080"}) {
+    o.http = http;
+    EXPECT_TRUE(o.Check().ok()) << http << ": " << o.Check();
+  }
+  for (const std::string http : {"0.0.0.0:8080", "10.1.2.3:8080", "[::]:8080"}) {
+    o.http = http;
+    o.insecure = true;
+    Status st = o.Check();
+    EXPECT_EQ(st.code(), StatusCode::kInvalidArgument) << http;
+    EXPECT_NE(st.message().find("--http-public"), std::string::npos) << st;
+    o.http_public = true;
+    EXPECT_TRUE(o.Check().ok()) << http << ": " << o.Check();
+    o.http_public = false;
+  }
+}
+
 TEST(ZapVerdictTest, AdmitsOnlyListedCurveKeysInOurDomain) {
   auto pair = *curve::NewKeyPair();
   uint8_t raw[32];

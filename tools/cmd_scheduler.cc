@@ -34,6 +34,8 @@ Command kScheduler("scheduler", "Run the job scheduler (ZeroMQ ROUTER + SQLite s
       ->capture_default_str();
   app->add_option("--http", o->http, "web page, JSON API, /metrics (HOST:PORT; PORT: loopback)");
   app->add_flag("--insecure", o->insecure, "allow a non-loopback bind without CURVE keys");
+  app->add_flag("--http-public", o->http_public,
+                "serve --http beyond loopback (it has no authentication: put it behind one)");
   auto keys = std::make_shared<curve::KeyFiles>();
   app->add_option("--keys", keys->dir,
                   "CURVE key folder holding scheduler.key_secret and allowed_keys "

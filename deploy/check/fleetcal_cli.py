@@ -6,7 +6,7 @@ import shlex
 
 GLOBAL_OPTIONS = {"--log-level": True, "--log-json": False}  # name: takes a value
 SUBCOMMANDS = {
-    "scheduler": {"--db": True, "--bind": True, "--http": True, "--insecure": False,
+    "scheduler": {"--db": True, "--bind": True, "--http": True, "--insecure": False, "--http-public": False,
                   "--keys": True, "--secret-key": True, "--allowed-keys": True},
     "worker": {"--connect": True, "--device": True, "--slots": True,
                "--keys": True, "--server-key": True, "--secret-key": True},

@@ -54,11 +54,14 @@ spec:
           image: registry.example.com/fleetcal:0.1.0
           command: ["/bin/sh", "-c"]
           # sh expands the *_OPTS words (zero or more flags) from the ConfigMap.
+          # --http-public: the web page and /metrics have no authentication
+          # and serve artifacts: keep port 8080 inside the cluster (a
+          # NetworkPolicy, or an ingress that authenticates).
           args:
             - >-
               exec /usr/local/bin/fleetcal --log-level "$FLEETCAL_LOG_LEVEL" scheduler
               --db /var/lib/fleetcal/fleetcal.db --bind tcp://0.0.0.0:5555
-              --http 0.0.0.0:8080 $FLEETCAL_SCHEDULER_OPTS
+              --http 0.0.0.0:8080 --http-public $FLEETCAL_SCHEDULER_OPTS
           envFrom:
             - configMapRef:
                 name: fleetcal-config
