@@ -109,6 +109,7 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
     a.Field("select", &c.pseudo.select);
     a.Field("keep_fraction", &c.pseudo.keep_fraction);
     a.Field("source", &c.pseudo.source);
+    a.Field("keep_by", &c.pseudo.keep_by);
     return a.Finish();
   });
   r.Object("lora", [&](const json& o, const std::string& w) {
@@ -181,6 +182,8 @@ Status RunConfig::Check() const {
                           "pseudo.select must be \"calibrated\" or \"raw\""));
   RETURN_IF_ERROR(Require(pseudo.keep_fraction >= 0 && pseudo.keep_fraction <= 1,
                           "pseudo.keep_fraction must be in [0, 1]"));
+  RETURN_IF_ERROR(Require(pseudo.keep_by == "scene" || pseudo.keep_by == "view",
+                          "pseudo.keep_by must be \"scene\" or \"view\", got \"" + pseudo.keep_by + "\""));
   RETURN_IF_ERROR(Require(pseudo.source == "alignment" || pseudo.source == "ground_truth",
                           "pseudo.source must be \"alignment\" or \"ground_truth\", got \"" + pseudo.source + "\""));
   RETURN_IF_ERROR(Require(lora.rank >= 1 && lora.rank <= 1024, "lora.rank must be in [1, 1024]"));
@@ -218,6 +221,7 @@ nlohmann::json RunConfig::ToJson() const {
                 {"robust", align.robust}};
   j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}, {"keep_fraction", pseudo.keep_fraction}};
   if (pseudo.source != "alignment") j["pseudo"]["source"] = pseudo.source;  // as calib_sampling
+  if (pseudo.keep_by != "scene") j["pseudo"]["keep_by"] = pseudo.keep_by;
   j["lora"] = {{"rank", lora.rank}, {"alpha", lora.alpha}, {"targets", lora.targets}, {"dtype", lora.dtype}};
   j["train"] = {{"epochs", train.epochs}, {"batch", train.batch}, {"lr", train.lr},
                 {"lr_min", train.lr_min}, {"weight_decay", train.weight_decay},

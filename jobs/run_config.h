@@ -42,6 +42,12 @@ struct PseudoLabelConfig {
   // the cutoff (e.g. many weight-0 pixels) keep fewer than the fraction: a
   // pixel of weight 0 is never a label.
   double keep_fraction = 0;
+  // Over which pixels keep_fraction's quantile is taken: "scene" (every
+  // predicted pixel of the scene at once) or "view" (view 1's maps and view
+  // 2's maps each on their own). A model whose cross-view head (view 2, the
+  // pair's motion) is less confident than its own-depth head keeps no view-2
+  // pixel by the scene's quantile, and then learns no motion at all.
+  std::string keep_by = "scene";
   // Where the labels' geometry comes from: "alignment" (the method, Eq. 10)
   // or "ground_truth" (a research upper bound: the segment's depth and poses
   // in place of the aligned geometry, at the same selected pixels; the

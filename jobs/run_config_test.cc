@@ -51,6 +51,15 @@ TEST(RunConfigTest, CalibSamplingKeepsTheHashOfConfigsWithoutIt) {
   ASSERT_TRUE(again.ok());
   EXPECT_EQ(again->calib_sampling, "even");
   EXPECT_EQ(again->Hash(), even->Hash());
+  // pseudo.keep_by likewise: absent when "scene", kept when "view".
+  EXPECT_FALSE(def->ToJson()["pseudo"].contains("keep_by"));
+  auto scene = RunConfig::FromJson(json::parse(R"({"pseudo":{"keep_by":"scene"}})"));
+  ASSERT_TRUE(scene.ok()) << scene.status();
+  EXPECT_EQ(scene->Hash(), def->Hash());
+  auto view = RunConfig::FromJson(json::parse(R"({"pseudo":{"keep_by":"view","keep_fraction":0.3}})"));
+  ASSERT_TRUE(view.ok()) << view.status();
+  EXPECT_EQ(RunConfig::FromJson(view->ToJson())->pseudo.keep_by, "view");
+  EXPECT_EQ(RunConfig::FromJson(view->ToJson())->Hash(), view->Hash());
 }
 
 TEST(RunConfigTest, BadValuesNameTheKey) {
@@ -69,6 +78,7 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
       {R"({"bogus":1})", "bogus"},
       {R"({"calib_sampling":"every"})", "calib_sampling"},
       {R"({"pseudo":{"source":"oracle"}})", "pseudo.source"},
+      {R"({"pseudo":{"keep_by":"pair"}})", "pseudo.keep_by"},
   };
   for (const auto& c : cases) {
     auto r = RunConfig::FromJson(json::parse(c.text));

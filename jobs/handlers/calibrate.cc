@@ -46,6 +46,7 @@ struct SceneDiag {
   // The same per view of a pair: view 1 is the pair's reference image (its
   // own depth), view 2 the other image in view 1's frame (the pair's motion).
   double pseudo_coverage_view1 = 0, pseudo_coverage_view2 = 0;
+  double pseudo_cutoff_view2 = 0;  // pseudo_cutoff is view 1's
   double conf_mean_raw = 0;     // transformed raw confidence, mean
   double weight_mean = 0;       // calibrated weight, mean
   double pseudo_cutoff = 0;     // the score cutoff used
@@ -131,16 +132,22 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       if (raw) return ConfTransformed(which ? pred.conf_j[p] : pred.conf_i[p], cfg);
       return which ? pair.weight_j[p] : pair.weight_i[p];
     };
-    double cutoff = cfg.pseudo.cutoff;
+    // cutoff[which]: view 1's and view 2's (the same unless keep_by "view").
+    double cutoff[2] = {cfg.pseudo.cutoff, cfg.pseudo.cutoff};
     if (cfg.pseudo.keep_fraction > 0) {
-      std::vector<double> all;
-      all.reserve(problem.edges.size() * 2 * hw);
-      for (size_t e = 0; e < problem.edges.size(); ++e)
-        for (int which = 0; which < 2; ++which)
-          for (int64_t p = 0; p < hw; ++p) all.push_back(score(e, which, p));
-      size_t k = std::min(all.size() - 1, static_cast<size_t>((1.0 - cfg.pseudo.keep_fraction) * all.size()));
-      std::nth_element(all.begin(), all.begin() + k, all.end());
-      cutoff = all[k];
+      const bool by_view = cfg.pseudo.keep_by == "view";
+      for (int pass = 0; pass < (by_view ? 2 : 1); ++pass) {
+        std::vector<double> all;
+        all.reserve(problem.edges.size() * 2 * hw);
+        for (size_t e = 0; e < problem.edges.size(); ++e)
+          for (int which = 0; which < 2; ++which)
+            if (!by_view || which == pass)
+              for (int64_t p = 0; p < hw; ++p) all.push_back(score(e, which, p));
+        size_t k = std::min(all.size() - 1, static_cast<size_t>((1.0 - cfg.pseudo.keep_fraction) * all.size()));
+        std::nth_element(all.begin(), all.begin() + k, all.end());
+        if (by_view) cutoff[pass] = all[k];
+        else cutoff[0] = cutoff[1] = all[k];
+      }
     }
     const bool gt_labels = cfg.pseudo.source == "ground_truth";
     if (gt_labels && (views.gt_depth.size() != views.images.size() ||
@@ -156,8 +163,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       for (int64_t p = 0; p < hw; ++p) {
         conf_sum += ConfTransformed(pred.conf_i[p], cfg) + ConfTransformed(pred.conf_j[p], cfg);
         weight_sum += pair.weight_i[p] + pair.weight_j[p];
-        valid_i[p] = score(e, 0, p) > cutoff;
-        valid_j[p] = score(e, 1, p) > cutoff;
+        valid_i[p] = score(e, 0, p) > cutoff[0];
+        valid_j[p] = score(e, 1, p) > cutoff[1];
         kept += valid_i[p] + valid_j[p];
       }
       total += 2.0 * hw;
@@ -185,7 +192,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       s.mask2 = ToMask(valid_j, {h, w});
       samples.push_back(std::move(s));
     }
-    d.pseudo_cutoff = cutoff;
+    d.pseudo_cutoff = cutoff[0];
+    d.pseudo_cutoff_view2 = cutoff[1];
     d.pseudo_coverage = total > 0 ? kept / total : 0;
     d.pseudo_coverage_view1 = total > 0 ? 2 * (kept - kept_view2) / total : 0;
     d.pseudo_coverage_view2 = total > 0 ? 2 * kept_view2 / total : 0;
@@ -282,6 +290,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                                                      {"conf_mean_before", d.conf_mean_raw},
                                                      {"weight_mean_after", d.weight_mean},
                                                      {"pseudo_cutoff", d.pseudo_cutoff},
+                                                     {"pseudo_cutoff_view2", d.pseudo_cutoff_view2},
                                                      {"seconds_predict", d.seconds_predict},
                                                      {"seconds_align", d.seconds_align}})
       result.metrics.push_back({d.scene, "calibration", name, value});

@@ -233,6 +233,36 @@ TEST_F(HandlersTest, EvenCalibSamplingTakesEveryKthFrameOfTheSplit) {
   EXPECT_EQ(nlohmann::json::parse(diag->bytes)["scenes"][0]["frames"], nlohmann::json({0, 5, 10, 15}));
 }
 
+TEST_F(HandlersTest, KeepByViewKeepsTheFractionOfEachViewsPixels) {
+  // keep_fraction by "view": a quantile per view of the pairs, so view 2's
+  // maps (the pairs' motion) get their share of labels however their
+  // confidence compares with view 1's; by "scene", one quantile over both.
+  auto coverage = [&](const std::string& keep_by) {
+    JobSpec spec = Spec("calibrate", "j.keep." + keep_by);
+    spec.spec["config"]["pseudo"] = {{"keep_fraction", 0.3}, {"keep_by", keep_by}};
+    // Raw confidence as the weights' base (>= 1): no ties at weight 0.
+    spec.spec["config"]["align"] = {{"conf_transform", "none"}};
+    TestContext ctx(root_ + "/scratch_keep_" + keep_by);
+    auto cal = RunCalibrate(spec, ctx);
+    EXPECT_TRUE(cal.ok()) << cal.status();
+    std::map<std::string, double> m;
+    if (cal.ok())
+      for (const auto& x : cal->metrics) m[x.name] = x.value;
+    return m;
+  };
+  auto view = coverage("view");
+  ASSERT_TRUE(view.count("pseudo_coverage_view1") && view.count("pseudo_coverage_view2"));
+  EXPECT_NEAR(view["pseudo_coverage_view1"], 0.3, 0.02);
+  EXPECT_NEAR(view["pseudo_coverage_view2"], 0.3, 0.02);
+  EXPECT_NEAR(view["pseudo_coverage"], 0.3, 0.02);
+  auto scene = coverage("scene");
+  EXPECT_NEAR(scene["pseudo_coverage"], 0.3, 0.02);
+  EXPECT_NEAR(scene["pseudo_coverage_view1"] + scene["pseudo_coverage_view2"], 0.6, 0.04);
+  // The views' cutoffs differ unless both views score alike.
+  EXPECT_NE(view["pseudo_cutoff"], view["pseudo_cutoff_view2"]);
+  EXPECT_DOUBLE_EQ(scene["pseudo_cutoff"], scene["pseudo_cutoff_view2"]);
+}
+
 TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   // The research upper bound trains on the segment's own geometry.
   JobSpec spec = Spec("calibrate", "j.gt");
