@@ -398,6 +398,40 @@ TEST_F(SmallBudgetTest, ClientOverItsRequestBudgetGetsRateLimitedRepliesAndOther
   EXPECT_EQ(r->body["run"], run);
 }
 
+// A client on its own thread that sends `request` as fast as the scheduler
+// takes it and never reads a reply; counts what it sent.
+class Flooder {
+ public:
+  Flooder(const std::string& endpoint, protocol::Message request)
+      : thread_([this, endpoint, request = std::move(request)] {
+          RawClient flood(endpoint);
+          while (!stop_.load()) {
+            if (flood.Send(request)) {
+              ++sent_;
+            } else {
+              std::this_thread::sleep_for(std::chrono::microseconds(100));
+            }
+          }
+        }) {}
+  ~Flooder() { Stop(); }
+  // Waits (up to a minute) until `n` requests went out; how many did.
+  int64_t WaitForSent(int64_t n) {
+    for (int i = 0; i < 1200 && sent_.load() < n; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return sent_.load();
+  }
+  void Stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+
+ private:
+  std::atomic<bool> stop_{false};
+  std::atomic<int64_t> sent_{0};
+  std::thread thread_;
+};
+
 TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
   std::atomic<int> runs{0};
   HandlerRegistry reg;
@@ -409,38 +443,19 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   StartWorker(&reg, 2);
   std::string run = Submit("short", 40);
   const int64_t rss_before = ResidentBytes();
-  std::atomic<bool> stop_flood{false};
-  std::atomic<int64_t> sent{0};
-  std::thread flooder([&] {
-    RawClient flood(scheduler_->endpoint());
-    const protocol::Message status = protocol::Make(protocol::Type::kStatus, {{"run", run}});
-    while (!stop_flood.load()) {
-      if (flood.Send(status)) {  // and never reads a reply
-        ++sent;
-      } else {
-        std::this_thread::sleep_for(std::chrono::microseconds(100));
-      }
-    }
-  });
+  Flooder flood(scheduler_->endpoint(), protocol::Make(protocol::Type::kStatus, {{"run", run}}));
   json b = WaitRun(run);
   // The flood goes on: what the scheduler holds for the client must level
   // off (replies past the high-water mark are dropped, requests past the
   // budget answered with a small error), not grow with the requests. The
   // marks are counted in requests, not seconds, so that a loaded machine
   // (a slower flood) measures the same thing: from 5,000 requests on, the
-  // budget's burst and both high-water marks (1,000 each) are used up.
-  auto wait_for_sent = [&](int64_t n) {
-    for (int i = 0; i < 1200 && sent.load() < n; ++i) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    return sent.load();
-  };
-  const int64_t sent_a = wait_for_sent(5'000);
+  // budget's burst (1,000) and both high-water marks (100 each) are used up.
+  const int64_t sent_a = flood.WaitForSent(5'000);
   const int64_t rss_a = ResidentBytes();
-  const int64_t sent_b = wait_for_sent(sent_a + 40'000);
+  const int64_t sent_b = flood.WaitForSent(sent_a + 40'000);
   const int64_t rss_b = ResidentBytes();
-  stop_flood = true;
-  flooder.join();
+  flood.Stop();
   ASSERT_EQ(b["state"], "succeeded") << b.dump();
   EXPECT_EQ(runs.load(), 40);
   ASSERT_GE(sent_a, 5'000) << "the flood was not a flood";
@@ -484,32 +499,13 @@ TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMe
   ASSERT_EQ(first->frames.size(), 1u);
   std::string run = Submit("short", 40);
   const int64_t rss_before = ResidentBytes();
-  std::atomic<bool> stop_flood{false};
-  std::atomic<int64_t> sent{0};
-  std::thread flooder([&] {
-    RawClient flood(scheduler_->endpoint());
-    const protocol::Message pull = protocol::Make(protocol::Type::kPull, {{"scene", "s0"}});
-    while (!stop_flood.load()) {
-      if (flood.Send(pull)) {  // and never reads a reply
-        ++sent;
-      } else {
-        std::this_thread::sleep_for(std::chrono::microseconds(100));
-      }
-    }
-  });
+  Flooder flood(scheduler_->endpoint(), protocol::Make(protocol::Type::kPull, {{"scene", "s0"}}));
   json b = WaitRun(run);
-  auto wait_for_sent = [&](int64_t n) {
-    for (int i = 0; i < 1200 && sent.load() < n; ++i) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    return sent.load();
-  };
-  const int64_t sent_a = wait_for_sent(3'000);
+  const int64_t sent_a = flood.WaitForSent(3'000);
   const int64_t rss_a = ResidentBytes();
-  const int64_t sent_b = wait_for_sent(sent_a + 20'000);
+  const int64_t sent_b = flood.WaitForSent(sent_a + 20'000);
   const int64_t rss_b = ResidentBytes();
-  stop_flood = true;
-  flooder.join();
+  flood.Stop();
   ASSERT_EQ(b["state"], "succeeded") << b.dump();
   EXPECT_EQ(runs.load(), 40);
   ASSERT_GE(sent_b - sent_a, 20'000) << "the flood was not a flood";
