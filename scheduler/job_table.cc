@@ -55,7 +55,11 @@ void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool wri
   if (!e.rec.timings.is_object()) e.rec.timings = nlohmann::json::object();
   switch (s) {
     case JobState::kQueued: e.rec.timings["queued"] = now; break;
-    case JobState::kRunning: e.rec.timings["started"] = now; break;
+    case JobState::kRunning:
+      e.rec.timings["started"] = now;
+      // Kept after the lease ends: which worker ran (or last ran) the job.
+      e.rec.timings["worker"] = e.rec.lease_owner;
+      break;
     case JobState::kSucceeded:
     case JobState::kFailed:
     case JobState::kCancelled: e.rec.timings["finished"] = now; break;

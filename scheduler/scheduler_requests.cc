@@ -127,7 +127,10 @@ json Scheduler::Impl::JobJson(const JobRecord& j) const {
             {"attempt", j.attempt},
             {"max_attempts", j.max_attempts},
             {"priority", j.priority},
-            {"worker", j.lease_owner.empty() ? json(nullptr) : json(j.lease_owner)},
+            // The lease holder, or once the job ended the worker that ran it last.
+            {"worker", !j.lease_owner.empty() ? json(j.lease_owner)
+                       : j.timings.is_object() && j.timings.contains("worker") ? j.timings["worker"]
+                                                                               : json(nullptr)},
             {"error", j.error.empty() ? json(nullptr) : json(j.error)},
             {"depends_on", j.depends_on},
             {"timings", j.timings}};

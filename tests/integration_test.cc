@@ -7,6 +7,7 @@
 #include <map>
 #include <memory>
 #include <set>
+#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -171,11 +172,37 @@ TEST_F(ClusterTest, ThreeWorkersRunTwoHundredJobs) {
     EXPECT_EQ(j["state"], "succeeded");
     EXPECT_EQ(j["attempt"], 1);
     EXPECT_EQ(j["error"], nullptr);
+    // A finished job still names the worker that ran it.
+    ASSERT_TRUE(j["worker"].is_string()) << j.dump();
+    workers_used.insert(j["worker"].get<std::string>());
   }
+  EXPECT_GE(workers_used.size(), 2u);
+  for (const auto& w : workers_used) EXPECT_TRUE(w == "wa" || w == "wb" || w == "wc") << w;
   // Every job's log reached the store.
   std::string logs;
   EXPECT_EQ(Cli({"logs", s["jobs"][0]["id"], "--connect", endpoint_}, &logs), 0);
   EXPECT_NE(logs.find("sleeping 20 ms"), std::string::npos) << logs;
+  EXPECT_EQ(Cli({"logs", s["jobs"][0]["id"], "--json", "--connect", endpoint_}, &logs), 0);
+  {
+    std::istringstream lines(logs);
+    std::string line;
+    int n = 0;
+    while (std::getline(lines, line)) {
+      auto l = json::parse(line, nullptr, false);
+      ASSERT_TRUE(l.is_object() && l["line"].is_string() && l["attempt"] == 1) << line;
+      ++n;
+    }
+    EXPECT_GT(n, 0);
+  }
+  // --watch on a 200-job run: one screen (the bar, no rows once all
+  // succeeded); with --json one object per line and no terminal codes.
+  std::string watch;
+  EXPECT_EQ(Cli({"status", run, "--watch", "--connect", endpoint_}, &watch), 0);
+  EXPECT_NE(watch.find("200/200 done"), std::string::npos) << watch;
+  EXPECT_LE(std::count(watch.begin(), watch.end(), '\n'), 3) << watch;
+  EXPECT_EQ(Cli({"status", run, "--watch", "--json", "--connect", endpoint_}, &watch), 0);
+  EXPECT_EQ(watch.find('\033'), std::string::npos);
+  EXPECT_EQ(json::parse(watch)["counts"]["succeeded"], 200) << watch;
   // The adapter of a scene can be pulled, checksum-verified.
   std::string pulled;
   EXPECT_EQ(Cli({"pull", "seg7", "-o", (dir_ / "pulled").string(), "--connect", endpoint_},

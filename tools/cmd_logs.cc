@@ -1,4 +1,4 @@
-// `fleetcal logs JOB [--attempt N] [--follow]`.
+// `fleetcal logs JOB [--attempt N] [--follow] [--json]`.
 #include <chrono>
 #include <thread>
 
@@ -11,6 +11,7 @@ struct LogsOptions {
   std::string job;
   int attempt = -1;
   bool follow = false;
+  bool json = false;  // one object per line: {seq, attempt, line}
   std::string connect;
 };
 
@@ -22,7 +23,12 @@ int RunLogs(const LogsOptions& o) {
     auto reply = Ask(o.connect, protocol::Make(protocol::Type::kLogs, req));
     if (!reply.ok()) return ExitFor(reply.status(), "logs");
     for (const auto& l : reply->body["lines"]) {
-      std::cout << "[" << l["attempt"].get<int>() << "] " << l["line"].get<std::string>() << "\n";
+      if (o.json) {
+        std::cout << nlohmann::json{{"seq", l["seq"]}, {"attempt", l["attempt"]}, {"line", l["line"]}}.dump()
+                  << "\n";
+      } else {
+        std::cout << "[" << l["attempt"].get<int>() << "] " << l["line"].get<std::string>() << "\n";
+      }
       after = std::max<int64_t>(after, l["seq"].get<int64_t>());
     }
     std::cout.flush();
@@ -39,6 +45,7 @@ Command kLogs("logs", "Print a job's log lines (every attempt, or --attempt N)",
   app->add_option("job", o->job, "job id")->required();
   app->add_option("--attempt", o->attempt, "only this attempt");
   app->add_flag("--follow,-f", o->follow, "keep printing until the job ends");
+  app->add_flag("--json", o->json, "one JSON object per line: {seq, attempt, line}");
   AddConnectOption(app, &o->connect);
   return [o] { return RunLogs(*o); };
 });

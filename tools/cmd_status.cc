@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cstdio>
 #include <thread>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -52,12 +53,38 @@ std::string CountsLine(const json& c) {
   return out.empty() ? "-" : out;
 }
 
-void PrintRun(const json& b) {
+// The whole table; with `compact` (the --watch view) only the jobs that run
+// or failed, at most `max_rows` of them, under a bar of the run's progress,
+// so a run of a thousand jobs redraws in one screen.
+void PrintRun(const json& b, bool compact = false, size_t max_rows = 20) {
   std::printf("run %s  %s  tag '%s'  %s\n", Str(b["run"]).c_str(), Str(b["state"]).c_str(),
               b.value("tag", "").c_str(), CountsLine(b["counts"]).c_str());
+  std::vector<json> rows;
+  if (compact) {
+    const json& c = b["counts"];
+    const int total = [&] {
+      int n = 0;
+      for (const auto& [k, v] : c.items()) n += v.get<int>();
+      return n;
+    }();
+    const int done = c.value("succeeded", 0) + c.value("failed", 0) + c.value("cancelled", 0);
+    const int width = 40, filled = total > 0 ? width * done / total : 0;
+    std::printf("[%s%s] %d/%d done\n", std::string(filled, '#').c_str(),
+                std::string(width - filled, '.').c_str(), done, total);
+    for (const auto& j : b["jobs"])
+      if (j["state"] == "running" || j["state"] == "failed") rows.push_back(j);
+  } else {
+    for (const auto& j : b["jobs"]) rows.push_back(j);
+  }
+  if (compact && rows.empty()) return;
   std::printf("%-34s %-10s %-10s %3s %-24s %s\n", "JOB", "KIND", "STATE", "TRY", "WORKER",
               "PROGRESS / ERROR");
-  for (const auto& j : b["jobs"]) {
+  size_t shown = 0;
+  for (const auto& j : rows) {
+    if (compact && shown++ == max_rows) {
+      std::printf("... and %zu more running or failed\n", rows.size() - max_rows);
+      break;
+    }
     std::string detail;
     if (j.contains("stage")) {
       char buf[64];
@@ -96,13 +123,14 @@ int RunStatus(const StatusOptions& o) {
     const json& b = reply->body;
     bool finished = !o.run.empty() && b["state"] != "active";
     if (!(o.wait && !finished && !o.watch)) {
-      if (o.watch) std::printf("\033[H\033[2J");
+      // --watch --json: one JSON object per line, for scripts (no redraw).
+      if (o.watch && !o.json) std::printf("\033[H\033[2J");
       if (o.json) {
         std::printf("%s\n", (o.run.empty() ? b : RunJson(b)).dump().c_str());
       } else if (o.run.empty()) {
         PrintRuns(b);
       } else {
-        PrintRun(b);
+        PrintRun(b, o.watch);
       }
       std::fflush(stdout);
     }
