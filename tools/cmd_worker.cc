@@ -52,6 +52,11 @@ Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
       ->capture_default_str();
   app->add_option("--id", o->id, "worker name (default host-pid-random)");
   app->add_option("--heartbeat-ms", o->heartbeat_ms, "heartbeat interval")->capture_default_str();
+  auto stall_s = std::make_shared<double>(o->stall_timeout_ms / 1000.0);
+  app->add_option("--stall-timeout", *stall_s,
+                  "seconds a job may report nothing before its handler counts as hung: the job "
+                  "is let go and the worker exits 1 for its supervisor to restart (0: never)")
+      ->capture_default_str();
   app->add_option("--liveness", o->liveness, "silent heartbeats before reconnecting")
       ->capture_default_str();
   app->add_option("--drain-timeout", *drain_s, "seconds to finish jobs after SIGTERM")
@@ -59,8 +64,9 @@ Command kWorker("worker", "Run a worker that takes jobs from the scheduler",
   app->add_option("--scratch", o->scratch_root, "scratch folder root");
   auto keys = std::make_shared<curve::KeyFiles>();
   AddKeyOptions(app, keys.get(), "worker");
-  return [o, drain_s, keys] {
+  return [o, drain_s, stall_s, keys] {
     worker::WorkerOptions opts = *o;
+    opts.stall_timeout_ms = static_cast<int64_t>(*stall_s * 1000);
     if (opts.connect.empty()) {
       const char* env = std::getenv("FLEETCAL_SCHEDULER");
       opts.connect = env && *env ? env : "tcp://127.0.0.1:5555";

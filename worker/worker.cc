@@ -21,6 +21,7 @@ Status WorkerOptions::Check() const {
   if (reconnect_initial_ms <= 0 || reconnect_max_ms < reconnect_initial_ms) {
     return InvalidArgument("worker: need 0 < reconnect initial <= max");
   }
+  if (stall_timeout_ms < 0) return InvalidArgument("worker: --stall-timeout must be >= 0 (0: off)");
   return Status::Ok();
 }
 
@@ -78,6 +79,24 @@ Status Worker::Impl::Connect() {
 void Worker::Impl::Send(const Message& m) {
   Status st = protocol::SendMessage(*socket, m, false);
   if (!st.ok()) spdlog::debug("worker {}: {}", options.id, st.message());
+}
+
+std::string Worker::Impl::LetGoOfHungHandlers(int64_t now) {
+  if (options.stall_timeout_ms <= 0) return "";
+  std::string first;
+  std::lock_guard<std::mutex> l(mu);
+  for (auto& [key, s] : slots) {
+    if (!s.started || s.finished || s.dropped) continue;
+    const int64_t silent = now - s.ctx->LastAliveMs();
+    if (silent < options.stall_timeout_ms) continue;
+    s.dropped = s.hung = true;
+    s.ctx->Cancel();
+    spdlog::error("worker {}: job {} (attempt {}) reported nothing for {:.1f} s: its handler looks "
+                  "hung; letting the job go (the scheduler requeues it) and stopping this worker",
+                  options.id, s.spec.job, s.spec.attempt, silent / 1000.0);
+    if (first.empty()) first = s.spec.job;
+  }
+  return first;
 }
 
 json Worker::Impl::RunningList() {
@@ -338,10 +357,12 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
   spdlog::info("worker {}: connecting to {} ({} slots, device {}, kinds {})", options.id,
                options.connect, options.slots, options.device, json(registry->Kinds()).dump());
   int64_t drain_deadline = 0;
+  std::string hung_job;  // set once the stall watchdog let a job go
   next_beat_ms = NowMs() + options.heartbeat_ms;
   while (true) {
     int64_t now = NowMs();
-    if (stop.load() && !draining) {
+    if (hung_job.empty()) hung_job = LetGoOfHungHandlers(now);
+    if ((stop.load() || !hung_job.empty()) && !draining) {
       draining = true;
       {
         std::lock_guard<std::mutex> l(mu);
@@ -355,9 +376,9 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
       bool idle;
       {
         std::lock_guard<std::mutex> l(mu);
-        // Only unstarted (prefetched) jobs left: BYE hands them back.
+        // Only unstarted (prefetched) or hung jobs left: BYE hands them back.
         idle = std::all_of(slots.begin(), slots.end(),
-                           [](const auto& kv) { return !kv.second.started; });
+                           [](const auto& kv) { return !kv.second.started || kv.second.hung; });
       }
       if (idle || now >= drain_deadline) break;
     }
@@ -460,6 +481,11 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
   }
   socket->close();
   spdlog::info("worker {}: stopped", options.id);
+  if (!hung_job.empty()) {
+    return DeadlineExceeded("worker " + options.id + ": the handler of job " + hung_job + " hung (nothing "
+                   "reported for " + std::to_string(options.stall_timeout_ms / 1000) +
+                   " s); stopped so that a fresh worker takes its slot");
+  }
   return Status::Ok();
 }
 

@@ -1,11 +1,18 @@
 // The worker: a ZeroMQ DEALER that introduces itself (HELLO), beats its heart
-// from the I/O thread (never the compute threads, so a hung handler stops the
-// beats and loses its lease), runs up to `slots` jobs from a HandlerRegistry,
+// from the I/O thread (never the compute threads, so a long step does not
+// stop the beats), runs up to `slots` jobs from a HandlerRegistry,
 // uploads results (SHA-256, chunks under the scheduler's credit) and resends
 // them until they are acknowledged. When the scheduler goes silent it
 // reconnects with backoff (Paranoid Pirate, ZeroMQ Guide ch. 4) while its jobs
 // keep running. On stop (SIGTERM) it takes no new work, finishes or hands back
 // what it runs, and says BYE.
+//
+// A hung handler: the beats come from the I/O thread, so they alone cannot
+// tell (as ZMTP pings cannot, DESIGN.md "Liveness"). Every handler reports
+// progress or log lines; one silent for `stall_timeout_ms` is taken as hung:
+// the worker lets that job go (it is no longer listed, so the scheduler
+// requeues it), drains the others and exits with an error for its
+// supervisor to restart it, since the stuck thread holds its slot for good.
 #pragma once
 
 #include <atomic>
@@ -37,6 +44,10 @@ struct WorkerOptions {
   int64_t reconnect_max_ms = 8000;
   int64_t result_retry_ms = 5000;      // resend a result not acknowledged by then
   int64_t drain_timeout_ms = 60'000;   // on stop: wait this long for running jobs
+  // A handler without a progress report or a log line for this long is hung
+  // (see above); 0: never. The shipped handlers report at least every
+  // training step and every stage, seconds apart even on CPU.
+  int64_t stall_timeout_ms = 30 * 60'000;
   std::string scratch_root;            // default: $TMPDIR/fleetcal-<id>
   int hwm = 10'000;
   curve::ClientKeys curve_keys;        // the scheduler's key and ours; empty: no CURVE
@@ -54,8 +65,9 @@ class Worker {
   // `registry` must outlive the worker; the kinds it holds are advertised.
   Worker(WorkerOptions options, const HandlerRegistry* registry);
   ~Worker();
-  // Runs until `stop` turns true and the drain ends. Errors only for setup
-  // failures (a bad endpoint); a missing scheduler is waited for.
+  // Runs until `stop` turns true and the drain ends. Errors for setup
+  // failures (a bad endpoint) and after a hung handler (kDeadlineExceeded, once the
+  // others drained); a missing scheduler is waited for.
   Status Run(const std::atomic<bool>& stop);
   const std::string& id() const;
 

@@ -169,5 +169,78 @@ TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
   EXPECT_EQ(hello->body.value("assigned_seq", int64_t{0}), int64_t{1'700'000'000'000'123});
 }
 
+TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
+  // A handler that reports nothing (and ignores cancellation) for longer than
+  // the stall timeout: the worker stops listing the job (the scheduler
+  // requeues it), says BYE and returns an error naming it.
+  const fs::path dir = fs::temp_directory_path() / ("fleetcal-stall-" + RandomHex(4));
+  zmq::context_t ctx;
+  zmq::socket_t router(ctx, zmq::socket_type::router);
+  router.set(zmq::sockopt::router_mandatory, 1);
+  router.bind("tcp://127.0.0.1:*");
+  std::atomic<bool> release{false};
+  HandlerRegistry reg;
+  reg.Register("hang", [&release](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    for (int i = 0; i < 500 && !release.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    return JobResult{};
+  });
+  WorkerOptions wo;
+  wo.id = "w0";
+  wo.connect = router.get(zmq::sockopt::last_endpoint);
+  wo.heartbeat_ms = 100;
+  wo.liveness = 100;
+  wo.stall_timeout_ms = 600;
+  wo.drain_timeout_ms = 200;
+  wo.scratch_root = (dir / "w0").string();
+  Worker worker(wo, &reg);
+  std::atomic<bool> stop{false};
+  Status result;
+  std::atomic<bool> returned{false};
+  std::thread t([&] {
+    result = worker.Run(stop);
+    returned = true;
+  });
+  auto next = [&](int ms) -> std::optional<Message> {
+    zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, std::chrono::milliseconds(ms));
+    if (!(item.revents & ZMQ_POLLIN)) return std::nullopt;
+    auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler);
+    if (!m.ok()) return std::nullopt;
+    return *m;
+  };
+  std::optional<Message> hello;
+  for (int i = 0; i < 50 && !(hello && hello->type == Type::kHello); ++i) hello = next(100);
+  ASSERT_TRUE(hello && hello->type == Type::kHello);
+  Message assign = protocol::Make(Type::kAssign, {{"job", "j1"}, {"attempt", 1}, {"kind", "hang"},
+                                                  {"spec", {{"scenes", {"s"}}}}, {"seq", 1}});
+  assign.identity = "w0";
+  ASSERT_TRUE(protocol::SendMessage(router, assign, true).ok());
+  bool listed = false, dropped_after_listed = false, bye = false;
+  const auto t0 = std::chrono::steady_clock::now();
+  while (!bye && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10)) {
+    auto m = next(100);
+    if (!m) continue;
+    if (m->type == Type::kHeartbeat) {
+      bool has = false;
+      for (const auto& r : m->body["running"]) has |= r["job"] == "j1";
+      if (has) listed = true;
+      if (!has && listed) dropped_after_listed = true;
+    }
+    bye |= m->type == Type::kBye;
+  }
+  EXPECT_TRUE(listed) << "the job never ran";
+  EXPECT_TRUE(dropped_after_listed) << "the hung job stayed listed";
+  EXPECT_TRUE(bye);
+  for (int i = 0; i < 100 && !returned.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  EXPECT_TRUE(returned.load()) << "Run did not return";
+  release = true;
+  if (!returned.load()) stop = true;
+  t.join();
+  EXPECT_EQ(result.code(), StatusCode::kDeadlineExceeded) << result;
+  EXPECT_NE(result.message().find("j1"), std::string::npos) << result;
+  std::error_code ec;
+  fs::remove_all(dir, ec);
+}
+
 }  // namespace
 }  // namespace fleetcal::worker

@@ -50,14 +50,18 @@ class Context : public JobContext {
  public:
   explicit Context(std::string scratch) : scratch_(std::move(scratch)) {}
   void Progress(const std::string& stage, double fraction) override {
+    alive_ms_ = NowMs();
     std::lock_guard<std::mutex> l(mu_);
     stage_ = stage;
     fraction_ = fraction;
   }
   void Log(const std::string& line) override {
+    alive_ms_ = NowMs();
     std::lock_guard<std::mutex> l(mu_);
     if (lines_.size() < 10'000) lines_.push_back(line);
   }
+  // When the handler last reported (or the context was made).
+  int64_t LastAliveMs() const { return alive_ms_.load(); }
   bool cancelled() const override { return cancelled_.load(); }
   const std::string& scratch_dir() const override { return scratch_; }
   void Cancel() { cancelled_ = true; }
@@ -75,6 +79,7 @@ class Context : public JobContext {
  private:
   std::string scratch_;
   std::atomic<bool> cancelled_{false};
+  std::atomic<int64_t> alive_ms_{NowMs()};
   std::mutex mu_;
   std::string stage_ = "start";
   double fraction_ = 0;
@@ -96,7 +101,8 @@ struct Slot {
   std::thread thread;
   bool started = false;   // its thread runs or ran (false: prefetched, waiting for a slot)
   bool finished = false;  // the handler returned (guarded by Impl::mu)
-  bool dropped = false;   // cancelled: its result is not sent
+  bool dropped = false;   // cancelled (or hung): its result is not sent
+  bool hung = false;      // let go by the stall watchdog
   Status status;          // when the handler failed
   std::vector<JobMetric> metrics;
   std::vector<OutArtifact> artifacts;
@@ -140,6 +146,9 @@ struct Worker::Impl {
   void Finish(const std::string& job);  // join, clean, forget
   void Wake();
   json RunningList();
+  // Started handlers silent past the stall timeout: dropped, cancelled and
+  // named (mu not held). Returns the first one's job id, or "".
+  std::string LetGoOfHungHandlers(int64_t now);
 
   WorkerOptions options;
   const HandlerRegistry* registry;
