@@ -14,7 +14,7 @@ add_library(fleetcal_scheduler STATIC
 target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq)
 
 fleetcal_add_test(scheduler_test
-  SOURCES job_table_test.cc scheduler_loop_test.cc
+  SOURCES job_table_test.cc scheduler_loop_test.cc late_result_test.cc
   LIBS fleetcal_scheduler fleetcal_worker)
 
 # CURVE with the ZAP handler in-process on loopback, and idempotent SUBMIT (issue 7).

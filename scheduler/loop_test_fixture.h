@@ -1,0 +1,104 @@
+// The fixture of the scheduler's in-process loop tests: a Scheduler on
+// loopback with in-process workers, and a client to ask it. Shared by
+// scheduler_loop_test.cc and late_result_test.cc.
+#pragma once
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "common/ids.h"
+#include "common/sha256.h"
+#include "scheduler/client.h"
+#include "scheduler/scheduler.h"
+#include "storage/store.h"
+#include "worker/worker.h"
+
+namespace fleetcal::scheduler {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+class LoopTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-loop-" + RandomHex(4));
+    fs::create_directories(dir_);
+    SchedulerOptions o;
+    o.db = (dir_ / "t.db").string();
+    o.bind = "tcp://127.0.0.1:0";
+    o.heartbeat_ms = 100;
+    o.lease_ms = 2000;
+    o.credit_chunks = 2;
+    Tune(o);
+    auto s = Scheduler::Create(o, &clock_);
+    ASSERT_TRUE(s.ok()) << s.status();
+    scheduler_ = std::move(*s);
+    thread_ = std::thread([this] {
+      (void)scheduler_->Run(stop_);
+      run_returned_ = true;
+    });
+  }
+  void TearDown() override {
+    stop_workers_ = true;
+    for (auto& t : worker_threads_) t.join();
+    workers_.clear();
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    scheduler_.reset();
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  virtual void Tune(SchedulerOptions&) {}
+  void StartWorker(const HandlerRegistry* reg, int slots = 1) {
+    worker::WorkerOptions wo;
+    wo.slots = slots;
+    wo.connect = scheduler_->endpoint();
+    wo.id = "w" + std::to_string(workers_.size());
+    wo.heartbeat_ms = 100;
+    wo.scratch_root = (dir_ / wo.id).string();
+    workers_.push_back(std::make_unique<worker::Worker>(wo, reg));
+    worker::Worker* w = workers_.back().get();
+    worker_threads_.emplace_back([this, w] { (void)w->Run(stop_workers_); });
+  }
+  StatusOr<protocol::Message> Ask(protocol::Type t, json body) {
+    ASSIGN_OR_RETURN(auto c, Client::Connect(scheduler_->endpoint(), 5000));
+    return c->Request(protocol::Make(t, std::move(body)));
+  }
+  std::string Submit(const std::string& kind, int n) {
+    json segs = json::array();
+    for (int i = 0; i < n; ++i) segs.push_back({{"scene", "s" + std::to_string(i)}, {"path", "/x"}});
+    auto r = Ask(protocol::Type::kSubmit,
+                 {{"segments", segs}, {"kinds", {{"calibrate", kind}, {"evaluate", ""}}}});
+    EXPECT_TRUE(r.ok()) << r.status();
+    return r.ok() ? r->body["run"].get<std::string>() : "";
+  }
+  json WaitRun(const std::string& run) {
+    json b;
+    for (int i = 0; i < 300; ++i) {
+      auto r = Ask(protocol::Type::kStatus, {{"run", run}});
+      if (r.ok()) {
+        b = r->body;
+        if (b["state"] != "active") return b;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return b;
+  }
+
+  SystemClock clock_;
+  fs::path dir_;
+  std::unique_ptr<Scheduler> scheduler_;
+  std::atomic<bool> stop_{false}, stop_workers_{false}, run_returned_{false};
+  std::thread thread_;
+  std::vector<std::unique_ptr<worker::Worker>> workers_;
+  std::vector<std::thread> worker_threads_;
+};
+
+}  // namespace
+}  // namespace fleetcal::scheduler
