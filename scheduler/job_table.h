@@ -44,6 +44,8 @@ struct WorkerInfo {
   std::string id;
   std::string host;
   std::string device;
+  double gpu_mem_mb = 0;    // HELLO's, 0 without a GPU
+  std::string build;        // HELLO's: the worker's fleetcal version and commit
   int slots = 0;
   int prefetch = 0;         // jobs it holds beyond its slots, unstarted (see Dispatch)
   bool registered = false;  // false: known only from recovered leases

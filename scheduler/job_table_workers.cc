@@ -20,6 +20,8 @@ void JobTable::Hello(const WorkerInfo& info, const std::vector<HeartbeatEntry>& 
   w.id = info.id;
   w.host = info.host;
   w.device = info.device;
+  w.gpu_mem_mb = info.gpu_mem_mb;
+  w.build = info.build;
   w.slots = info.slots;
   w.prefetch = info.prefetch;
   w.kinds = info.kinds;

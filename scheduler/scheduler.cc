@@ -356,6 +356,8 @@ void Scheduler::Impl::HandleHello(const Message& m) {
   w.id = m.identity;  // the routing id is the worker's name on this socket
   w.host = m.body.value("host", "");
   w.device = m.body.value("device", "");
+  w.gpu_mem_mb = m.body.value("gpu_mem_mb", 0.0);
+  w.build = m.body.value("build", "");
   w.slots = m.body["slots"].get<int>();
   w.prefetch = m.body.value("prefetch", 0);
   // A worker that lists its kinds gets only those (none when it has none).

@@ -442,5 +442,34 @@ TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMe
   EXPECT_EQ(Sha256Hex(got), Sha256Hex(big));
 }
 
+TEST_F(LoopTest, StatusListsEachWorkerWithWhatItsHelloTold) {
+  HandlerRegistry reg;
+  worker::WorkerOptions wo;
+  wo.connect = scheduler_->endpoint();
+  wo.id = "gpu0";
+  wo.heartbeat_ms = 100;
+  wo.slots = 2;
+  wo.device = "cuda:0";
+  wo.gpu_mem_mb = 81559;
+  wo.build = "fleetcal 0.1.0 (abc123)";
+  wo.scratch_root = (dir_ / "gpu0").string();
+  workers_.push_back(std::make_unique<worker::Worker>(wo, &reg));
+  worker::Worker* w = workers_.back().get();
+  worker_threads_.emplace_back([this, w] { (void)w->Run(stop_workers_); });
+  json found;
+  for (int i = 0; i < 100 && found.is_null(); ++i) {
+    auto r = Ask(protocol::Type::kStatus, json::object());
+    ASSERT_TRUE(r.ok()) << r.status();
+    for (const auto& x : r->body["workers"])
+      if (x["id"] == "gpu0") found = x;
+    if (found.is_null()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(found.is_object()) << "the worker never showed up";
+  EXPECT_EQ(found["device"], "cuda:0");
+  EXPECT_EQ(found["slots"], 2);
+  EXPECT_EQ(found["gpu_mem_mb"], 81559);
+  EXPECT_EQ(found["build"], "fleetcal 0.1.0 (abc123)");
+}
+
 }  // namespace
 }  // namespace fleetcal::scheduler

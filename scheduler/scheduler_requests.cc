@@ -211,7 +211,8 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   json workers = json::array();
   for (const auto& [id, w] : table.workers()) {
     if (!w.registered) continue;
-    workers.push_back({{"id", id}, {"host", w.host}, {"device", w.device}, {"slots", w.slots},
+    workers.push_back({{"id", id}, {"host", w.host}, {"device", w.device},
+                       {"gpu_mem_mb", w.gpu_mem_mb}, {"build", w.build}, {"slots", w.slots},
                        {"running", w.jobs.size()}, {"draining", w.draining}});
   }
   if (!m.body.contains("run")) {

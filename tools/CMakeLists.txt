@@ -19,6 +19,18 @@ foreach(src ${FLEETCAL_CMD_SOURCES})
 endforeach()
 set_source_files_properties(main.cc run_client.cc local_cluster.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
+# The build id workers tell in HELLO (and `fleetcal --version` prints):
+# version and commit, regenerated at every build, recompiled when it changes.
+set(FLEETCAL_BUILD_INFO ${CMAKE_CURRENT_BINARY_DIR}/build_info.cc)
+add_custom_target(fleetcal_build_info
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DOUT=${FLEETCAL_BUILD_INFO}
+          -DVERSION=${FLEETCAL_VERSION} -P ${CMAKE_SOURCE_DIR}/cmake/build_info.cmake
+  BYPRODUCTS ${FLEETCAL_BUILD_INFO}
+  COMMENT "fleetcal build id")
+target_sources(fleetcal PRIVATE ${FLEETCAL_BUILD_INFO})
+set_source_files_properties(${FLEETCAL_BUILD_INFO} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+add_dependencies(fleetcal fleetcal_build_info)
+
 # Pieces of subcommands that are tested on their own.
 add_library(fleetcal_tools_report STATIC nightly_report.cc)
 # Run-driving helpers of demo, nightly and artifacts.

@@ -1,5 +1,8 @@
 // `fleetcal worker`: runs calibrate/evaluate jobs from the scheduler.
+#include <cctype>
 #include <csignal>
+#include <cstdio>
+#include <cstdlib>
 
 #include <torch/torch.h>
 #include <spdlog/spdlog.h>
@@ -13,6 +16,23 @@
 namespace fleetcal::tools {
 namespace {
 
+// Total memory of CUDA device N in MB as nvidia-smi reports it; 0 when it
+// cannot tell (HELLO's gpu_mem_mb is informational).
+double GpuMemoryMb(const std::string& device) {
+  const size_t colon = device.find(':');
+  const std::string index = colon == std::string::npos ? "0" : device.substr(colon + 1);
+  for (char c : index)
+    if (!std::isdigit(static_cast<unsigned char>(c))) return 0;
+  const std::string cmd = "nvidia-smi --query-gpu=memory.total --format=csv,noheader,nounits -i " +
+                          index + " 2>/dev/null";
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) return 0;
+  char buf[64] = {0};
+  const bool got = std::fgets(buf, sizeof(buf), p) != nullptr;
+  ::pclose(p);
+  return got ? std::atof(buf) : 0;
+}
+
 int RunWorker(worker::WorkerOptions o, double drain_s) {
   if (o.device == "auto") o.device = torch::cuda::is_available() ? "cuda:0" : "cpu";
   if (o.device != "cpu" && o.device.rfind("cuda", 0) != 0) {
@@ -20,6 +40,8 @@ int RunWorker(worker::WorkerOptions o, double drain_s) {
     return kExitUsage;
   }
   o.drain_timeout_ms = static_cast<int64_t>(drain_s * 1000);
+  o.build = BuildId();
+  if (o.device != "cpu") o.gpu_mem_mb = GpuMemoryMb(o.device);
   if (Status st = o.Check(); !st.ok()) {
     spdlog::error("{}", st.message());
     return kExitUsage;

@@ -48,6 +48,9 @@ class Command {
   }
 };
 
+// "fleetcal <version> (<commit>[+dirty])" (build_info.cc, generated).
+std::string BuildId();
+
 // Set once SIGINT or SIGTERM arrived, also before the command started.
 std::atomic<bool>& StopRequested();
 // For a kDrain command that turns out not to drain (`chaos` as the driver,

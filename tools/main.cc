@@ -46,6 +46,7 @@ int main(int argc, char** argv) {
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")
       ->capture_default_str();
   app.add_flag("--log-json", log_json, "log one JSON object per line on stderr");
+  app.set_version_flag("--version", BuildId());
 
   auto entries = CommandRegistry();
   std::sort(entries.begin(), entries.end(),

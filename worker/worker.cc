@@ -125,9 +125,10 @@ void Worker::Impl::SendHello() {
                                      {"host", host},
                                      {"prefetch", options.prefetch},
                                      {"device", options.device},
+                                     {"gpu_mem_mb", options.gpu_mem_mb},
                                      {"slots", options.slots},
                                      {"kinds", registry->Kinds()},
-                                     {"build", "fleetcal/" + std::string(protocol::kProtocol)},
+                                     {"build", options.build},
                                      {"draining", draining},
                                      {"running", RunningList()}});
   if (assigned_seq > 0) hello.body["assigned_seq"] = assigned_seq;

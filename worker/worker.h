@@ -32,6 +32,8 @@ struct WorkerOptions {
   std::string connect = "tcp://127.0.0.1:5555";
   std::string id;                      // routing id; default "<host>-<pid>-<hex>"
   std::string device = "cpu";
+  double gpu_mem_mb = 0;               // the device's memory, told in HELLO (0: no GPU)
+  std::string build = "fleetcal";      // told in HELLO: version and commit
   int slots = 1;
   // Jobs the scheduler may assign beyond the slots, held here unstarted and
   // started the moment a slot frees (no round trip between two short jobs).
