@@ -29,6 +29,9 @@ endif()
 # Issue 6 end to end: real calibrate and evaluate jobs over real processes.
 add_test(NAME e2e_calibrate COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_calibrate.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_calibrate PROPERTIES TIMEOUT 900 LABELS e2e)
+# Issue 7: bad inputs end to end (corrupt, truncated, vanished segments) fail permanently, crash nothing, change nothing stored.
+add_test(NAME e2e_bad_inputs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_bad_inputs.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_bad_inputs PROPERTIES TIMEOUT 900 LABELS e2e)
 
 # Issue 7: graceful drain of workers and the scheduler (SIGTERM) over real processes.
 fleetcal_add_test(drain_test
