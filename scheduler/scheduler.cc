@@ -459,8 +459,11 @@ void Scheduler::Impl::SendNow(const Message& m) {
     ++undelivered;  // a client's reply: counted, said once a second by the loop
     return;
   }
-  spdlog::warn("scheduler: {} to {} not delivered: {}", protocol::TypeName(m.type), m.identity,
-               st.message());
+  // A heartbeat reply to a worker that just left (BYE, then its socket
+  // closed) is expected and harmless; anything else is worth a warning.
+  spdlog::log(m.type == Type::kHeartbeat ? spdlog::level::debug : spdlog::level::warn,
+              "scheduler: {} to {} not delivered: {}", protocol::TypeName(m.type), m.identity,
+              st.message());
   if (m.type == Type::kAssign) {
     // The worker is gone: its jobs go back to the queue now, not at lease expiry.
     table.RemoveWorker(m.identity, "worker " + m.identity + " unreachable");
