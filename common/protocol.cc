@@ -205,6 +205,7 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("device", Kind::kString));
       RETURN_IF_ERROR(f.May("gpu_mem_mb", Kind::kNumber));
       RETURN_IF_ERROR(f.May("build", Kind::kString));
+      RETURN_IF_ERROR(f.May("draining", Kind::kBool));
       RETURN_IF_ERROR(f.May("assigned_seq", Kind::kInt));  // the highest ASSIGN seq received
       RETURN_IF_ERROR(f.NonNegative("assigned_seq"));
       RETURN_IF_ERROR(f.Strings("kinds", false));

@@ -90,6 +90,9 @@ TEST(ProtocolTest, WrongTypesAreErrors) {
       R"({"worker":"w","slots":1,"running":{}})",
       R"({"worker":"w","slots":1,"running":[{"job":"j"}]})",
       R"({"worker":"w","slots":1,"running":[3]})",
+      R"({"worker":"w","slots":1,"draining":"yes"})",
+      R"({"worker":"w","slots":1,"gpu_mem_mb":"80G"})",
+      R"({"worker":"w","slots":1,"build":7})",
   };
   for (const char* body : bad) {
     EXPECT_FALSE(Decode(Frames("HELLO", body), true, Direction::kToScheduler).ok()) << body;

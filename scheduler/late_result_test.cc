@@ -1,4 +1,5 @@
-// Results that arrive too late, over the wire: a stale attempt's result and a
+// Results that arrive too late, over the wire (and a worker's input fetch
+// under a tight pull budget): a stale attempt's result and a
 // result for a cancelled job are acknowledged (so the worker stops resending)
 // and dropped, and the store keeps what it had. The late worker is a bare
 // DEALER playing a worker; the job table's own tests (job_table_test.cc) cover
@@ -130,6 +131,38 @@ TEST_F(LateResultTest, ACancelWinsOverALateResult) {
   json b = WaitRun(run);
   EXPECT_EQ(b["jobs"][0]["state"], "cancelled") << b.dump();
   EXPECT_TRUE(StoredMetrics(run).empty());
+}
+
+class TightPullBudgetTest : public LoopTest {
+ protected:
+  void Tune(SchedulerOptions& o) override {
+    o.client_pull_bytes_per_s = 2 << 20;  // 2 MiB/s
+    o.client_pull_burst_bytes = 256 << 10;  // one chunk
+  }
+};
+
+TEST_F(TightPullBudgetTest, AWorkerFetchingItsInputWaitsOutRateLimitedReplies) {
+  // A 1.5 MB adapter, then its evaluate job: the worker fetches it past the
+  // byte budget's burst, is told rate_limited several times, and still gets
+  // every byte (it waits and asks again; it used to fail the job).
+  std::string big(1'500'000, 'b');
+  for (size_t i = 0; i < big.size(); i += 1000) big[i] = static_cast<char>(i / 1000);
+  HandlerRegistry reg;
+  RegisterAdapterWriter(&reg, "big", big);
+  std::atomic<bool> intact{false};
+  reg.Register("check", [&](const JobSpec& spec, JobContext&) -> StatusOr<JobResult> {
+    std::ifstream in(spec.spec["inputs"]["adapter"]["path"].get<std::string>(), std::ios::binary);
+    std::string got((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    intact = got == big;
+    return JobResult{};
+  });
+  StartWorker(&reg);
+  json segs = {{{"scene", "s0"}, {"path", "/x"}}};
+  auto r = Ask(protocol::Type::kSubmit, {{"segments", segs}, {"kinds", {{"calibrate", "big"}, {"evaluate", "check"}}}});
+  ASSERT_TRUE(r.ok()) << r.status();
+  json b = WaitRun(r->body["run"].get<std::string>());
+  ASSERT_EQ(b["state"], "succeeded") << b.dump();
+  EXPECT_TRUE(intact.load());
 }
 
 }  // namespace

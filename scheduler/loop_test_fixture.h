@@ -55,6 +55,18 @@ class LoopTest : public ::testing::Test {
     fs::remove_all(dir_, ec);
   }
   virtual void Tune(SchedulerOptions&) {}
+  // Registers `kind`: a handler whose result is `bytes` (which must outlive
+  // the registry) as the scene's adapter, uploaded from a file.
+  static void RegisterAdapterWriter(HandlerRegistry* reg, const std::string& kind,
+                                    const std::string& bytes) {
+    reg->Register(kind, [&bytes](const JobSpec& spec, JobContext& ctx) -> StatusOr<JobResult> {
+      std::string path = ctx.scratch_dir() + "/adapter.safetensors";
+      std::ofstream(path, std::ios::binary) << bytes;
+      JobResult r;
+      r.artifacts.push_back({"adapter", "adapter.safetensors", "", path, spec.scenes});
+      return r;
+    });
+  }
   void StartWorker(const HandlerRegistry* reg, int slots = 1) {
     worker::WorkerOptions wo;
     wo.slots = slots;

@@ -198,7 +198,15 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
         ReplyError(*m, "forbidden", "this key may act as worker " + user_id + " only");
         continue;
       }
-      Handle(*m);
+      try {
+        Handle(*m);
+      } catch (const std::exception& e) {
+        // The codec validates every field a handler reads; one it missed
+        // must cost this message, not the scheduler.
+        spdlog::error("scheduler: {} from {} could not be handled: {}", protocol::TypeName(m->type),
+                      m->identity, e.what());
+        ReplyError(*m, "bad_request", std::string("message could not be handled: ") + e.what());
+      }
     }
     if (items[1].revents & ZMQ_POLLIN) OnSpoolsFinished();
     // Transitions of the messages first, so CommitResult sees each job as running.

@@ -41,8 +41,10 @@ struct SchedulerOptions {
   // messages queued.
   int hwm = 100;
   // Client requests answered per peer: on average per second, and at once.
-  // Past that a request gets a small "rate_limited" error (workers' messages
-  // are never limited).
+  // Past that a request gets a small "rate_limited" error. Workers' own
+  // messages are never limited; a worker fetching an evaluate job's adapter
+  // (PULL, on a connection of its own) is a client here and waits such an
+  // error out, as the CLI does.
   double client_requests_per_s = 1000;
   double client_request_burst = 1000;
   // Artifact bytes sent to one client in PULL replies, per second and at

@@ -388,13 +388,7 @@ TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMe
   for (size_t i = 0; i < big.size(); i += 4096) big[i] = static_cast<char>(i >> 12);
   std::atomic<int> runs{0};
   HandlerRegistry reg;
-  reg.Register("big", [&big](const JobSpec& spec, JobContext& ctx) -> StatusOr<JobResult> {
-    std::string path = ctx.scratch_dir() + "/adapter.safetensors";
-    std::ofstream(path, std::ios::binary) << big;
-    JobResult r;
-    r.artifacts.push_back({"adapter", "adapter.safetensors", "", path, spec.scenes});
-    return r;
-  });
+  RegisterAdapterWriter(&reg, "big", big);
   reg.Register("short", [&runs](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     ++runs;

@@ -55,6 +55,9 @@ StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
     s.set(zmq::sockopt::maxmsgsize, protocol::kMaxSocketMessageBytes);
     RETURN_IF_ERROR(curve::ApplyClientKeys(s, options.curve_keys));
     s.connect(options.connect);
+    // PULL replies past the scheduler's per-peer byte budget come back as
+    // "rate_limited": wait and ask again (up to two minutes of waiting).
+    int64_t backoff_ms = 20, waited_ms = 0;
     while (true) {
       Message req = protocol::Make(Type::kPull, {{"artifact", input["artifact"]},
                                                  {"offset", static_cast<int64_t>(bytes.size())}});
@@ -67,6 +70,12 @@ StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
       ASSIGN_OR_RETURN(Message reply,
                        protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler));
       if (reply.type == Type::kError) {
+        if (reply.body.value("code", "") == "rate_limited" && waited_ms < 120'000) {
+          std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));
+          waited_ms += backoff_ms;
+          backoff_ms = std::min<int64_t>(backoff_ms * 2, 1000);
+          continue;
+        }
         return Unavailable("fetching artifact " + input["artifact"].dump() + ": " +
                            reply.body["message"].get<std::string>());
       }
