@@ -34,6 +34,10 @@ inline constexpr size_t kMaxFrameBytes = 4 << 20;         // any binary frame
 inline constexpr size_t kMaxFrames = 64;                  // binary frames per message
 inline constexpr size_t kMaxInlineArtifactBytes = 256 << 10;  // larger ones are chunked
 inline constexpr size_t kChunkBytes = 256 << 10;
+// A PULL reply's slice. Smaller than an upload chunk: what a client that asks
+// and never reads can make the scheduler hold is the high-water mark (1,000
+// messages) times this, ~64 MiB, where an upload's chunks are paced by credit.
+inline constexpr size_t kPullChunkBytes = 64 << 10;
 inline constexpr int64_t kMaxSocketMessageBytes = 8 << 20;  // ZMQ_MAXMSGSIZE
 
 // Message types. Worker -> scheduler: HELLO, HEARTBEAT, RESULT, CHUNK, LOG, BYE.

@@ -43,9 +43,9 @@ Status SchedulerOptions::Check() const {
     return InvalidArgument("scheduler: client request budget needs a rate > 0 and a burst >= 1");
   }
   if (!(client_pull_bytes_per_s > 0) ||
-      !(client_pull_burst_bytes >= static_cast<double>(protocol::kChunkBytes))) {
+      !(client_pull_burst_bytes >= static_cast<double>(protocol::kPullChunkBytes))) {
     return InvalidArgument("scheduler: client pull budget needs a rate > 0 and a burst of at least "
-                           "one chunk (" + std::to_string(protocol::kChunkBytes) + " bytes)");
+                           "one chunk (" + std::to_string(protocol::kPullChunkBytes) + " bytes)");
   }
   if (!http.empty()) {
     ASSIGN_OR_RETURN(auto hp, ParseHttpAddress(http));

@@ -35,11 +35,12 @@ struct SchedulerOptions {
   int credit_chunks = 4;            // chunks in flight per upload (credit window)
   int max_active_uploads = 16;      // chunked uploads receiving credit at once
   // Send and receive high-water marks, messages per peer: what a peer that
-  // never reads can make the scheduler hold is at most this many replies
-  // (of at most one PULL chunk, 256 KiB, each: ~25 MiB per peer). Workers
-  // read continuously on their I/O thread and never have more than a few
-  // messages queued.
-  int hwm = 100;
+  // never reads can make the scheduler hold is at most this many replies (of
+  // at most one 64 KiB PULL slice each: ~64 MiB per peer). Not much lower: a
+  // worker with many slots gets one ASSIGN per slot in one dispatch, and an
+  // ASSIGN that does not fit counts the worker as gone (`bench memory` runs
+  // 100-slot workers; at 100 it lost a fifth of its jobs).
+  int hwm = 1000;
   // Client requests answered per peer: on average per second, and at once.
   // Past that a request gets a small "rate_limited" error. Workers' own
   // messages are never limited; a worker fetching an evaluate job's adapter

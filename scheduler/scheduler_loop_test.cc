@@ -358,7 +358,7 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   // budget answered with a small error), not grow with the requests. The
   // marks are counted in requests, not seconds, so that a loaded machine
   // (a slower flood) measures the same thing: from 5,000 requests on, the
-  // budget's burst (1,000) and both high-water marks (100 each) are used up.
+  // budget's burst and both high-water marks (1,000 each) are used up.
   const int64_t sent_a = flood.WaitForSent(5'000);
   const int64_t rss_a = ResidentBytes();
   const int64_t sent_b = flood.WaitForSent(sent_a + 40'000);
@@ -463,6 +463,37 @@ TEST_F(LoopTest, StatusListsEachWorkerWithWhatItsHelloTold) {
   EXPECT_EQ(found["slots"], 2);
   EXPECT_EQ(found["gpu_mem_mb"], 81559);
   EXPECT_EQ(found["build"], "fleetcal 0.1.0 (abc123)");
+}
+
+TEST_F(LoopTest, AWorkerWithManySlotsGetsAJobInEverySlotAtOnce) {
+  // 300 jobs that each wait until all 300 run: one dispatch sends 300
+  // ASSIGNs to one worker. They must all get through (an ASSIGN refused by a
+  // full pipe counts the worker as gone: with a high-water mark of 100, a
+  // fifth of `bench memory`'s jobs were lost that way).
+  constexpr int kJobs = 300;
+  std::atomic<int> arrived{0};
+  HandlerRegistry reg;
+  reg.Register("gang", [&arrived](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
+    ++arrived;
+    for (int i = 0; i < 3000 && arrived.load() < kJobs && !ctx.cancelled(); ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    if (arrived.load() < kJobs) return Unavailable("not every job started at once");
+    return JobResult{};
+  });
+  worker::WorkerOptions wo;
+  wo.connect = scheduler_->endpoint();
+  wo.id = "wide";
+  wo.slots = kJobs;
+  wo.prefetch = 0;
+  wo.heartbeat_ms = 100;
+  wo.drain_timeout_ms = 2000;  // a failing run must not hold up the test's end
+  wo.scratch_root = (dir_ / "wide").string();
+  workers_.push_back(std::make_unique<worker::Worker>(wo, &reg));
+  worker::Worker* w = workers_.back().get();
+  worker_threads_.emplace_back([this, w] { (void)w->Run(stop_workers_); });
+  json b = WaitRun(Submit("gang", kJobs));
+  ASSERT_EQ(b["state"], "succeeded") << b["counts"].dump();
+  for (const auto& j : b["jobs"]) EXPECT_EQ(j["attempt"], 1) << j.dump();
 }
 
 }  // namespace

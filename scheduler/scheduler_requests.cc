@@ -301,7 +301,7 @@ void Scheduler::Impl::HandlePull(const Message& m) {
   // chunk per puller is ever queued (request-driven flow control).
   const int64_t offset = m.body.value("offset", static_cast<int64_t>(0));
   if (offset > art.bytes) return ReplyError(m, "bad_request", "offset past the end");
-  const int64_t len = std::min<int64_t>(art.bytes - offset, protocol::kChunkBytes);
+  const int64_t len = std::min<int64_t>(art.bytes - offset, protocol::kPullChunkBytes);
   if (!pull_budget.Take(m.identity, clock->NowMs(), static_cast<double>(len))) {
     ++rate_limited;
     return ReplyError(m, "rate_limited", "too many artifact bytes asked for by this client; slow down");
