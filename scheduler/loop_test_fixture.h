@@ -21,6 +21,19 @@
 namespace fleetcal::scheduler {
 namespace {
 
+// Memory figures differ under ASan: freed blocks wait in its quarantine.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr bool kUnderAddressSanitizer = true;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr bool kUnderAddressSanitizer = true;
+#else
+constexpr bool kUnderAddressSanitizer = false;
+#endif
+#else
+constexpr bool kUnderAddressSanitizer = false;
+#endif
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 

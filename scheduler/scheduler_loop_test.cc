@@ -415,11 +415,14 @@ TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMe
             << sent_a << " requests, +" << (rss_b - rss_before) / (1 << 20) << " MB after " << sent_b
             << "\n";
   // With 1 MiB chunks, a high-water mark of 1,000 and no byte budget the
-  // same flood grew the process by 3.6 GB (and took 15 s).
-  EXPECT_LT(rss_b - rss_before, int64_t{128} << 20)
-      << "grew by " << (rss_a - rss_before) / (1 << 20) << " MB, then to "
-      << (rss_b - rss_before) / (1 << 20) << " MB while " << sent_b - sent_a
-      << " more requests came";
+  // same flood grew the process by 3.6 GB (and took 15 s). It must level
+  // off; and, but under AddressSanitizer (whose quarantine keeps 256 MB of
+  // freed memory resident), stay small.
+  const std::string grew = "grew by " + std::to_string((rss_a - rss_before) >> 20) + " MB, then to " +
+                           std::to_string((rss_b - rss_before) >> 20) + " MB while " +
+                           std::to_string(sent_b - sent_a) + " more requests came";
+  EXPECT_LT(rss_b - rss_a, int64_t{64} << 20) << grew;
+  if (!kUnderAddressSanitizer) EXPECT_LT(rss_b - rss_before, int64_t{128} << 20) << grew;
   // A well-behaved client still pulls the whole adapter, intact.
   auto c = Client::Connect(scheduler_->endpoint(), 10'000);
   ASSERT_TRUE(c.ok()) << c.status();

@@ -155,7 +155,10 @@ int RunMemory(const MemoryOptions& o) {
     body["segments"].push_back({{"scene", "m" + std::to_string(i)}, {"path", "/bench/none"}});
   }
   auto client = scheduler::Client::Connect(cluster.endpoint(), 120'000);
-  StatusOr<std::string> run = client.status();
+  // (A StatusOr may not be made from an OK status: the client's is only an
+  // error here when the connect failed.)
+  StatusOr<std::string> run = client.ok() ? StatusOr<std::string>(Internal("not submitted"))
+                                          : StatusOr<std::string>(client.status());
   if (client.ok()) {
     auto reply = (*client)->Request(protocol::Make(protocol::Type::kSubmit, body));
     run = reply.ok() ? StatusOr<std::string>(reply->body["run"].get<std::string>())

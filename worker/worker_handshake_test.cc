@@ -170,9 +170,11 @@ TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
 }
 
 TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
-  // A handler that reports nothing (and ignores cancellation) for longer than
-  // the stall timeout: the worker stops listing the job (the scheduler
-  // requeues it), says BYE and returns an error naming it.
+  // A handler that reports nothing for longer than the stall timeout: the
+  // worker stops listing the job (the scheduler requeues it), says BYE and
+  // returns an error naming it. (The handler does see the cancel that comes
+  // with being let go, so no detached thread outlives the test: one that
+  // never returns is detached and its worker state left to process exit.)
   const fs::path dir = fs::temp_directory_path() / ("fleetcal-stall-" + RandomHex(4));
   zmq::context_t ctx;
   zmq::socket_t router(ctx, zmq::socket_type::router);
@@ -180,8 +182,9 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
   router.bind("tcp://127.0.0.1:*");
   std::atomic<bool> release{false};
   HandlerRegistry reg;
-  reg.Register("hang", [&release](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
-    for (int i = 0; i < 500 && !release.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  reg.Register("hang", [&release](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
+    for (int i = 0; i < 500 && !release.load() && !ctx.cancelled(); ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
     return JobResult{};
   });
   WorkerOptions wo;
