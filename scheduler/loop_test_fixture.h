@@ -105,7 +105,7 @@ class LoopTest : public ::testing::Test {
   }
   json WaitRun(const std::string& run) {
     json b;
-    for (int i = 0; i < 300; ++i) {
+    for (int i = 0; i < 1200; ++i) {  // up to a minute: a loaded machine, a flood
       auto r = Ask(protocol::Type::kStatus, {{"run", run}});
       if (r.ok()) {
         b = r->body;

@@ -43,3 +43,8 @@ fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetc
 add_test(NAME bench_memory_bounded
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_memory_test.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_memory_bounded PROPERTIES TIMEOUT 600)
+if(FLEETCAL_SANITIZE)
+  # ASan keeps freed memory in a 256 MB quarantine, which would read as the
+  # scheduler holding uploads; a small one keeps the measurement honest.
+  set_tests_properties(bench_memory_bounded PROPERTIES ENVIRONMENT "ASAN_OPTIONS=quarantine_size_mb=16")
+endif()
