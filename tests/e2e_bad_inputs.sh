@@ -28,16 +28,6 @@ JSON
 
 e2e_start_cluster
 
-wait_run() {  # RUN -> prints final status JSON
-  for _ in $(seq 1 600); do
-    st=$("$fleetcal" status "$1" --json 2>/dev/null || true)
-    if [[ -n $st ]] && python3 -c 'import json,sys; c=json.loads(sys.argv[1])["counts"]; sys.exit(0 if c["pending"]+c["queued"]+c["running"]==0 else 1)' "$st"; then
-      echo "$st"; return 0
-    fi
-    sleep 1
-  done
-  return 1
-}
 snapshot() {  # what the first run stored
   sqlite3 "$work/db" "select a.job, a.name, a.sha256, a.bytes from artifacts a join jobs j on j.id = a.job where j.run = '$1' order by a.id;
                       select job, scene, variant, name, value from metrics where run = '$1' order by job, scene, variant, name;"
@@ -46,7 +36,7 @@ snapshot() {  # what the first run stored
 sleep 1
 printf '%s\n' "$good" > "$work/good.txt"
 run1=$("$fleetcal" submit "$work/good.txt" --config "$work/run.json" --tag first) || fail "submit 1"
-st1=$(wait_run "$run1") || fail "run 1 did not finish"
+st1=$(e2e_wait_run "$run1") || fail "run 1 did not finish"
 python3 -c 'import json,sys; s=json.loads(sys.argv[1]); assert all(j["state"]=="succeeded" for j in s["jobs"]), s' "$st1" \
   || fail "the good segment did not calibrate"
 before=$(snapshot "$run1")
@@ -65,7 +55,7 @@ mdir=$(cut -f2 <<<"$mixed")  # frame 5 at 64x48 among 96x72 ones
 cp "$(grep -v '^#' "$work/small/segments.txt" | cut -f2)/images/000005.png" "$mdir/images/000005.png"
 printf '%s\n' "$good" "$corrupt" "$truncated" "$few" "$mixed" > "$work/mixed.txt"
 run2=$("$fleetcal" submit "$work/mixed.txt" --config "$work/run.json" --tag mixed) || fail "submit 2"
-st2=$(wait_run "$run2") || fail "run 2 did not finish"
+st2=$(e2e_wait_run "$run2") || fail "run 2 did not finish"
 python3 - "$st2" "$(cut -f1 <<<"$good")" <<'PY' || fail "run 2: bad segments not failed as they should be"
 import json, sys
 s, good = json.loads(sys.argv[1]), sys.argv[2]
@@ -85,7 +75,7 @@ PY
 "$fleetcal" status --json | python3 -c 'import json,sys; w=json.load(sys.stdin)["workers"]; assert len(w) == 2, w' \
   || fail "a worker is gone"
 run3=$("$fleetcal" submit "$work/good.txt" --config "$work/run.json" --tag third) || fail "submit 3"
-st3=$(wait_run "$run3") || fail "run 3 did not finish"
+st3=$(e2e_wait_run "$run3") || fail "run 3 did not finish"
 python3 -c 'import json,sys; s=json.loads(sys.argv[1]); assert s["state"]=="succeeded", s' "$st3" || fail "run 3"
 # The first run's results are what they were.
 [[ $(snapshot "$run1") == "$before" ]] || fail "run 1's stored results changed"

@@ -20,20 +20,9 @@ JSON
 
 e2e_start_cluster
 
-wait_run() {  # RUN -> prints final status JSON
-  for _ in $(seq 1 600); do
-    st=$("$fleetcal" status "$1" --json 2>/dev/null || true)
-    if [[ -n $st ]] && python3 -c 'import json,sys; c=json.loads(sys.argv[1])["counts"]; sys.exit(0 if c["pending"]+c["queued"]+c["running"]==0 else 1)' "$st"; then
-      echo "$st"; return 0
-    fi
-    sleep 1
-  done
-  return 1
-}
-
 sleep 1
 run=$("$fleetcal" submit "$work/segs/segments.txt" --config "$work/run.json" --tag e2e) || fail "submit"
-st=$(wait_run "$run") || fail "run $run did not finish"
+st=$(e2e_wait_run "$run") || fail "run $run did not finish"
 python3 - "$st" <<'PY' || fail "not every job succeeded"
 import json, sys
 s = json.loads(sys.argv[1])
@@ -64,7 +53,7 @@ done
 
 # Multi-scene concurrent calibration: one adapter for the group, an evaluate per scene.
 grun=$("$fleetcal" submit "$work/segs/segments.txt" --config "$work/run.json" --group-size 3 --tag group) || fail "group submit"
-gst=$(wait_run "$grun") || fail "group run did not finish"
+gst=$(e2e_wait_run "$grun") || fail "group run did not finish"
 python3 - "$gst" <<'PY' || fail "group run"
 import json, sys
 s = json.loads(sys.argv[1])

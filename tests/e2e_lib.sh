@@ -6,6 +6,8 @@
 #                             minute of the project's own pretraining on a day segment
 #   e2e_start_cluster         a scheduler and two CPU workers on a free loopback port;
 #                             exports FLEETCAL_SCHEDULER
+#   e2e_wait_run RUN          waits (up to 10 min) until no job of RUN is pending,
+#                             queued or running; prints its final status JSON
 pids=()
 e2e_init() {
   fleetcal=$(cd "$1" && pwd)/fleetcal
@@ -49,4 +51,14 @@ e2e_start_cluster() {
     pids+=($!)
   done
   export FLEETCAL_SCHEDULER=$ep
+}
+e2e_wait_run() {
+  for _ in $(seq 1 600); do
+    st=$("$fleetcal" status "$1" --json 2>/dev/null || true)
+    if [[ -n $st ]] && python3 -c 'import json,sys; c=json.loads(sys.argv[1])["counts"]; sys.exit(0 if c["pending"]+c["queued"]+c["running"]==0 else 1)' "$st"; then
+      echo "$st"; return 0
+    fi
+    sleep 1
+  done
+  return 1
 }
