@@ -19,27 +19,18 @@ namespace fs = std::filesystem;
 using protocol::Message;
 using protocol::Type;
 
-class HandshakeTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fleetcal-handshake-" + RandomHex(4));
+// The scheduler's side played by hand: a bare ROUTER on a free loopback port.
+class ScriptedScheduler {
+ public:
+  ScriptedScheduler() {
     router_.set(zmq::sockopt::router_mandatory, 1);
     router_.bind("tcp://127.0.0.1:*");
-    WorkerOptions wo;
-    wo.id = "w0";
-    wo.connect = router_.get(zmq::sockopt::last_endpoint);
-    wo.heartbeat_ms = 100;
-    wo.liveness = 100;  // it never gives up on this scheduler during the test
-    wo.drain_timeout_ms = 200;  // results nobody acknowledges do not hold up the stop
-    wo.scratch_root = (dir_ / "w0").string();
-    worker_ = std::make_unique<Worker>(wo, &registry_);
-    thread_ = std::thread([this] { (void)worker_->Run(stop_); });
   }
-  void TearDown() override {
-    stop_ = true;
-    thread_.join();
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
+  std::string endpoint() { return router_.get(zmq::sockopt::last_endpoint); }
+  // Sends `m` to the worker `to`.
+  Status Send(Message m, const std::string& to = "w0") {
+    m.identity = to;
+    return protocol::SendMessage(router_, m, true);
   }
   // The next message from the worker within `ms`.
   std::optional<Message> Next(int ms) {
@@ -59,6 +50,34 @@ class HandshakeTest : public ::testing::Test {
     }
     return std::nullopt;
   }
+
+ private:
+  zmq::context_t context_;
+  zmq::socket_t router_{context_, zmq::socket_type::router};
+};
+
+class HandshakeTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("fleetcal-handshake-" + RandomHex(4));
+    WorkerOptions wo;
+    wo.id = "w0";
+    wo.connect = scheduler_.endpoint();
+    wo.heartbeat_ms = 100;
+    wo.liveness = 100;  // it never gives up on this scheduler during the test
+    wo.drain_timeout_ms = 200;  // results nobody acknowledges do not hold up the stop
+    wo.scratch_root = (dir_ / "w0").string();
+    worker_ = std::make_unique<Worker>(wo, &registry_);
+    thread_ = std::thread([this] { (void)worker_->Run(stop_); });
+  }
+  void TearDown() override {
+    stop_ = true;
+    thread_.join();
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+  std::optional<Message> Next(int ms) { return scheduler_.Next(ms); }
+  std::optional<Message> NextOf(Type type, int tries = 50) { return scheduler_.NextOf(type, tries); }
   // Every message the worker sends during `ms`.
   std::vector<Message> During(int ms) {
     std::vector<Message> out;
@@ -74,8 +93,7 @@ class HandshakeTest : public ::testing::Test {
   void Refuse(int64_t beat) {
     Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
     e.body["beat"] = beat;
-    e.identity = "w0";
-    ASSERT_TRUE(protocol::SendMessage(router_, e, true).ok());
+    ASSERT_TRUE(scheduler_.Send(e).ok());
   }
   static int Hellos(const std::vector<Message>& ms) {
     int n = 0;
@@ -84,8 +102,7 @@ class HandshakeTest : public ::testing::Test {
   }
 
   fs::path dir_;
-  zmq::context_t context_;
-  zmq::socket_t router_{context_, zmq::socket_type::router};
+  ScriptedScheduler scheduler_;
   HandlerRegistry registry_;
   std::unique_ptr<Worker> worker_;
   std::atomic<bool> stop_{false};
@@ -128,9 +145,7 @@ TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
   // An older scheduler does not echo the beat: every refusal gets a HELLO.
   ASSERT_TRUE(NextOf(Type::kHeartbeat));
   for (int i = 0; i < 2; ++i) {
-    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
-    e.identity = "w0";
-    ASSERT_TRUE(protocol::SendMessage(router_, e, true).ok());
+    ASSERT_TRUE(scheduler_.Send(protocol::MakeError("hello_required", "unknown worker; send HELLO")).ok());
   }
   EXPECT_EQ(Hellos(During(500)), 2);
 }
@@ -151,8 +166,7 @@ TEST_F(HandshakeTest, AHelloReportsTheHighestAssignSeqReceived) {
                                                      {"kind", "none"},
                                                      {"seq", seq},
                                                      {"spec", nlohmann::json::object()}});
-    assign.identity = "w0";
-    ASSERT_TRUE(protocol::SendMessage(router_, assign, true).ok());
+    ASSERT_TRUE(scheduler_.Send(assign).ok());
   }
   // A beat sent after both arrived, refused: the HELLO reports the higher seq.
   std::optional<int64_t> later;
@@ -176,10 +190,7 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
   // with being let go, so no detached thread outlives the test: one that
   // never returns is detached and its worker state left to process exit.)
   const fs::path dir = fs::temp_directory_path() / ("fleetcal-stall-" + RandomHex(4));
-  zmq::context_t ctx;
-  zmq::socket_t router(ctx, zmq::socket_type::router);
-  router.set(zmq::sockopt::router_mandatory, 1);
-  router.bind("tcp://127.0.0.1:*");
+  ScriptedScheduler scheduler;
   std::atomic<bool> release{false};
   HandlerRegistry reg;
   reg.Register("hang", [&release](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
@@ -189,7 +200,7 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
   });
   WorkerOptions wo;
   wo.id = "w0";
-  wo.connect = router.get(zmq::sockopt::last_endpoint);
+  wo.connect = scheduler.endpoint();
   wo.heartbeat_ms = 100;
   wo.liveness = 100;
   wo.stall_timeout_ms = 600;
@@ -203,25 +214,14 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
     result = worker.Run(stop);
     returned = true;
   });
-  auto next = [&](int ms) -> std::optional<Message> {
-    zmq::pollitem_t item{static_cast<void*>(router), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, std::chrono::milliseconds(ms));
-    if (!(item.revents & ZMQ_POLLIN)) return std::nullopt;
-    auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler);
-    if (!m.ok()) return std::nullopt;
-    return *m;
-  };
-  std::optional<Message> hello;
-  for (int i = 0; i < 50 && !(hello && hello->type == Type::kHello); ++i) hello = next(100);
-  ASSERT_TRUE(hello && hello->type == Type::kHello);
-  Message assign = protocol::Make(Type::kAssign, {{"job", "j1"}, {"attempt", 1}, {"kind", "hang"},
-                                                  {"spec", {{"scenes", {"s"}}}}, {"seq", 1}});
-  assign.identity = "w0";
-  ASSERT_TRUE(protocol::SendMessage(router, assign, true).ok());
+  ASSERT_TRUE(scheduler.NextOf(Type::kHello));
+  ASSERT_TRUE(scheduler.Send(protocol::Make(Type::kAssign, {{"job", "j1"}, {"attempt", 1}, {"kind", "hang"},
+                                                            {"spec", {{"scenes", {"s"}}}}, {"seq", 1}}))
+                  .ok());
   bool listed = false, dropped_after_listed = false, bye = false;
   const auto t0 = std::chrono::steady_clock::now();
   while (!bye && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10)) {
-    auto m = next(100);
+    auto m = scheduler.Next(100);
     if (!m) continue;
     if (m->type == Type::kHeartbeat) {
       bool has = false;
