@@ -22,6 +22,15 @@ extern char** environ;
 
 namespace fleetcal::tools {
 
+// SIGINT and SIGTERM, the signals that stop (drain) our processes.
+inline sigset_t StopSignalSet() {
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGTERM);
+  return set;
+}
+
 // Installs `handler` for SIGINT and SIGTERM, then unblocks both. A process
 // started by SpawnLogged begins with them blocked, so a SIGTERM sent while it
 // still loads its libraries (libtorch takes ~0.3 s) waits, pending, until it
@@ -32,10 +41,7 @@ inline void CatchStopSignals(void (*handler)(int)) {
   sigemptyset(&sa.sa_mask);
   sigaction(SIGINT, &sa, nullptr);
   sigaction(SIGTERM, &sa, nullptr);
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
+  const sigset_t set = StopSignalSet();
   sigprocmask(SIG_UNBLOCK, &set, nullptr);
 }
 
@@ -61,15 +67,10 @@ inline StatusOr<pid_t> SpawnLogged(const std::vector<std::string>& args, const s
   }
   posix_spawnattr_t attr;
   posix_spawnattr_init(&attr);
-  sigset_t blocked, defaults;
-  sigemptyset(&blocked);
-  sigaddset(&blocked, SIGINT);
-  sigaddset(&blocked, SIGTERM);
-  sigemptyset(&defaults);
-  sigaddset(&defaults, SIGINT);
-  sigaddset(&defaults, SIGTERM);
-  posix_spawnattr_setsigmask(&attr, &blocked);
-  posix_spawnattr_setsigdefault(&attr, &defaults);
+  // Blocked, with their default actions, until the child's main unblocks them.
+  const sigset_t stop = StopSignalSet();
+  posix_spawnattr_setsigmask(&attr, &stop);
+  posix_spawnattr_setsigdefault(&attr, &stop);
   posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
   pid_t pid = -1;
   int rc = posix_spawn(&pid, argv[0], &fa, &attr, argv.data(), environ);
