@@ -74,21 +74,13 @@ class HandlersTest : public testing::Test {
     for (int k = 0; k < 40; k += 2) frames.push_back(k);
     auto views = LoadViews(*seg, frames, 64, 16);
     ASSERT_TRUE(views.ok()) << views.status();
-    auto gt_points = [&](int i, int j) {
-      const auto& v = *views;
-      Eigen::Matrix4d m = v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j];
-      torch::Tensor pts = torch::zeros({v.height, v.width, 3});
-      torch::Tensor mask = torch::zeros({v.height, v.width}, torch::kBool);
-      for (int y = 0; y < v.height; ++y)
-        for (int x = 0; x < v.width; ++x) {
-          float d = v.gt_depth[j].at<float>(y, x);
-          if (!(d > 0)) continue;
-          Eigen::Vector3d p = m.topLeftCorner<3, 3>() * align::BackProject(x, y, d, v.gt_focal[j], v.width, v.height) +
-                              m.topRightCorner<3, 1>();
-          for (int a = 0; a < 3; ++a) pts[y][x][a] = static_cast<float>(p[a]);
-          mask[y][x] = true;
-        }
-      return std::make_pair(pts, mask);
+    auto gt_points = [&](int i, int j) {  // view j's true points in view i's frame
+      std::vector<float> pts;
+      std::vector<uint8_t> valid;
+      GtPointsInCam(*views, i, j, &pts, &valid);
+      const int64_t h = views->height, w = views->width;
+      return std::make_pair(torch::from_blob(pts.data(), {h, w, 3}, torch::kFloat).clone(),
+                            torch::from_blob(valid.data(), {h, w}, torch::kUInt8).to(torch::kBool));
     };
     std::vector<train::PairSample> samples;
     for (size_t k = 0; k + 1 < frames.size(); ++k) {
