@@ -156,6 +156,9 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       return InvalidArgument("scene " + ref.scene + ": pseudo.source \"ground_truth\" needs the segment's depth, "
                              "poses and intrinsics; " + ref.path + " lacks some");
     double kept = 0, total = 0, conf_sum = 0, weight_sum = 0, kept_view2 = 0;
+    // ground_truth: each view's own true points, made once for all its pairs.
+    std::vector<std::vector<float>> own_pts(gt_labels ? views.images.size() : 0);
+    std::vector<std::vector<uint8_t>> own_valid(own_pts.size());
     for (size_t e = 0; e < problem.edges.size(); ++e) {
       const auto& pred = problem.edges[e];
       const auto& pair = aligned->pairs[e];
@@ -172,9 +175,11 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       s.img1 = views.images[pred.i];
       s.img2 = views.images[pred.j];
       if (gt_labels) {
-        std::vector<float> gi, gj;
-        std::vector<uint8_t> vi, vj;
-        GtPointsInCam(views, pred.i, pred.i, &gi, &vi);
+        if (own_pts[pred.i].empty()) GtPointsInCam(views, pred.i, pred.i, &own_pts[pred.i], &own_valid[pred.i]);
+        const std::vector<float>& gi = own_pts[pred.i];
+        const std::vector<uint8_t>& vi = own_valid[pred.i];
+        std::vector<float> gj;
+        std::vector<uint8_t> vj;
         GtPointsInCam(views, pred.i, pred.j, &gj, &vj);
         for (int64_t p = 0; p < hw; ++p) {
           kept -= (valid_i[p] && !vi[p]) + (valid_j[p] && !vj[p]);
