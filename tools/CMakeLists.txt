@@ -33,8 +33,8 @@ add_dependencies(fleetcal fleetcal_build_info)
 
 # Pieces of subcommands that are tested on their own.
 add_library(fleetcal_tools_report STATIC nightly_report.cc)
-# Run-driving helpers of demo, nightly and artifacts.
-target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
+# Run-driving helpers of demo, nightly and artifacts; the training and probe pairs of pretrain and probe.
+target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc pretrain_pairs.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
 target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)

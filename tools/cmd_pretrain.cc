@@ -1,48 +1,58 @@
 // fleetcal pretrain: trains the tiny base model shipped in jobs/model/weights/
 // (a small configuration of the official DUSt3R architecture) on synthetic
-// day-domain segments with ground-truth point maps, and measures its pairwise
-// point error on held-out segment lists (other domains: the gap that LoRA3D
-// self-calibration has to close).
+// segments with ground-truth point maps, and measures it on held-out segment
+// lists during training.
 //
-// Training pairs are frames (k, k+d) of one segment, d in [1, max_gap], in a
-// random order; targets as in DUSt3R training: view 1's points in view 1's
-// frame and view 2's points in view 1's frame, from GT depth and poses, valid
-// where depth > 0. The loss and the optimisation step are jobs/train's
-// (DUSt3R's confidence-aware regression, paper App. A.1, Eq. 11-13), with all
-// base parameters trained; the reported error is Eq. 11 after Eq. 12.
-// Images go through the same resize as inference (INTER_AREA to the model
-// size, [-1, 1]), so the model sees at calibration what it saw in training.
+// Training pairs are frames (k, k+d) of one segment, d drawn by GapSampler
+// (toward the large gaps the jobs' pair graphs use), in a random order;
+// targets as in DUSt3R training: view 1's points in view 1's frame and view
+// 2's points in view 1's frame, from GT depth and poses, valid where depth > 0.
+// Frames come through the jobs' own loader (tools/pretrain_pairs.h), so the
+// model trains on exactly what calibrate and evaluate feed it. The loss and
+// the optimisation step are jobs/train's (DUSt3R's confidence-aware
+// regression, paper App. A.1, Eq. 11-13), all base parameters trained.
+//
+// A run is resumable: every --save-every steps it writes the weights
+// (<out>.safetensors, config in <out>.json), the AdamW state
+// (<out>.optim.pt) and the step (<out>.state.json); --resume continues from
+// them with the same warm-up + cosine schedule over --steps, appending to
+// <out>_curve.csv.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
 #include <random>
 #include <sstream>
 
-#include <Eigen/Dense>
-#include <opencv2/imgproc.hpp>
+#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
-#include "common/segment_list.h"
-#include "jobs/data/segment.h"
+#include "common/fs.h"
 #include "jobs/model/config.h"
 #include "jobs/model/dust3r.h"
 #include "jobs/train/finetune.h"
 #include "jobs/train/loss.h"
 #include "tools/command.h"
+#include "tools/pretrain_pairs.h"
 
 namespace fleetcal::tools {
 namespace {
 
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
 struct PretrainOptions {
   std::string train_list;
   std::vector<std::string> eval_lists;
-  std::string out;   // prefix: <out>.safetensors, <out>.json, <out>_curve.csv
-  std::string init;  // start from these weights (resume / evaluate only)
-  int steps = 3000;
+  std::string out;   // prefix: <out>.safetensors, .json, .optim.pt, .state.json, _curve.csv
+  std::string init;  // start from these weights (a new run: fresh optimizer, step 0)
+  bool resume = false;
+  int steps = 3000;  // planned steps of the schedule
   int batch = 8;
   double lr = 3e-4;
   double min_lr = 1e-6;
@@ -51,13 +61,14 @@ struct PretrainOptions {
   double conf_alpha = 0.2;
   int width = 128;
   int height = 96;
-  int max_gap = 5;
+  GapSampler gaps;
   int max_frames = 0;  // per segment, 0 = all
-  int eval_pairs = 64;
+  std::vector<int> eval_gaps = {1, 5, 10, 20};
+  int eval_pairs = 32;  // per gap
   int eval_every = 500;
   int log_every = 25;
-  int save_every = 0;      // also write the checkpoint every N steps (0: only at the end)
-  double max_minutes = 0;  // stop early (and save) after this much training
+  int save_every = 250;
+  double max_minutes = 0;  // stop (and save) after this much training in this process
   uint64_t seed = 0;
   int threads = 2;
   std::string device = "cpu";
@@ -65,122 +76,21 @@ struct PretrainOptions {
   int dec_dim = 128, dec_depth = 3, dec_heads = 4;
 };
 
-// One frame at model resolution.
-struct FrameData {
-  torch::Tensor image;   // [3, h, w] RGB in [-1, 1]
-  torch::Tensor points;  // [h, w, 3] GT points in this camera's frame
-  torch::Tensor valid;   // [h, w] bool
-  Eigen::Matrix4d world_from_cam;
-};
-using SegmentData = std::vector<FrameData>;
-
-StatusOr<SegmentData> LoadSegmentData(const std::string& path, const PretrainOptions& o) {
-  ASSIGN_OR_RETURN(data::Segment seg, data::ReadSegment(path));
-  if (!seg.has_poses() || !seg.has_depth() || !seg.intrinsics) {
-    return InvalidArgument(path + ": pretraining needs GT intrinsics, poses and depth");
-  }
-  const data::Intrinsics k = *seg.intrinsics;
-  const double sx = double(seg.width) / o.width, sy = double(seg.height) / o.height;
-  SegmentData out;
-  size_t n = seg.frames.size();
-  if (o.max_frames > 0) n = std::min(n, size_t(o.max_frames));
-  for (size_t i = 0; i < n; ++i) {
-    ASSIGN_OR_RETURN(cv::Mat rgb, data::LoadFrameRgb(seg, i));
-    ASSIGN_OR_RETURN(cv::Mat depth, data::LoadFrameDepth(seg, i));
-    cv::Mat small;
-    cv::resize(rgb, small, cv::Size(o.width, o.height), 0, 0, cv::INTER_AREA);
-    FrameData f;
-    // [h, w, 3] uint8 -> [3, h, w] float in [-1, 1] (ImgNorm).
-    f.image = torch::from_blob(small.data, {o.height, o.width, 3}, torch::kUInt8)
-                  .permute({2, 0, 1}).to(torch::kFloat32).div(127.5).sub(1.0).contiguous();
-    f.points = torch::zeros({o.height, o.width, 3});
-    f.valid = torch::zeros({o.height, o.width}, torch::kBool);
-    auto pa = f.points.accessor<float, 3>();
-    auto va = f.valid.accessor<bool, 2>();
-    for (int v = 0; v < o.height; ++v) {
-      for (int u = 0; u < o.width; ++u) {
-        // The source pixel under the centre of the small pixel; its own ray.
-        int us = std::min(seg.width - 1, int((u + 0.5) * sx));
-        int vs = std::min(seg.height - 1, int((v + 0.5) * sy));
-        float z = depth.at<float>(vs, us);
-        if (z <= 0) continue;
-        pa[v][u][0] = float((us - k.cx) / k.fx * z);
-        pa[v][u][1] = float((vs - k.cy) / k.fy * z);
-        pa[v][u][2] = z;
-        va[v][u] = true;
-      }
-    }
-    f.world_from_cam = seg.world_from_cam[i];
-    out.push_back(std::move(f));
-  }
-  if (out.size() < 2) return InvalidArgument(path + ": needs at least 2 frames");
-  return out;
-}
-
-StatusOr<std::vector<SegmentData>> LoadList(const std::string& list, const PretrainOptions& o) {
-  ASSIGN_OR_RETURN(auto entries, ReadSegmentList(list));
-  std::vector<SegmentData> segs;
-  for (const auto& e : entries) {
-    auto s = LoadSegmentData(e.path, o);
-    if (!s.ok()) return s.status().WithContext(list + ":" + std::to_string(e.line));
-    segs.push_back(std::move(*s));
-  }
-  if (segs.empty()) return InvalidArgument(list + ": no segments");
-  return segs;
-}
-
-struct PairBatch {
-  torch::Tensor img1, img2;  // [B, 3, h, w]
-  torch::Tensor gt1, gt2;    // [B, h, w, 3], both in view 1's frame
-  torch::Tensor valid1, valid2;  // [B, h, w]
-};
-
-PairBatch MakeBatch(const std::vector<SegmentData>& segs, std::mt19937_64& rng, int batch, int max_gap) {
-  std::vector<torch::Tensor> i1, i2, g1, g2, v1, v2;
-  for (int b = 0; b < batch; ++b) {
-    const SegmentData& s = segs[rng() % segs.size()];
-    int gap = 1 + int(rng() % uint64_t(std::min<int>(max_gap, int(s.size()) - 1)));
-    int a = int(rng() % uint64_t(s.size() - size_t(gap)));
-    int c = a + gap;
-    if (rng() & 1) std::swap(a, c);
-    const FrameData& fa = s[size_t(a)];
-    const FrameData& fc = s[size_t(c)];
-    Eigen::Matrix4f a_from_c = (fa.world_from_cam.inverse() * fc.world_from_cam).cast<float>();
-    torch::Tensor r = torch::from_blob(a_from_c.data(), {4, 4}, torch::kFloat32).t().clone();  // row-major
-    torch::Tensor pts2 = torch::matmul(fc.points, r.slice(0, 0, 3).slice(1, 0, 3).t()) + r.slice(0, 0, 3).select(1, 3);
-    i1.push_back(fa.image);
-    i2.push_back(fc.image);
-    g1.push_back(fa.points);
-    g2.push_back(pts2);
-    v1.push_back(fa.valid);
-    v2.push_back(fc.valid);
-  }
-  return {torch::stack(i1), torch::stack(i2), torch::stack(g1), torch::stack(g2), torch::stack(v1), torch::stack(v2)};
-}
-
-train::PairTargets Targets(const PairBatch& b) { return {b.gt1, b.gt2, b.valid1, b.valid2}; }
-
-PairBatch ToDevice(const PairBatch& b, const torch::Device& d) {
-  return {b.img1.to(d), b.img2.to(d), b.gt1.to(d), b.gt2.to(d), b.valid1.to(d), b.valid2.to(d)};
-}
-
-// The pairwise point error (Eq. 11 after Eq. 12) over a fixed set of pairs.
-double Evaluate(model::Dust3rImpl& net, const std::vector<SegmentData>& segs, const PretrainOptions& o,
-                const torch::Device& device) {
-  torch::NoGradGuard no_grad;
-  net.eval();
-  std::mt19937_64 rng(12345);  // the same pairs for every model
-  double sum = 0;
-  int n = 0;
-  for (int done = 0; done < o.eval_pairs; done += o.batch) {
-    int b = std::min(o.batch, o.eval_pairs - done);
-    PairBatch batch = ToDevice(MakeBatch(segs, rng, b, o.max_gap), device);
-    auto out = net.forward(batch.img1, batch.img2);
-    sum += train::RegressionError(out, Targets(batch)) * b;  // Eq. 11 after Eq. 12
-    n += b;
-  }
-  net.train();
-  return sum / std::max(n, 1);
+std::string CommandLine(const PretrainOptions& o) {
+  std::ostringstream s;
+  s << "fleetcal pretrain --train " << o.train_list;
+  for (const auto& e : o.eval_lists) s << " --eval " << e;
+  s << " --out " << o.out << " --steps " << o.steps << " --batch " << o.batch << " --lr " << o.lr << " --min-lr "
+    << o.min_lr << " --warmup " << o.warmup << " --weight-decay " << o.weight_decay << " --conf-alpha "
+    << o.conf_alpha << " --size " << o.width << "x" << o.height << " --min-gap " << o.gaps.min_gap << " --max-gap "
+    << o.gaps.max_gap << " --gap-power " << o.gaps.power << " --seed " << o.seed << " --threads " << o.threads
+    << " --enc " << o.enc_dim << "/" << o.enc_depth << "/" << o.enc_heads << " --dec " << o.dec_dim << "/"
+    << o.dec_depth << "/" << o.dec_heads;
+  if (o.max_frames > 0) s << " --max-frames " << o.max_frames;
+  s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every << " --save-every " << o.save_every;
+  if (!o.init.empty()) s << " --init " << o.init;
+  if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
+  return s.str();
 }
 
 model::Dust3rConfig TinyConfig(const PretrainOptions& o) {
@@ -197,20 +107,97 @@ model::Dust3rConfig TinyConfig(const PretrainOptions& o) {
   return c;
 }
 
-std::string CommandLine(const PretrainOptions& o) {
-  std::ostringstream s;
-  s << "fleetcal pretrain --train " << o.train_list;
-  for (const auto& e : o.eval_lists) s << " --eval " << e;
-  s << " --out " << o.out << " --steps " << o.steps << " --batch " << o.batch << " --lr " << o.lr
-    << " --warmup " << o.warmup << " --size " << o.width << "x" << o.height << " --max-gap " << o.max_gap
-    << " --seed " << o.seed << " --threads " << o.threads << " --enc " << o.enc_dim << "/" << o.enc_depth << "/"
-    << o.enc_heads << " --dec " << o.dec_dim << "/" << o.dec_depth << "/" << o.dec_heads;
-  if (o.max_frames > 0) s << " --max-frames " << o.max_frames;
-  s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every;
-  if (!o.init.empty()) s << " --init " << o.init;
-  if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
-  if (o.save_every > 0) s << " --save-every " << o.save_every;
-  return s.str();
+// Warm-up (linear) then cosine from lr to min_lr over the planned steps.
+double ScheduledLr(const PretrainOptions& o, int step) {
+  if (step < o.warmup) return o.lr * (step + 1) / o.warmup;
+  const double t = double(step - o.warmup) / std::max(1, o.steps - o.warmup);
+  return o.min_lr + 0.5 * (o.lr - o.min_lr) * (1 + std::cos(M_PI * std::min(1.0, t)));
+}
+
+// Where a run keeps its state; written to temporary names and renamed, so a
+// kill mid-save leaves the previous checkpoint whole.
+struct CheckpointFiles {
+  std::string weights, config, optimizer, state, curve;
+  explicit CheckpointFiles(const std::string& out)
+      : weights(out + ".safetensors"),
+        config(out + ".json"),
+        optimizer(out + ".optim.pt"),
+        state(out + ".state.json"),
+        curve(out + "_curve.csv") {}
+};
+
+Status SaveRun(model::Dust3rImpl& net, torch::optim::AdamW& opt, const PretrainOptions& o, int step,
+               double seconds, const torch::Device& device) {
+  CheckpointFiles f(o.out);
+  if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
+  net.to(torch::kCPU);
+  std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(step)},
+                                             {"fleetcal_pretrain_command", CommandLine(o)}};
+  Status st = model::SaveCheckpoint(net, f.weights + ".tmp", meta);
+  if (st.ok()) {
+    try {
+      torch::serialize::OutputArchive archive;
+      opt.save(archive);
+      archive.save_to(f.optimizer + ".tmp");
+    } catch (const c10::Error& e) {
+      st = Internal("optimizer state: " + std::string(e.what_without_backtrace()));
+    }
+  }
+  net.to(device);
+  RETURN_IF_ERROR(st);
+  json state = {{"step", step}, {"steps", o.steps}, {"seconds", seconds}, {"seed", o.seed}, {"command", CommandLine(o)}};
+  RETURN_IF_ERROR(WriteFileAtomic(f.config, net.config().ToJson() + "\n"));
+  std::error_code ec;
+  for (const auto& name : {f.weights, f.optimizer}) {
+    fs::rename(name + ".tmp", name, ec);
+    if (ec) return Internal("checkpoint: rename " + name + ".tmp: " + ec.message());
+  }
+  // The step last: a state file always names weights at least that far on.
+  return WriteFileAtomic(f.state, state.dump(2) + "\n");
+}
+
+struct ResumeState {
+  int step = 0;
+  double seconds = 0;
+};
+
+StatusOr<ResumeState> ReadResumeState(const PretrainOptions& o) {
+  CheckpointFiles f(o.out);
+  ASSIGN_OR_RETURN(std::string text, ReadFile(f.state));
+  json j = json::parse(text, nullptr, false);
+  if (!j.is_object() || !j.contains("step") || !j["step"].is_number_integer())
+    return InvalidArgument(f.state + ": not a pretraining state (no integer \"step\")");
+  ResumeState r;
+  r.step = j["step"].get<int>();
+  r.seconds = j.value("seconds", 0.0);
+  return r;
+}
+
+// The held-out measurement at one step: the mean point error over the fixed
+// pairs of every eval gap (both views), and view 2's error over the motion-
+// blind one at gaps of 10 and more (below 1: the model sees motion).
+struct EvalFigures {
+  double error = 0;
+  double motion_ratio = NAN;
+};
+
+EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegment>& segs, const PretrainOptions& o,
+                         const torch::Device& device) {
+  auto per_gap = MeasureAtGaps(net, segs, o.eval_gaps, o.eval_pairs, o.batch, device);
+  EvalFigures f;
+  double err = 0, v2 = 0, blind = 0;
+  int n = 0;
+  for (const auto& g : per_gap) {
+    err += (g.view1 + g.view2) / 2 * g.pairs;
+    n += g.pairs;
+    if (g.gap >= 10) {
+      v2 += g.view2 * g.pairs;
+      blind += g.view2_no_motion * g.pairs;
+    }
+  }
+  f.error = n ? err / n : NAN;
+  if (blind > 0) f.motion_ratio = v2 / blind;
+  return f;
 }
 
 int RunPretrain(PretrainOptions o) {
@@ -221,9 +208,21 @@ int RunPretrain(PretrainOptions o) {
     std::cerr << "pretrain: " << device.status().message() << "\n";
     return kExitUsage;
   }
+  CheckpointFiles files(o.out);
+  ResumeState resume;
+  std::string weights = o.init;
+  if (o.resume) {
+    auto r = ReadResumeState(o);
+    if (!r.ok()) {
+      spdlog::error("pretrain: --resume: {}", r.status().ToString());
+      return kExitUsage;
+    }
+    resume = *r;
+    weights = files.weights;
+  }
   std::shared_ptr<model::Dust3rImpl> net;
-  if (!o.init.empty()) {
-    auto loaded = model::LoadModel(o.init, "", "cpu");
+  if (!weights.empty()) {
+    auto loaded = model::LoadModel(weights, "", "cpu");
     if (!loaded.ok()) {
       spdlog::error("pretrain: {}", loaded.status().ToString());
       return kExitUsage;
@@ -237,51 +236,72 @@ int RunPretrain(PretrainOptions o) {
     }
     net = std::make_shared<model::Dust3rImpl>(config);
   }
+  const model::Dust3rConfig& mc = net->config();
+  const int image_size = std::max(mc.img_size_w, mc.img_size_h);
   net->to(*device);
   net->train();
   int64_t n_params = 0;
   for (const auto& p : net->UniqueParameters()) n_params += p.numel();
-  spdlog::info("pretrain: {} parameters; {}", n_params, CommandLine(o));
+  spdlog::info("pretrain: {} parameters; {}{}", n_params, CommandLine(o),
+               o.resume ? " (resuming at step " + std::to_string(resume.step) + ")" : "");
 
-  std::vector<SegmentData> train;
-  if (o.steps > 0) {
-    auto t = LoadList(o.train_list, o);
+  const auto t_load = Clock::now();
+  std::vector<CompactSegment> train;
+  if (o.steps > resume.step) {
+    auto t = LoadCompactList(o.train_list, image_size, mc.patch_size, o.max_frames, o.threads);
     if (!t.ok()) {
       spdlog::error("pretrain: {}", t.status().ToString());
       return kExitUsage;
     }
     train = std::move(*t);
   }
-  std::vector<std::pair<std::string, std::vector<SegmentData>>> evals;
+  std::vector<std::pair<std::string, std::vector<CompactSegment>>> evals;
   for (const auto& list : o.eval_lists) {
-    auto e = LoadList(list, o);
+    auto e = LoadCompactList(list, image_size, mc.patch_size, o.max_frames, o.threads);
     if (!e.ok()) {
       spdlog::error("pretrain: {}", e.status().ToString());
       return kExitUsage;
     }
     evals.emplace_back(list, std::move(*e));
   }
+  size_t frames = 0;
+  for (const auto& s : train) frames += s.frames.size();
+  spdlog::info("pretrain: {} training segments ({} frames) and {} held-out lists loaded in {:.1f} s", train.size(),
+               frames, evals.size(), std::chrono::duration<double>(Clock::now() - t_load).count());
+
   std::ofstream curve;
   if (!o.out.empty() && o.steps > 0) {
-    curve.open(o.out + "_curve.csv");
-    curve << "step,seconds,lr,loss";
-    for (const auto& e : evals) curve << ",eval:" << e.first;
-    curve << "\n";
+    if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) {
+      if (auto st = MakeDirs(parent.string()); !st.ok()) {
+        spdlog::error("pretrain: {}", st.ToString());
+        return kExitUsage;
+      }
+    }
+    const bool append = o.resume && fs::exists(files.curve);
+    curve.open(files.curve, append ? std::ios::app : std::ios::trunc);
+    if (!curve) {
+      spdlog::error("pretrain: cannot write {}", files.curve);
+      return kExitUsage;
+    }
+    if (!append) {
+      curve << "step,seconds,lr,loss";
+      for (const auto& e : evals) curve << ",eval:" << e.first << ",motion:" << e.first;
+      curve << "\n";
+    }
   }
   auto eval_all = [&](int step, double secs, double lr, double loss) {
     std::ostringstream line;
     line << step << "," << secs << "," << lr << "," << loss;
     for (const auto& [name, segs] : evals) {
-      double err = Evaluate(*net, segs, o, *device);
-      spdlog::info("pretrain: step {} eval {}: pairwise point error {:.4f}", step, name, err);
-      std::cout << "eval\t" << step << "\t" << name << "\t" << err << "\n";
-      line << "," << err;
+      EvalFigures f = EvaluateList(*net, segs, o, *device);
+      spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
+                   step, name, f.error, f.motion_ratio);
+      std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
+      line << "," << f.error << "," << f.motion_ratio;
     }
     if (curve.is_open()) curve << line.str() << "\n" << std::flush;
   };
 
-  // Full training through the fine-tuning step of jobs/train (DUSt3R's
-  // confidence-aware loss, Eq. 11-13), with a warmup + cosine schedule here.
   train::FinetuneOptions fo;
   fo.trainable = train::Trainable::kAll;
   fo.lr = o.lr;
@@ -292,39 +312,40 @@ int RunPretrain(PretrainOptions o) {
   const std::vector<torch::Tensor> params = train::TrainableParameters(*net, train::Trainable::kAll);
   auto opt_ptr = train::MakeOptimizer(params, fo);
   torch::optim::AdamW& opt = *opt_ptr;
-  // The checkpoint of `steps` steps (config in the metadata and beside it).
-  auto save = [&](int steps) -> Status {
-    net->to(torch::kCPU);
-    std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(steps)},
-                                               {"fleetcal_pretrain_command", CommandLine(o)}};
-    Status st = model::SaveCheckpoint(*net, o.out + ".safetensors", meta);
-    net->to(*device);
-    if (st.ok()) std::ofstream(o.out + ".json") << net->config().ToJson() << "\n";
-    return st;
-  };
-  std::mt19937_64 rng(o.seed);
-  const auto t0 = std::chrono::steady_clock::now();
+  if (o.resume) {
+    try {
+      torch::serialize::InputArchive archive;
+      archive.load_from(files.optimizer, *device);
+      opt.load(archive);
+    } catch (const c10::Error& e) {
+      spdlog::error("pretrain: --resume: optimizer state {}: {}", files.optimizer, e.what_without_backtrace());
+      return kExitUsage;
+    }
+  }
+  // A resumed run draws other pairs than the steps before it did.
+  std::mt19937_64 rng(o.seed + 0x9E3779B97F4A7C15ULL * uint64_t(resume.step));
+  const auto t0 = Clock::now();
+  auto elapsed = [&] { return resume.seconds + std::chrono::duration<double>(Clock::now() - t0).count(); };
   double data_secs = 0, step_secs = 0;  // where the training time goes
   double loss_acc = 0;
-  int acc_n = 0, step = 0;
-  for (step = 0; step < o.steps; ++step) {
-    double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    if (o.max_minutes > 0 && secs > o.max_minutes * 60) {
+  int acc_n = 0, step = resume.step;
+  for (; step < o.steps; ++step) {
+    if (o.max_minutes > 0 && elapsed() - resume.seconds > o.max_minutes * 60) {
       spdlog::warn("pretrain: time budget of {} min reached at step {}", o.max_minutes, step);
       break;
     }
-    // Linear warmup, then cosine to min_lr (over the planned steps).
-    double lr = step < o.warmup ? o.lr * (step + 1) / o.warmup
-                                : o.min_lr + 0.5 * (o.lr - o.min_lr) *
-                                                 (1 + std::cos(M_PI * (step - o.warmup) / std::max(1, o.steps - o.warmup)));
+    const double lr = ScheduledLr(o, step);
     for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
-    if (step % o.eval_every == 0) eval_all(step, secs, lr, acc_n ? loss_acc / acc_n : NAN);
-    auto td = std::chrono::steady_clock::now();
-    PairBatch b = ToDevice(MakeBatch(train, rng, o.batch, o.max_gap), *device);
-    auto ts = std::chrono::steady_clock::now();
-    auto loss = train::TrainStep(*net, opt, b.img1, b.img2, Targets(b), fo, params);
+    if (step % o.eval_every == 0 && !(o.resume && step == resume.step))
+      eval_all(step, elapsed(), lr, acc_n ? loss_acc / acc_n : NAN);
+    auto td = Clock::now();
+    std::vector<PairRef> pairs;
+    for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(train, o.gaps, rng));
+    PairBatch b = MakePairBatch(train, pairs, *device);
+    auto ts = Clock::now();
+    auto loss = train::TrainStep(*net, opt, b.img1, b.img2, b.target, fo, params);
     data_secs += std::chrono::duration<double>(ts - td).count();
-    step_secs += std::chrono::duration<double>(std::chrono::steady_clock::now() - ts).count();
+    step_secs += std::chrono::duration<double>(Clock::now() - ts).count();
     if (!loss.ok()) {
       spdlog::error("pretrain: step {}: {}", step, loss.status().ToString());
       return kExitFailed;
@@ -333,24 +354,27 @@ int RunPretrain(PretrainOptions o) {
     ++acc_n;
     if ((step + 1) % o.log_every == 0) {
       spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s; batches {:.1f} s, forward/backward/step {:.1f} s)",
-                   step + 1, lr, loss_acc / acc_n, secs, data_secs, step_secs);
-      if (curve.is_open()) curve << step + 1 << "," << secs << "," << lr << "," << loss_acc / acc_n
-                                 << std::string(evals.size(), ',') << "\n" << std::flush;
+                   step + 1, lr, loss_acc / acc_n, elapsed(), data_secs, step_secs);
+      if (curve.is_open())
+        curve << step + 1 << "," << elapsed() << "," << lr << "," << loss_acc / acc_n
+              << std::string(2 * evals.size(), ',') << "\n"
+              << std::flush;
       loss_acc = 0;
       acc_n = 0;
     }
     if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
-      if (auto st = save(step + 1); !st.ok()) spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
+      if (auto st = SaveRun(*net, opt, o, step + 1, elapsed(), *device); !st.ok())
+        spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
     }
   }
-  double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  eval_all(step, secs, 0, acc_n ? loss_acc / acc_n : NAN);
+  eval_all(step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
   if (!o.out.empty() && o.steps > 0) {
-    if (auto st = save(step); !st.ok()) {
+    if (auto st = SaveRun(*net, opt, o, step, elapsed(), *device); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
       return kExitFailed;
     }
-    spdlog::info("pretrain: wrote {}.safetensors and {}.json after {} steps, {:.0f} s", o.out, o.out, step, secs);
+    spdlog::info("pretrain: wrote {} (step {} of {}, {:.0f} s of training in all)", files.weights, step, o.steps,
+                 elapsed());
   }
   return kExitOk;
 }
@@ -368,27 +392,44 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     auto enc = std::make_shared<std::string>("192/4/4");
                     auto dec = std::make_shared<std::string>("128/3/4");
                     app->add_option("--train", o->train_list, "segment list to train on");
-                    app->add_option("--eval", o->eval_lists, "segment lists to measure (repeatable)");
-                    app->add_option("--out", o->out, "output prefix (.safetensors, .json, _curve.csv)");
-                    app->add_option("--init", o->init, "start from these weights");
-                    app->add_option("--steps", o->steps, "optimizer steps (0: evaluate only)")->capture_default_str();
+                    app->add_option("--eval", o->eval_lists, "held-out segment lists to measure (repeatable)");
+                    app->add_option("--out", o->out,
+                                    "output prefix (.safetensors, .json, .optim.pt, .state.json, _curve.csv)");
+                    app->add_option("--init", o->init, "start a new run from these weights");
+                    app->add_flag("--resume", o->resume, "continue the run saved at --out (weights, optimizer, step)");
+                    app->add_option("--steps", o->steps, "planned optimizer steps of the schedule (0: evaluate only)")
+                        ->capture_default_str();
                     app->add_option("--batch", o->batch, "pairs per step")->capture_default_str();
                     app->add_option("--lr", o->lr, "peak learning rate")->capture_default_str();
+                    app->add_option("--min-lr", o->min_lr, "learning rate at the end of the cosine")
+                        ->capture_default_str();
                     app->add_option("--warmup", o->warmup, "linear warmup steps")->capture_default_str();
-                    app->add_option("--size", *size, "model input WxH")->capture_default_str();
-                    app->add_option("--max-gap", o->max_gap, "largest frame gap of a pair")->capture_default_str();
+                    app->add_option("--weight-decay", o->weight_decay, "AdamW weight decay (matrices only)")
+                        ->capture_default_str();
+                    app->add_option("--conf-alpha", o->conf_alpha, "Eq. 13's alpha: C * l_regr - alpha * log C")
+                        ->capture_default_str();
+                    app->add_option("--size", *size, "model input WxH (a new model)")->capture_default_str();
+                    app->add_option("--min-gap", o->gaps.min_gap, "smallest frame gap of a pair")->capture_default_str();
+                    app->add_option("--max-gap", o->gaps.max_gap, "largest frame gap of a pair")->capture_default_str();
+                    app->add_option("--gap-power", o->gaps.power, "gap d drawn with weight d^power")
+                        ->capture_default_str();
                     app->add_option("--max-frames", o->max_frames, "frames per segment (0 all)")->capture_default_str();
-                    app->add_option("--eval-pairs", o->eval_pairs, "pairs per evaluation")->capture_default_str();
+                    app->add_option("--eval-gaps", o->eval_gaps, "frame gaps of the held-out pairs")
+                        ->delimiter(',')
+                        ->capture_default_str();
+                    app->add_option("--eval-pairs", o->eval_pairs, "held-out pairs per gap")->capture_default_str();
                     app->add_option("--eval-every", o->eval_every, "steps between evaluations")->capture_default_str();
-                    app->add_option("--max-minutes", o->max_minutes, "stop training after this long")->capture_default_str();
-                    app->add_option("--save-every", o->save_every, "also write the checkpoint every N steps (0: at the end)")
+                    app->add_option("--max-minutes", o->max_minutes, "stop training after this long")
+                        ->capture_default_str();
+                    app->add_option("--save-every", o->save_every, "write the checkpoint every N steps (0: at the end)")
                         ->capture_default_str();
                     app->add_option("--log-every", o->log_every, "steps between loss lines")->capture_default_str();
                     app->add_option("--seed", o->seed, "seed")->capture_default_str();
-                    app->add_option("--threads", o->threads, "torch threads")->capture_default_str();
+                    app->add_option("--threads", o->threads, "torch threads (and frame-loading threads)")
+                        ->capture_default_str();
                     app->add_option("--device", o->device, "cpu or cuda:N")->capture_default_str();
-                    app->add_option("--enc", *enc, "encoder dim/depth/heads")->capture_default_str();
-                    app->add_option("--dec", *dec, "decoder dim/depth/heads")->capture_default_str();
+                    app->add_option("--enc", *enc, "encoder dim/depth/heads (a new model)")->capture_default_str();
+                    app->add_option("--dec", *dec, "decoder dim/depth/heads (a new model)")->capture_default_str();
                     return [o, size, enc, dec]() -> int {
                       char x = 0;
                       std::istringstream in(*size);
@@ -402,11 +443,25 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                         std::cerr << "pretrain: --train is required when --steps > 0\n";
                         return kExitUsage;
                       }
-                      if (o->batch < 1 || o->max_gap < 1 || o->eval_every < 1 || o->log_every < 1 || o->save_every < 0) {
-                        std::cerr << "pretrain: --batch, --max-gap, --eval-every and --log-every must be >= 1, "
-                                     "--save-every >= 0\n";
+                      if (o->resume && (o->out.empty() || !o->init.empty())) {
+                        std::cerr << "pretrain: --resume continues the run at --out (and takes no --init)\n";
                         return kExitUsage;
                       }
+                      if (auto st = o->gaps.Check(); !st.ok()) {
+                        std::cerr << "pretrain: " << st.message() << "\n";
+                        return kExitUsage;
+                      }
+                      if (o->batch < 1 || o->eval_every < 1 || o->log_every < 1 || o->save_every < 0 ||
+                          o->eval_pairs < 1 || o->warmup < 1 || !(o->conf_alpha > 0)) {
+                        std::cerr << "pretrain: --batch, --eval-every, --eval-pairs, --log-every and --warmup must "
+                                     "be >= 1, --save-every >= 0, --conf-alpha > 0\n";
+                        return kExitUsage;
+                      }
+                      for (int g : o->eval_gaps)
+                        if (g < 1) {
+                          std::cerr << "pretrain: --eval-gaps must be >= 1\n";
+                          return kExitUsage;
+                        }
                       return RunPretrain(*o);
                     };
                   });

@@ -172,15 +172,7 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
   if (!seg->has_poses())
     return InvalidArgument("scene " + ref.scene + ": segment " + ref.path +
                            " has no ground-truth poses (poses.txt); evaluate needs them for ATE");
-  data::SplitOptions so;
-  so.calibration_frames = cfg.calib_split;
-  so.reference_frames = std::max(so.reference_frames, 2 * cfg.calib_split);
-  data::Split split = data::SplitFrames(seg->frames.size(), so);
-  std::vector<int> positions;
-  for (size_t k = 0; k < split.test.size(); k += cfg.eval.every) {
-    positions.push_back(split.test[k]);
-    if (cfg.eval.max_frames > 0 && static_cast<int>(positions.size()) >= cfg.eval.max_frames) break;
-  }
+  const std::vector<int> positions = TestPositions(seg->frames.size(), cfg);
   if (positions.size() < 3)
     return InvalidArgument("scene " + ref.scene + ": the test split gives " + std::to_string(positions.size()) +
                            " frames at every " + std::to_string(cfg.eval.every) + "th; ATE needs at least 3");

@@ -98,24 +98,41 @@ StatusOr<ViewSet> LoadViews(const data::Segment& segment, const std::vector<int>
   return v;
 }
 
-void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid) {
-  const int h = v.height, w = v.width;
+void PointsInCam(const cv::Mat& depth_j, double focal_j, const Eigen::Matrix4d& cam_i_from_cam_j,
+                 std::vector<float>* pts, std::vector<uint8_t>* valid) {
+  const int h = depth_j.rows, w = depth_j.cols;
   pts->assign(static_cast<size_t>(h) * w * 3, 0.f);
   valid->assign(static_cast<size_t>(h) * w, 0);
-  Eigen::Matrix4d cam_i_from_cam_j = v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j];
-  const cv::Mat& depth = v.gt_depth[j];
+  const Eigen::Matrix3d r = cam_i_from_cam_j.topLeftCorner<3, 3>();
+  const Eigen::Vector3d t = cam_i_from_cam_j.topRightCorner<3, 1>();
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
-      float d = depth.at<float>(y, x);
+      float d = depth_j.at<float>(y, x);
       if (!(d > 0)) continue;
-      Eigen::Vector3d p = align::BackProject(x, y, d, v.gt_focal[j], w, h);
-      Eigen::Vector3d q = cam_i_from_cam_j.topLeftCorner<3, 3>() * p + cam_i_from_cam_j.topRightCorner<3, 1>();
+      Eigen::Vector3d q = r * align::BackProject(x, y, d, focal_j, w, h) + t;
       size_t k = static_cast<size_t>(y) * w + x;
       (*pts)[3 * k] = static_cast<float>(q.x());
       (*pts)[3 * k + 1] = static_cast<float>(q.y());
       (*pts)[3 * k + 2] = static_cast<float>(q.z());
       (*valid)[k] = 1;
     }
+}
+
+void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid) {
+  PointsInCam(v.gt_depth[j], v.gt_focal[j], v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j], pts, valid);
+}
+
+std::vector<int> TestPositions(size_t num_frames, const RunConfig& cfg) {
+  data::SplitOptions so;
+  so.calibration_frames = cfg.calib_split;
+  so.reference_frames = std::max(so.reference_frames, 2 * cfg.calib_split);
+  data::Split split = data::SplitFrames(num_frames, so);
+  std::vector<int> positions;
+  for (size_t k = 0; k < split.test.size(); k += cfg.eval.every) {
+    positions.push_back(split.test[k]);
+    if (cfg.eval.max_frames > 0 && static_cast<int>(positions.size()) >= cfg.eval.max_frames) break;
+  }
+  return positions;
 }
 
 StatusOr<std::vector<std::pair<int, int>>> PairGraph(int n, const std::string& graph) {

@@ -43,9 +43,21 @@ struct ViewSet {
 StatusOr<ViewSet> LoadViews(const data::Segment& segment, const std::vector<int>& positions,
                             int image_size, int patch_size);
 
+// The points of depth map `depth_j` ([H, W] CV_32F metres, 0 = none; a
+// pinhole of focal `focal_j` with the principal point at the image centre, as
+// the aligner models it) in camera i's frame ([H*W*3]), and where they are
+// valid (depth > 0).
+void PointsInCam(const cv::Mat& depth_j, double focal_j, const Eigen::Matrix4d& cam_i_from_cam_j,
+                 std::vector<float>* pts, std::vector<uint8_t>* valid);
+
 // Ground-truth points of view j in camera i's frame ([H*W*3]) and where they
 // are valid (ground-truth depth > 0). Needs the views' GT depth, focal, poses.
 void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid);
+
+// The evaluate job's test frames of a segment of `num_frames` frames: every
+// eval.every-th frame of the test split (after calib_split), at most
+// eval.max_frames.
+std::vector<int> TestPositions(size_t num_frames, const RunConfig& cfg);
 
 // Ordered edges of the pair graph: "complete" (all ordered pairs) or "swin-K"
 // (each view with its K successors in sequence, both directions).

@@ -41,4 +41,11 @@ LossValue ConfidenceAwareLoss(const model::Dust3rOutput& pred, const PairTargets
 // for evaluation.
 double RegressionError(const model::Dust3rOutput& pred, const PairTargets& target);
 
+// Eq. 11 after Eq. 12 for each pair and view of point maps given directly
+// ([B, H, W, 3] each, view 2's in view 1's frame): [B, 2], the mean over each
+// view's valid pixels (0 where a view has none). A probe scores a model's
+// prediction and a reference prediction (e.g. one without motion) alike.
+torch::Tensor PairRegressionErrors(const torch::Tensor& pts1, const torch::Tensor& pts2,
+                                   const PairTargets& target);
+
 }  // namespace fleetcal::train

@@ -28,10 +28,10 @@ void NormalizeByAverageDistance(const torch::Tensor& pts1, const torch::Tensor& 
   *out2 = pts2 / factor.view({b, 1, 1, 1});
 }
 
-void RegressionMaps(const model::Dust3rOutput& pred, const PairTargets& t, torch::Tensor* l1,
-                    torch::Tensor* l2) {
+void RegressionMaps(const torch::Tensor& pts1, const torch::Tensor& pts2, const PairTargets& t,
+                    torch::Tensor* l1, torch::Tensor* l2) {
   torch::Tensor p1, p2, g1, g2;
-  NormalizeByAverageDistance(pred.pts3d1, pred.pts3d2, t.mask1, t.mask2, &p1, &p2);
+  NormalizeByAverageDistance(pts1, pts2, t.mask1, t.mask2, &p1, &p2);
   NormalizeByAverageDistance(t.pts1, t.pts2, t.mask1, t.mask2, &g1, &g2);
   *l1 = (p1 - g1).norm(2, -1);  // [B, H, W], Eq. 11
   *l2 = (p2 - g2).norm(2, -1);
@@ -44,7 +44,7 @@ bool SameShape(const torch::Tensor& a, const torch::Tensor& b) { return a.sizes(
 LossValue ConfidenceAwareLoss(const model::Dust3rOutput& pred, const PairTargets& target,
                               const ConfLossOptions& options) {
   torch::Tensor l1, l2;
-  RegressionMaps(pred, target, &l1, &l2);
+  RegressionMaps(pred.pts3d1, pred.pts3d2, target, &l1, &l2);
   LossValue v;
   auto term = [&](const torch::Tensor& l, const torch::Tensor& conf, const torch::Tensor& mask,
                   double* mean, int64_t* count) -> torch::Tensor {
@@ -65,9 +65,22 @@ LossValue ConfidenceAwareLoss(const model::Dust3rOutput& pred, const PairTargets
 double RegressionError(const model::Dust3rOutput& pred, const PairTargets& target) {
   torch::NoGradGuard no_grad;
   torch::Tensor l1, l2;
-  RegressionMaps(pred, target, &l1, &l2);
+  RegressionMaps(pred.pts3d1, pred.pts3d2, target, &l1, &l2);
   auto all = torch::cat({l1.masked_select(target.mask1), l2.masked_select(target.mask2)});
   return all.numel() ? all.mean().item<double>() : 0.0;
+}
+
+torch::Tensor PairRegressionErrors(const torch::Tensor& pts1, const torch::Tensor& pts2,
+                                   const PairTargets& target) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor l1, l2;
+  RegressionMaps(pts1, pts2, target, &l1, &l2);
+  const int64_t b = l1.size(0);
+  auto mean = [&](const torch::Tensor& l, const torch::Tensor& mask) {
+    auto m = mask.reshape({b, -1}).to(l.scalar_type());
+    return (l.reshape({b, -1}) * m).sum(1) / m.sum(1).clamp_min(1);
+  };
+  return torch::stack({mean(l1, target.mask1), mean(l2, target.mask2)}, 1);
 }
 
 Status FinetuneOptions::Check() const {
@@ -108,9 +121,22 @@ std::vector<torch::Tensor> TrainableParameters(model::Dust3rImpl& model, Trainab
 
 std::unique_ptr<torch::optim::AdamW> MakeOptimizer(const std::vector<torch::Tensor>& params,
                                                    const FinetuneOptions& o) {
-  torch::optim::AdamWOptions ao(o.lr);
-  ao.betas({o.beta1, o.beta2}).weight_decay(o.weight_decay);
-  return std::make_unique<torch::optim::AdamW>(params, ao);
+  // Weight decay on matrices only: biases and LayerNorm scales (the 1-D
+  // tensors) are exempt, as in the official training (timm's
+  // param_groups_weight_decay); decaying a norm's scale toward 0 fights it.
+  std::vector<torch::Tensor> decayed, exempt;
+  for (const auto& p : params) (p.dim() <= 1 ? exempt : decayed).push_back(p);
+  auto options = [&](double wd) {
+    auto ao = std::make_unique<torch::optim::AdamWOptions>(o.lr);
+    ao->betas({o.beta1, o.beta2}).weight_decay(wd);
+    return ao;
+  };
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  if (!decayed.empty()) groups.emplace_back(decayed, options(o.weight_decay));
+  if (!exempt.empty()) groups.emplace_back(exempt, options(0.0));
+  torch::optim::AdamWOptions defaults(o.lr);
+  defaults.betas({o.beta1, o.beta2}).weight_decay(o.weight_decay);
+  return std::make_unique<torch::optim::AdamW>(groups, defaults);
 }
 
 void MakeBatch(const std::vector<PairSample>& samples, const std::vector<size_t>& indices,

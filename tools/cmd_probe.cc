@@ -1,0 +1,186 @@
+// `fleetcal probe`: does a base model relate the two frames of a pair, or does
+// it only predict depth? Two measurements on held-out segments:
+//  - pairs: at each frame gap, the pairwise point error (Eq. 11 after Eq. 12)
+//    of view 1 and view 2 on fixed pairs, beside the error of the best
+//    prediction that sees no motion (perfect depth, view 2 left in its own
+//    frame). A view-2 error well below the motion-blind one means the model
+//    predicts where the second camera is.
+//  - trajectories: the evaluate job's own test frames, pair graph and global
+//    alignment with this model (pretrained, no adapter), and the ATE over that
+//    of a trajectory collapsed to one point (1: no motion recovered).
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+#include <torch/torch.h>
+
+#include "common/segment_list.h"
+#include "jobs/data/segment.h"
+#include "jobs/eval/metrics.h"
+#include "jobs/handlers/pipeline.h"
+#include "jobs/run_config.h"
+#include "tools/command.h"
+#include "tools/pretrain_pairs.h"
+
+namespace fleetcal::tools {
+namespace {
+
+using nlohmann::json;
+
+struct ProbeOptions {
+  std::string model;  // empty: the run config's (the shipped model)
+  std::string config;
+  std::string pairs_list;
+  std::string ate_list;
+  std::vector<int> gaps = {1, 5, 10, 15, 20, 25};
+  int pairs_per_gap = 32;
+  int batch = 8;
+  int threads = 2;
+  bool json = false;
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+struct TrajectoryProbe {
+  std::string scene;
+  double ate_m = NAN;
+  double collapsed_m = NAN;
+};
+
+// The evaluate job's pretrained path on one segment: test frames, pair graph,
+// DUSt3R on every edge, global alignment, ATE; beside it the collapsed ATE.
+StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentEntry& entry,
+                                          const jobs::RunConfig& cfg, const std::string& device) {
+  ASSIGN_OR_RETURN(data::Segment seg, data::ReadSegment(entry.path));
+  if (!seg.has_poses()) return InvalidArgument(entry.path + ": no ground-truth poses for the ATE");
+  const std::vector<int> positions = jobs::TestPositions(seg.frames.size(), cfg);
+  if (positions.size() < 3) return InvalidArgument(entry.path + ": fewer than 3 test frames");
+  const auto& mc = net.config();
+  const int size = cfg.image_size > 0 ? cfg.image_size : std::max(mc.img_size_w, mc.img_size_h);
+  ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, size, mc.patch_size));
+  ASSIGN_OR_RETURN(auto edges, jobs::PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
+  ASSIGN_OR_RETURN(align::AlignProblem problem, jobs::PredictPairs(net, views, edges, device, nullptr, "probe"));
+  ASSIGN_OR_RETURN(align::AlignResult aligned, align::GlobalAlign(problem, jobs::MakeAlignOptions(cfg)));
+  std::vector<Eigen::Matrix4d> est;
+  std::vector<Eigen::Vector3d> centres;
+  for (const auto& v : aligned.views) est.push_back(v.world_from_cam);
+  for (const auto& m : views.gt_world_from_cam) centres.push_back(m.topRightCorner<3, 1>());
+  ASSIGN_OR_RETURN(eval::AteResult ate, eval::ComputeAteFromPoses(est, views.gt_world_from_cam));
+  return TrajectoryProbe{seg.id, ate.rmse, eval::CollapsedAte(centres)};
+}
+
+int RunProbe(const ProbeOptions& o) {
+  jobs::RunConfig cfg;
+  if (!o.config.empty()) {
+    auto c = jobs::RunConfig::FromFile(o.config);
+    if (!c.ok()) {
+      std::cerr << "probe: " << c.status().message() << "\n";
+      return kExitUsage;
+    }
+    cfg = *c;
+  }
+  if (!o.model.empty()) cfg.model = o.model;
+  cfg.threads = o.threads;
+  jobs::SetTorchThreads(o.threads);
+  const std::string device = jobs::ResolveDevice(cfg.device);
+  auto base = jobs::LoadBaseModel(cfg, device);
+  if (!base.ok()) {
+    std::cerr << "probe: " << base.status().message() << "\n";
+    return kExitUsage;
+  }
+  model::Dust3rImpl& net = *base->net;
+  const auto& mc = net.config();
+  json out = {{"model", base->weights_path}, {"model_sha256", base->sha256}};
+
+  if (!o.pairs_list.empty()) {
+    auto segs = LoadCompactList(o.pairs_list, std::max(mc.img_size_w, mc.img_size_h), mc.patch_size, 0, o.threads);
+    if (!segs.ok()) {
+      std::cerr << "probe: " << segs.status().message() << "\n";
+      return kExitUsage;
+    }
+    auto per_gap = MeasureAtGaps(net, *segs, o.gaps, o.pairs_per_gap, o.batch, torch::Device(device));
+    json rows = json::array();
+    if (!o.json)
+      std::printf("pairs of %s (%zu segments)\n%5s %6s %8s %8s %14s %8s\n", o.pairs_list.c_str(), segs->size(), "gap",
+                  "pairs", "view 1", "view 2", "view 2 blind", "ratio");
+    for (const auto& g : per_gap) {
+      const double ratio = g.view2_no_motion > 0 ? g.view2 / g.view2_no_motion : NAN;
+      rows.push_back({{"gap", g.gap}, {"pairs", g.pairs}, {"view1", g.view1}, {"view2", g.view2},
+                      {"view2_no_motion", g.view2_no_motion}, {"ratio", ratio}});
+      if (!o.json)
+        std::printf("%5d %6d %8.4f %8.4f %14.4f %8.3f\n", g.gap, g.pairs, g.view1, g.view2, g.view2_no_motion, ratio);
+    }
+    out["pairs"] = rows;
+  }
+
+  if (!o.ate_list.empty()) {
+    auto entries = ReadSegmentList(o.ate_list);
+    if (!entries.ok()) {
+      std::cerr << "probe: " << entries.status().message() << "\n";
+      return kExitUsage;
+    }
+    json rows = json::array();
+    std::vector<double> ratios;
+    if (!o.json)
+      std::printf("\ntest-frame trajectories of %s (pair graph %s)\n%-18s %8s %12s %8s\n", o.ate_list.c_str(),
+                  cfg.pair_graph.c_str(), "scene", "ATE m", "collapsed m", "ratio");
+    for (const auto& e : *entries) {
+      auto t = ProbeTrajectory(net, e, cfg, device);
+      if (!t.ok()) {
+        std::cerr << "probe: " << o.ate_list << ":" << e.line << ": " << t.status().message() << "\n";
+        return kExitFailed;
+      }
+      const double ratio = t->ate_m / t->collapsed_m;
+      ratios.push_back(ratio);
+      rows.push_back({{"scene", t->scene}, {"ate_m", t->ate_m}, {"collapsed_m", t->collapsed_m}, {"ratio", ratio}});
+      if (!o.json) std::printf("%-18s %8.3f %12.3f %8.3f\n", t->scene.c_str(), t->ate_m, t->collapsed_m, ratio);
+    }
+    out["trajectories"] = rows;
+    out["median_ate_ratio"] = Median(ratios);
+    if (!o.json) std::printf("median ATE / collapsed: %.3f\n", Median(ratios));
+  }
+  if (o.json) std::cout << out.dump() << "\n";
+  return kExitOk;
+}
+
+Command kProbe("probe", "Measure whether a base model sees the motion between frames (held-out pairs, trajectories)",
+               [](CLI::App* app) -> RunFn {
+                 auto o = std::make_shared<ProbeOptions>();
+                 app->add_option("--model", o->model, "base weights (.safetensors); default: the shipped model");
+                 app->add_option("--config", o->config, "run config JSON (pair graph, alignment, image size)");
+                 app->add_option("--pairs", o->pairs_list, "segment list of held-out pairs (needs GT depth, poses)");
+                 app->add_option("--ate", o->ate_list, "segment list whose test frames are aligned (needs GT poses)");
+                 app->add_option("--gaps", o->gaps, "frame gaps of the pairs")->delimiter(',')->capture_default_str();
+                 app->add_option("--pairs-per-gap", o->pairs_per_gap, "pairs at each gap")->capture_default_str();
+                 app->add_option("--batch", o->batch, "pairs per forward pass")->capture_default_str();
+                 app->add_option("--threads", o->threads, "torch threads")->capture_default_str();
+                 app->add_flag("--json", o->json, "one JSON object");
+                 return [o]() -> int {
+                   if (o->pairs_list.empty() && o->ate_list.empty()) {
+                     std::cerr << "probe: give --pairs LIST, --ate LIST or both\n";
+                     return kExitUsage;
+                   }
+                   if (o->pairs_per_gap < 1 || o->batch < 1 || o->threads < 1) {
+                     std::cerr << "probe: --pairs-per-gap, --batch and --threads must be >= 1\n";
+                     return kExitUsage;
+                   }
+                   for (int g : o->gaps)
+                     if (g < 1) {
+                       std::cerr << "probe: --gaps must be >= 1\n";
+                       return kExitUsage;
+                     }
+                   return RunProbe(*o);
+                 };
+               });
+
+}  // namespace
+}  // namespace fleetcal::tools

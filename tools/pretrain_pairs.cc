@@ -1,0 +1,200 @@
+#include "tools/pretrain_pairs.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <numeric>
+#include <thread>
+
+#include "common/segment_list.h"
+#include "jobs/data/segment.h"
+#include "jobs/handlers/pipeline.h"
+
+namespace fleetcal::tools {
+
+StatusOr<CompactSegment> LoadCompactSegment(const std::string& path, int image_size, int patch_size,
+                                            int max_frames) {
+  ASSIGN_OR_RETURN(data::Segment seg, data::ReadSegment(path));
+  if (!seg.has_poses() || !seg.has_depth() || !seg.intrinsics) {
+    return InvalidArgument(path + ": training pairs need ground-truth intrinsics, poses and depth");
+  }
+  int n = static_cast<int>(seg.frames.size());
+  if (max_frames > 0) n = std::min(n, max_frames);
+  if (n < 2) return InvalidArgument(path + ": needs at least 2 frames");
+  std::vector<int> positions(static_cast<size_t>(n));
+  std::iota(positions.begin(), positions.end(), 0);
+  ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, image_size, patch_size));
+  if (views.gt_depth.size() != positions.size() || views.gt_focal.size() != positions.size())
+    return InvalidArgument(path + ": a frame has no depth map");
+  CompactSegment out;
+  out.scene = seg.id;
+  out.focal = views.gt_focal[0];
+  for (size_t k = 0; k < positions.size(); ++k) {
+    CompactFrame f;
+    f.rgb = views.rgb[k];
+    // Metres from 16-bit millimetres back to millimetres: exact.
+    views.gt_depth[k].convertTo(f.depth_mm, CV_16U, 1000.0);
+    f.world_from_cam = views.gt_world_from_cam[k];
+    out.frames.push_back(std::move(f));
+  }
+  return out;
+}
+
+StatusOr<std::vector<CompactSegment>> LoadCompactList(const std::string& list, int image_size, int patch_size,
+                                                      int max_frames, int threads) {
+  ASSIGN_OR_RETURN(auto entries, ReadSegmentList(list));
+  if (entries.empty()) return InvalidArgument(list + ": no segments");
+  std::vector<StatusOr<CompactSegment>> loaded(entries.size(), Internal("not loaded"));
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t k; (k = next++) < entries.size();)
+      loaded[k] = LoadCompactSegment(entries[k].path, image_size, patch_size, max_frames);
+  };
+  std::vector<std::thread> pool;
+  for (int t = 1; t < std::max(1, threads); ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  std::vector<CompactSegment> out;
+  for (size_t k = 0; k < entries.size(); ++k) {
+    if (!loaded[k].ok()) return loaded[k].status().WithContext(list + ":" + std::to_string(entries[k].line));
+    out.push_back(std::move(*loaded[k]));
+  }
+  return out;
+}
+
+Status GapSampler::Check() const {
+  if (min_gap < 1 || max_gap < min_gap)
+    return InvalidArgument("gaps: need 1 <= min gap <= max gap, got " + std::to_string(min_gap) + " and " +
+                           std::to_string(max_gap));
+  if (!(power >= 0 && power <= 8)) return InvalidArgument("gaps: the gap power must be in [0, 8]");
+  return Status::Ok();
+}
+
+int GapSampler::Sample(std::mt19937_64& rng, int longest) const {
+  const int hi = std::max(1, std::min(max_gap, longest));
+  const int lo = std::min(min_gap, hi);
+  std::vector<double> weights;
+  for (int d = lo; d <= hi; ++d) weights.push_back(std::pow(double(d), power));
+  std::discrete_distribution<int> pick(weights.begin(), weights.end());
+  return lo + pick(rng);
+}
+
+PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, std::mt19937_64& rng) {
+  PairRef p;
+  p.segment = static_cast<size_t>(rng() % segments.size());
+  const int n = static_cast<int>(segments[p.segment].frames.size());
+  const int gap = gaps.Sample(rng, n - 1);
+  p.first = static_cast<int>(rng() % uint64_t(n - gap));
+  p.second = p.first + gap;
+  if (rng() & 1) std::swap(p.first, p.second);
+  return p;
+}
+
+std::vector<PairRef> FixedPairsAtGap(const std::vector<CompactSegment>& segments, int gap, int count,
+                                     uint64_t seed) {
+  std::vector<size_t> long_enough;
+  for (size_t s = 0; s < segments.size(); ++s)
+    if (static_cast<int>(segments[s].frames.size()) > gap) long_enough.push_back(s);
+  std::vector<PairRef> out;
+  if (long_enough.empty()) return out;
+  std::mt19937_64 rng(seed ^ (uint64_t(gap) * 0x9E3779B97F4A7C15ULL));
+  for (int k = 0; k < count; ++k) {
+    PairRef p;
+    p.segment = long_enough[static_cast<size_t>(k) % long_enough.size()];  // every segment in turn
+    const int n = static_cast<int>(segments[p.segment].frames.size());
+    p.first = static_cast<int>(rng() % uint64_t(n - gap));
+    p.second = p.first + gap;
+    if (k & 1) std::swap(p.first, p.second);
+    out.push_back(p);
+  }
+  return out;
+}
+
+namespace {
+
+torch::Tensor ImageTensor(const cv::Mat& rgb) {
+  // [H, W, 3] uint8 -> [3, H, W] in [-1, 1] (the official ImgNorm).
+  return torch::from_blob(rgb.data, {rgb.rows, rgb.cols, 3}, torch::kUInt8)
+      .permute({2, 0, 1})
+      .to(torch::kFloat32)
+      .div(127.5)
+      .sub(1.0);
+}
+
+void PointsTensors(const cv::Mat& depth_mm, double focal, const Eigen::Matrix4d& cam_i_from_cam_j,
+                   torch::Tensor* pts, torch::Tensor* valid) {
+  cv::Mat depth;
+  depth_mm.convertTo(depth, CV_32F, 1e-3);
+  std::vector<float> p;
+  std::vector<uint8_t> v;
+  jobs::PointsInCam(depth, focal, cam_i_from_cam_j, &p, &v);
+  const int64_t h = depth.rows, w = depth.cols;
+  *pts = torch::from_blob(p.data(), {h, w, 3}, torch::kFloat32).clone();
+  *valid = torch::from_blob(v.data(), {h, w}, torch::kUInt8).to(torch::kBool);
+}
+
+}  // namespace
+
+PairBatch MakePairBatch(const std::vector<CompactSegment>& segments, const std::vector<PairRef>& pairs,
+                        const torch::Device& device) {
+  std::vector<torch::Tensor> i1, i2, g1, g2, v1, v2, still;
+  for (const PairRef& p : pairs) {
+    const CompactSegment& s = segments[p.segment];
+    const CompactFrame& a = s.frames[static_cast<size_t>(p.first)];
+    const CompactFrame& b = s.frames[static_cast<size_t>(p.second)];
+    torch::Tensor pts, valid, pts_own, valid_own;
+    PointsTensors(a.depth_mm, s.focal, Eigen::Matrix4d::Identity(), &pts, &valid);
+    g1.push_back(pts);
+    v1.push_back(valid);
+    PointsTensors(b.depth_mm, s.focal, a.world_from_cam.inverse() * b.world_from_cam, &pts, &valid);
+    g2.push_back(pts);
+    v2.push_back(valid);
+    PointsTensors(b.depth_mm, s.focal, Eigen::Matrix4d::Identity(), &pts_own, &valid_own);
+    still.push_back(pts_own);
+    i1.push_back(ImageTensor(a.rgb));
+    i2.push_back(ImageTensor(b.rgb));
+  }
+  PairBatch out;
+  out.img1 = torch::stack(i1).to(device);
+  out.img2 = torch::stack(i2).to(device);
+  out.target = {torch::stack(g1).to(device), torch::stack(g2).to(device), torch::stack(v1).to(device),
+                torch::stack(v2).to(device)};
+  out.pts2_no_motion = torch::stack(still).to(device);
+  return out;
+}
+
+std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
+                                     const std::vector<int>& gaps, int pairs_per_gap, int batch,
+                                     const torch::Device& device) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = net.is_training();
+  net.eval();
+  std::vector<GapErrors> out;
+  for (int gap : gaps) {
+    GapErrors g;
+    g.gap = gap;
+    const std::vector<PairRef> pairs = FixedPairsAtGap(segments, gap, pairs_per_gap, /*seed=*/12345);
+    for (size_t first = 0; first < pairs.size(); first += static_cast<size_t>(batch)) {
+      std::vector<PairRef> chunk(pairs.begin() + static_cast<std::ptrdiff_t>(first),
+                                 pairs.begin() + static_cast<std::ptrdiff_t>(std::min(pairs.size(), first + batch)));
+      PairBatch b = MakePairBatch(segments, chunk, device);
+      auto pred = net.forward(b.img1, b.img2);
+      auto err = train::PairRegressionErrors(pred.pts3d1, pred.pts3d2, b.target).sum(0).cpu();
+      auto blind = train::PairRegressionErrors(b.target.pts1, b.pts2_no_motion, b.target).sum(0).cpu();
+      g.view1 += err[0].item<double>();
+      g.view2 += err[1].item<double>();
+      g.view2_no_motion += blind[1].item<double>();
+      g.pairs += static_cast<int>(chunk.size());
+    }
+    if (g.pairs > 0) {
+      g.view1 /= g.pairs;
+      g.view2 /= g.pairs;
+      g.view2_no_motion /= g.pairs;
+    }
+    out.push_back(g);
+  }
+  if (was_training) net.train();
+  return out;
+}
+
+}  // namespace fleetcal::tools

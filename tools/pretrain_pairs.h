@@ -1,0 +1,100 @@
+// Frame pairs with ground-truth point maps for training and probing the base
+// model (`fleetcal pretrain`, `fleetcal probe`). Frames go through the jobs' own
+// loader (jobs::LoadViews: the official resize and crop, focal carried along)
+// and are kept compact, uint8 RGB and uint16 millimetre depth at the model's
+// resolution (the native layout's own depth precision), so thousands of short
+// segments fit in memory; the points of a pair are back-projected when its
+// batch is built, with the aligner's camera model (jobs::PointsInCam).
+#pragma once
+
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <torch/torch.h>
+
+#include "common/status.h"
+#include "jobs/model/dust3r.h"
+#include "jobs/train/loss.h"
+
+namespace fleetcal::tools {
+
+struct CompactFrame {
+  cv::Mat rgb;       // [H, W] CV_8UC3 RGB, as pre-processed for the model
+  cv::Mat depth_mm;  // [H, W] CV_16U millimetres, 0 = none
+  Eigen::Matrix4d world_from_cam;
+};
+
+struct CompactSegment {
+  std::string scene;
+  double focal = 0;  // pixels at the model's resolution
+  std::vector<CompactFrame> frames;
+};
+
+// Every frame (at most `max_frames`, 0 = all) of the segment at `path`, resized
+// to long side `image_size` with whole `patch_size` patches. The segment must
+// carry intrinsics, poses and depth.
+StatusOr<CompactSegment> LoadCompactSegment(const std::string& path, int image_size, int patch_size,
+                                            int max_frames);
+// Every segment of a segment list, read by `threads` threads; an error names
+// the list line.
+StatusOr<std::vector<CompactSegment>> LoadCompactList(const std::string& list, int image_size, int patch_size,
+                                                      int max_frames, int threads);
+
+// Frame gaps d in [min_gap, max_gap] drawn with probability proportional to
+// d^power (power 0: uniform; 1: toward the large gaps the jobs' pair graphs
+// use), capped by the segment's length.
+struct GapSampler {
+  int min_gap = 1;
+  int max_gap = 25;
+  double power = 1.0;
+  Status Check() const;
+  int Sample(std::mt19937_64& rng, int longest) const;
+};
+
+// One pair: frames `first` (view 1) and `second` (view 2) of segment `segment`.
+struct PairRef {
+  size_t segment = 0;
+  int first = 0;
+  int second = 0;
+  int gap() const { return second > first ? second - first : first - second; }
+};
+
+// A random pair of a random segment, its order swapped with probability 1/2
+// (the model sees both orders, as the symmetric pair graphs give them).
+PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, std::mt19937_64& rng);
+// `count` pairs at exactly `gap` frames, from segments long enough, seeded:
+// the same pairs for every model measured.
+std::vector<PairRef> FixedPairsAtGap(const std::vector<CompactSegment>& segments, int gap, int count,
+                                     uint64_t seed);
+
+struct PairBatch {
+  torch::Tensor img1, img2;  // [B, 3, H, W] in [-1, 1]
+  train::PairTargets target;  // both views' points in view 1's frame
+  // View 2's points in its own frame: what a model that sees no motion
+  // between the frames would predict at best (perfect depth, no pose).
+  torch::Tensor pts2_no_motion;
+};
+
+PairBatch MakePairBatch(const std::vector<CompactSegment>& segments, const std::vector<PairRef>& pairs,
+                        const torch::Device& device);
+
+// The model's pairwise point error (Eq. 11 after Eq. 12) on fixed held-out
+// pairs at each of `gaps`, per view, beside that of the best prediction that
+// sees no motion (view 2's true points left in its own frame): a model that
+// relates the frames scores a view-2 error well below the motion-blind one.
+struct GapErrors {
+  int gap = 0;
+  int pairs = 0;
+  double view1 = 0;
+  double view2 = 0;
+  double view2_no_motion = 0;
+};
+std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
+                                     const std::vector<int>& gaps, int pairs_per_gap, int batch,
+                                     const torch::Device& device);
+
+}  // namespace fleetcal::tools
