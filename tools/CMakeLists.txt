@@ -33,11 +33,18 @@ add_dependencies(fleetcal fleetcal_build_info)
 
 # Pieces of subcommands that are tested on their own.
 add_library(fleetcal_tools_report STATIC nightly_report.cc)
-# Run-driving helpers of demo, nightly and artifacts; the training and probe pairs of pretrain and probe.
-target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc pretrain_pairs.cc)
+# Run-driving helpers of demo, nightly and artifacts.
+target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
 target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)
+# The training and probe pairs of `pretrain` and `probe`.
+add_library(fleetcal_tools_pairs STATIC pretrain_pairs.cc)
+target_link_libraries(fleetcal_tools_pairs PUBLIC fleetcal_common fleetcal_jobs)
+fleetcal_reuse_torch_pch(fleetcal_tools_pairs)
+target_link_libraries(fleetcal PRIVATE fleetcal_tools_pairs)
+fleetcal_add_test(pretrain_pairs_test SOURCES pretrain_pairs_test.cc LIBS fleetcal_tools_pairs)
+fleetcal_reuse_torch_pch(pretrain_pairs_test)
 
 # The scheduler's memory stays bounded under many large uploads at once.
 add_test(NAME bench_memory_bounded
