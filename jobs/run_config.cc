@@ -195,7 +195,7 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(train.lr > 0 && train.lr_min >= 0 && train.lr_min <= train.lr,
                           "train.lr must be > 0 and 0 <= train.lr_min <= train.lr"));
   RETURN_IF_ERROR(Require(train.weight_decay >= 0, "train.weight_decay must be >= 0"));
-  RETURN_IF_ERROR(Require(train.loss_alpha >= 0, "train.loss_alpha must be >= 0"));
+  RETURN_IF_ERROR(Require(train.loss_alpha >= 0, "train.loss_alpha must be >= 0 (0: the base model's own)"));
   RETURN_IF_ERROR(Require(eval.every >= 1, "eval.every must be >= 1"));
   RETURN_IF_ERROR(Require(eval.max_frames >= 0 && eval.max_frames != 1, "eval.max_frames must be 0 or >= 2"));
   return Status::Ok();

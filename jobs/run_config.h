@@ -68,7 +68,11 @@ struct TrainConfig {
   double lr = 1e-3;
   double lr_min = 1e-5;  // cosine schedule end, no warm-up
   double weight_decay = 0.01;
-  double loss_alpha = 0.2;  // Eq. 13: C * l_regr - alpha * log C
+  // Eq. 13: C * l_regr - alpha * log C. 0: the base model's own alpha, the
+  // one it was trained with (its weights' fleetcal_conf_alpha metadata;
+  // DUSt3R's 0.2 when they do not say), so that fine-tuning keeps the scale
+  // of the confidence the pseudo-label cutoff and the aligner read.
+  double loss_alpha = 0;
   int seed = 0;
 };
 

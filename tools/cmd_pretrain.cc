@@ -131,8 +131,11 @@ Status SaveRun(model::Dust3rImpl& net, torch::optim::AdamW& opt, const PretrainO
   CheckpointFiles f(o.out);
   if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
   net.to(torch::kCPU);
+  // fleetcal_conf_alpha: the jobs fine-tune with the alpha the model learnt
+  // its confidence under (jobs::BaseModel::conf_alpha).
   std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(step)},
-                                             {"fleetcal_pretrain_command", CommandLine(o)}};
+                                             {"fleetcal_pretrain_command", CommandLine(o)},
+                                             {"fleetcal_conf_alpha", std::to_string(o.conf_alpha)}};
   Status st = model::SaveCheckpoint(net, f.weights + ".tmp", meta);
   if (st.ok()) {
     try {

@@ -224,7 +224,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
   fo.lr = cfg.train.lr;
   fo.lr_min = cfg.train.lr_min;
   fo.weight_decay = cfg.train.weight_decay;
-  fo.loss.alpha = cfg.train.loss_alpha;
+  fo.loss.alpha = cfg.train.loss_alpha > 0 ? cfg.train.loss_alpha : base.conf_alpha;
   fo.seed = static_cast<uint64_t>(cfg.train.seed);
   fo.trainable = train::Trainable::kLora;
   fo.device = device;

@@ -275,6 +275,52 @@ TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   EXPECT_NE(refused.status().message().find("ground_truth"), std::string::npos) << refused.status();
 }
 
+TEST_F(HandlersTest, FineTuningUsesTheBaseModelsOwnAlphaUnlessTheConfigSetsOne) {
+  // The same model saved with fleetcal_conf_alpha 2: calibrate's default
+  // (train.loss_alpha 0) fine-tunes with that alpha, exactly as an explicit
+  // loss_alpha 2 on the plain file does, and not as the 0.2 of a file that
+  // names none.
+  auto net = model::LoadModel(root_ + "/tiny.safetensors", root_ + "/tiny.json", "cpu");
+  ASSERT_TRUE(net.ok()) << net.status();
+  const std::string config_json = (*net)->config().ToJson();
+  ASSERT_TRUE(model::SaveCheckpoint(**net, root_ + "/tiny_alpha2.safetensors",
+                                    {{"dust3r_config", config_json}, {"fleetcal_conf_alpha", "2"}})
+                  .ok());
+  auto last_loss = [&](const std::string& weights, const nlohmann::json& train, const std::string& tag) {
+    JobSpec spec = Spec("calibrate", "j.alpha." + tag);
+    spec.spec["config"]["model"] = weights;
+    spec.spec["config"]["train"] = train;
+    // Labels on 30 % of the pixels, weighed by C itself (>= 1, so log C > 0
+    // and the alpha term counts).
+    spec.spec["config"]["pseudo"] = {{"keep_fraction", 0.3}};
+    spec.spec["config"]["align"] = {{"conf_transform", "none"}};
+    TestContext ctx(root_ + "/scratch_alpha_" + tag);
+    auto cal = RunCalibrate(spec, ctx);
+    EXPECT_TRUE(cal.ok()) << cal.status();
+    double loss = NAN;
+    if (cal.ok())
+      for (const auto& x : cal->metrics)
+        if (x.name == "train_loss_last") loss = x.value;
+    return loss;
+  };
+  const double own = last_loss(root_ + "/tiny_alpha2.safetensors", {{"epochs", 1}}, "own");
+  const double explicit2 = last_loss(root_ + "/tiny.safetensors", {{"epochs", 1}, {"loss_alpha", 2.0}}, "explicit");
+  const double dust3r = last_loss(root_ + "/tiny.safetensors", {{"epochs", 1}}, "dust3r");
+  ASSERT_TRUE(std::isfinite(own) && std::isfinite(explicit2) && std::isfinite(dust3r));
+  EXPECT_NEAR(own, explicit2, 1e-4 * std::max(1.0, std::abs(own)));
+  EXPECT_GT(std::abs(own - dust3r), 0.05) << "alpha 2 and 0.2 give the same loss";
+  // A metadata value that is no positive number is an error naming it.
+  ASSERT_TRUE(model::SaveCheckpoint(**net, root_ + "/tiny_alpha_bad.safetensors",
+                                    {{"dust3r_config", config_json}, {"fleetcal_conf_alpha", "-1"}})
+                  .ok());
+  JobSpec bad = Spec("calibrate", "j.alpha.bad");
+  bad.spec["config"]["model"] = root_ + "/tiny_alpha_bad.safetensors";
+  TestContext ctx(root_ + "/scratch_alpha_bad");
+  auto refused = RunCalibrate(bad, ctx);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.status().message().find("fleetcal_conf_alpha"), std::string::npos) << refused.status();
+}
+
 TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {
   TestContext ctx(root_ + "/scratch_bad");
   JobSpec s = Spec("calibrate", "j.bad");

@@ -4,11 +4,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <thread>
 
 #include <opencv2/imgproc.hpp>
 
+#include "common/safetensors.h"
 #include "common/sha256.h"
 #include "jobs/model/inference.h"
 
@@ -253,6 +255,15 @@ StatusOr<BaseModel> LoadBaseModel(const RunConfig& config, const std::string& de
   auto net = model::LoadModel(b.weights_path, config.model_config, device);
   if (!net.ok()) return net.status().WithContext("base model " + b.weights_path);
   b.net = *net;
+  ASSIGN_OR_RETURN(auto file, SafetensorsFile::Open(b.weights_path));
+  if (auto it = file->metadata().find("fleetcal_conf_alpha"); it != file->metadata().end()) {
+    char* end = nullptr;
+    const double alpha = std::strtod(it->second.c_str(), &end);
+    if (end == it->second.c_str() || *end != '\0' || !(alpha > 0))
+      return InvalidArgument("base model " + b.weights_path + ": metadata fleetcal_conf_alpha '" + it->second +
+                             "' is not a positive number");
+    b.conf_alpha = alpha;
+  }
   return b;
 }
 

@@ -77,6 +77,9 @@ struct BaseModel {
   std::shared_ptr<model::Dust3rImpl> net;
   std::string weights_path;
   std::string sha256;  // of the weights file: the adapter's lineage
+  // Eq. 13's alpha the model was trained with (fleetcal_conf_alpha in its
+  // safetensors metadata; DUSt3R's 0.2 when absent).
+  double conf_alpha = 0.2;
 };
 StatusOr<BaseModel> LoadBaseModel(const RunConfig& config, const std::string& device);
 
