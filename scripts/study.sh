@@ -1,35 +1,34 @@
 #!/usr/bin/env bash
-# The held-out science check of issue 6: 20 synthetic dusk segments (seed 300,
-# streets neither the pretraining set nor its held-out lists contain), each
-# self-calibrated and evaluated with the shipped tiny model, plus the Fig. 7
-# ablation (pseudo-labels selected by raw confidence). The segments are split
-# over PROCS processes of one torch thread each; results/ keeps every finished
-# segment, so an interrupted run resumes where it stopped.
+# The held-out science check of LoRA3D self-calibration: 20 synthetic segments
+# of the target domain (seed 300: streets neither the pretraining set nor its
+# held-out lists contain), each self-calibrated and evaluated with the shipped
+# tiny model, plus the Fig. 7 ablation (pseudo-labels selected by raw
+# confidence) and the DUSt3R-GT-FT upper bound (ground-truth labels at the
+# selected pixels). The segments are split over PROCS processes of one torch
+# thread each; results/ keeps every finished segment, so an interrupted run
+# resumes where it stopped.
 #
 #   bash scripts/study.sh [OUT] [extra `fleetcal study` options]
 #   FLEETCAL=build/fleetcal PROCS=2 bash scripts/study.sh study-out --segments 20
 #
-# The run config is scripts/study_tiny_model.json unless CONFIG names another
-# (CONFIG= for the paper's defaults). It departs from the paper's defaults
-# where the shipped tiny model needs it:
-#   - conf_transform none: its confidences are near 1, so log C is ~0 and the
-#     paper's absolute thresholds on log C would keep nothing;
-#   - pair_graph swin-2: it cannot relate frames 30-90 apart (the complete
-#     graph's far pairs); on the 20 segments its pretrained median ATE falls
-#     from 26.7 to 21.1 m (collapsed trajectory: 29.7 m);
-#   - calib_images 20: the calibration frames' alignment is the geometry of the
-#     pseudo-labels, and with 10 frames (about 10 apart) it is little better
-#     than a collapsed trajectory (the study's GA/1pt column: 0.7-1.0); 20
-#     frames, about 5 apart, align better (the paper's Fig. 7d: more
-#     calibration images help until the pair graph is well constrained).
+# The run config is scripts/study_config.json unless CONFIG names another
+# (CONFIG= for the run config's defaults alone): the paper's defaults (log C,
+# exclusion 0.5, cutoff 1.5 on the calibrated weights, 10 calibration images)
+# with two choices of the study's own:
+#   - pair_graph swin-2: each frame with its two successors, both ways, in
+#     calibration and evaluation alike: frames 10 and 20 apart, inside the
+#     gaps the model was trained on (1-25), where the complete graph's pairs
+#     reach 90 frames (45-135 m) with nothing in common;
+#   - calib_sampling even: the calibration frames spaced like the test frames
+#     (every 10th of the calibration split).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 FLEETCAL=${FLEETCAL:-build/fleetcal}
 OUT=${1:-fleetcal-study}
 shift || true
 PROCS=${PROCS:-$(nproc)}
-CONFIG=${CONFIG-scripts/study_tiny_model.json}
-common=(--out "$OUT" --ablation --threads 1 ${CONFIG:+--config "$CONFIG"} "$@")
+CONFIG=${CONFIG-scripts/study_config.json}
+common=(--out "$OUT" --ablation --upper-bound --threads 1 ${CONFIG:+--config "$CONFIG"} "$@")
 # The segments first, once, so the shards only read them.
 "$FLEETCAL" study "${common[@]}" --prepare
 pids=()

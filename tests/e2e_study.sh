@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # `fleetcal study` end to end on a small scale (issue 6): two synthetic dusk
 # segments, each calibrated by the product handlers with pseudo-labels chosen
-# by calibrated confidence and, for the ablation, by raw confidence, then
-# evaluated. Checks what the science figures of the notes rest on:
-#   - every segment has both variants, with finite metrics;
-#   - the ablation reuses the pretrained evaluation (the same pretrained
-#     numbers in both variants: cached per scene, model and config);
+# by calibrated confidence, for the ablation by raw confidence and, for the
+# upper bound, labelled with the segment's ground truth at the selected
+# pixels, then evaluated. Checks what the science figures rest on:
+#   - every segment has all three variants, with finite metrics;
+#   - the variants reuse the pretrained evaluation (the same pretrained
+#     numbers in each: cached per scene, model and config);
 #   - the summary's aggregate (share of segments with a lower ATE, median ATE
 #     and AFE change) is what the per-segment numbers give;
 #   - a rerun over the same folder resumes: finished segments are not redone.
@@ -22,7 +23,7 @@ cat > "$work/run.json" <<JSON
 JSON
 study() {  # LOG -> runs the study over $work/study
   "$fleetcal" study --out "$work/study" --segments 2 --frames 40 --size 128x96 --config "$work/run.json" \
-    --ablation --threads 2 --json "$work/summary.json" > "$work/$1.out" 2> "$work/$1.log"
+    --ablation --upper-bound --threads 2 --json "$work/summary.json" > "$work/$1.out" 2> "$work/$1.log"
 }
 study first || fail "the study failed"
 ls "$work"/study/results/*.json > /dev/null || fail "no per-segment results"
@@ -34,7 +35,7 @@ s = json.load(open(sys.argv[1]))
 segs = s["segments"]
 assert len(segs) == 2, f"{len(segs)} segments in the summary"
 agg = s["aggregate"]
-for variant in ("calibrated", "raw"):
+for variant in ("calibrated", "raw", "gt"):
     ev = [seg[variant]["evaluate"] for seg in segs]
     for e in ev:
         for k in ("pretrained/ate_m", "calibrated/ate_m", "pretrained/afe_pct", "calibrated/afe_pct"):
@@ -48,11 +49,18 @@ for variant in ("calibrated", "raw"):
     assert abs(a["median_ate_change_pct"] - want) < 1e-9, (a["median_ate_change_pct"], want)
     want = statistics.median([e["calibrated/afe_pct"] - e["pretrained/afe_pct"] for e in ev])
     assert abs(a["median_afe_change_pts"] - want) < 1e-9, (a["median_afe_change_pts"], want)
-# The ablation's pretrained side is the main variant's, not a second evaluation.
+# The other variants' pretrained side is the main variant's, not a second evaluation.
 for seg in segs:
-    m, r = seg["calibrated"]["evaluate"], seg["raw"]["evaluate"]
-    for k in ("pretrained/ate_m", "pretrained/afe_pct"):
-        assert m[k] == r[k], f"pretrained {k} differs between the variants: {m[k]} vs {r[k]}"
+    m = seg["calibrated"]["evaluate"]
+    for other in ("raw", "gt"):
+        r = seg[other]["evaluate"]
+        for k in ("pretrained/ate_m", "pretrained/afe_pct"):
+            assert m[k] == r[k], f"pretrained {k} differs between calibrated and {other}: {m[k]} vs {r[k]}"
+# The upper bound trains on other labels than the method: its adapter differs.
+for seg in segs:
+    assert seg["gt"]["evaluate"]["calibrated/ate_m"] != seg["calibrated"]["evaluate"]["calibrated/ate_m"] or \
+        seg["gt"]["evaluate"]["calibrated/afe_pct"] != seg["calibrated"]["evaluate"]["calibrated/afe_pct"], \
+        "the GT-labelled adapter evaluates exactly as the method's"
 PY
 grep -q "ATE lower on" "$work/first.out" || fail "no summary line printed"
 

@@ -5,7 +5,9 @@
 // the calibrated confidence, the paper's method) and evaluate (pretrained vs
 // self-calibrated); with --ablation also calibrate with pseudo-labels selected
 // by the raw confidence (paper Fig. 7a-b) and evaluate that adapter under the
-// same evaluation config, so the pretrained side is computed once and cached.
+// same evaluation config, so the pretrained side is computed once and cached;
+// with --upper-bound also fine-tune on the segment's ground truth at the
+// pixels the method selects (the paper's DUSt3R-GT-FT).
 //
 // Each segment's numbers go to OUT/results/<scene>.json as soon as they exist:
 // a rerun skips finished segments (same config), and `--shard K/N` splits the
@@ -54,6 +56,7 @@ struct StudyOptions {
   std::string config;  // run config JSON; empty = the run config defaults
   std::string model;   // base weights; empty = the run config's (the shipped model)
   bool ablation = false;
+  bool upper_bound = false;  // also fine-tune on ground-truth labels (DUSt3R-GT-FT)
   // Only the ablation, only on segments whose main result exists (a process
   // beside the shards that fills in the ablation behind them).
   bool ablation_only = false;
@@ -171,14 +174,17 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   struct Column {
     std::string key, label;
   };
-  std::vector<Column> variants = {{"calibrated", "calibrated conf."}, {"raw", "raw conf. (ablation)"}};
+  std::vector<Column> variants = {{"calibrated", "calibrated conf."},
+                                  {"raw", "raw conf. (ablation)"},
+                                  {"gt", "GT labels (upper bound)"}};
   json summary = {{"segments", json::array()}};
   std::map<std::string, std::vector<double>> ate_change, afe_change, pe_change;
   std::map<std::string, int> improved, counted;
   std::vector<double> ate_pre_all, afe_pre_all, ate_collapsed_all;
   if (print)
-    std::printf("\n%-14s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s %6s\n", "scene", "ATE pre", "ATE cal",
-                "ATE raw", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw", "cover", "GA/1pt");
+    std::printf("\n%-14s %8s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s %6s\n", "scene", "ATE pre",
+                "ATE cal", "ATE raw", "ATE gt", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw",
+                "cover", "GA/1pt");
   for (const auto& seg : segments) {
     auto text = ReadFile(results_dir + "/" + seg.scene + ".json");
     if (!text.ok()) continue;
@@ -221,8 +227,8 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
     r["ate_collapsed_m"] = collapsed;
     ate_collapsed_all.push_back(collapsed);
     if (print)
-      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f %6.2f\n",
-                  seg.scene.c_str(), ate_pre, val(ate, "calibrated"), val(ate, "raw"), collapsed, afe_pre,
+      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f %6.2f\n",
+                  seg.scene.c_str(), ate_pre, val(ate, "calibrated"), val(ate, "raw"), val(ate, "gt"), collapsed, afe_pre,
                   val(afe, "calibrated"), val(afe, "raw"), pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover,
                   calib_ga);
     summary["segments"].push_back(r);
@@ -301,14 +307,19 @@ int RunStudy(const StudyOptions& o) {
     }
     if (!o.model.empty()) config["model"] = fs::absolute(o.model).string();
     if (!config.contains("threads")) config["threads"] = o.threads;
-    json calib = config, raw = config;
+    json calib = config, raw = config, gt = config;
     if (!calib.contains("pseudo")) calib["pseudo"] = json::object();
     calib["pseudo"]["select"] = "calibrated";
     if (!raw.contains("pseudo")) raw["pseudo"] = json::object();
     raw["pseudo"]["select"] = "raw";
+    // The paper's DUSt3R-GT-FT: the segment's own geometry at the pixels the
+    // method selects.
+    if (!gt.contains("pseudo")) gt["pseudo"] = json::object();
+    gt["pseudo"]["select"] = "calibrated";
+    gt["pseudo"]["source"] = "ground_truth";
     // Validated once, before any work; the canonical form is what gets hashed.
     auto parsed = jobs::RunConfig::FromJson(calib);
-    if (!parsed.ok() || !jobs::RunConfig::FromJson(raw).ok()) {
+    if (!parsed.ok() || !jobs::RunConfig::FromJson(raw).ok() || !jobs::RunConfig::FromJson(gt).ok()) {
       std::cerr << "fleetcal study: run config: " << parsed.status().message() << "\n";
       return kExitUsage;
     }
@@ -323,6 +334,7 @@ int RunStudy(const StudyOptions& o) {
     // cut short still has the headline figures.
     std::vector<std::pair<std::string, const json*>> variants = {{"calibrated", &calib}};
     if (o.ablation) variants.push_back({"raw", &raw});
+    if (o.upper_bound) variants.push_back({"gt", &gt});
     if (o.ablation_only) variants = {{"raw", &raw}};
     for (const auto& [variant, cfg] : variants) {
       for (size_t k = 0; k < segments->size(); ++k) {
@@ -386,6 +398,8 @@ Command kStudy("study",
                  app->add_option("--config", o->config, "run config JSON (default: the run config defaults)");
                  app->add_option("--model", o->model, "base weights (default: the shipped tiny model)");
                  app->add_flag("--ablation", o->ablation, "also select pseudo-labels by raw confidence (Fig. 7a-b)");
+                 app->add_flag("--upper-bound", o->upper_bound,
+                               "also fine-tune on the segment's ground truth at the selected pixels (DUSt3R-GT-FT)");
                  app->add_flag("--ablation-only", o->ablation_only,
                                "only the ablation, on segments whose main result exists");
                  app->add_option("--threads", o->threads, "torch threads (0: all cores)")->capture_default_str();
