@@ -1,10 +1,11 @@
 # fleetcal_add_test(NAME SOURCES a_test.cc ... LIBS lib ... [LABELS l ...])
 # One gtest executable per folder; ctest discovers each TEST as its own case.
+# Every test links fleetcal_testdata (tests/testdata.h: where testdata/ is).
 include(GoogleTest)
 function(fleetcal_add_test name)
   cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
-  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main Threads::Threads)
+  target_link_libraries(${name} PRIVATE ${T_LIBS} fleetcal_testdata GTest::gtest GTest::gtest_main Threads::Threads)
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 600)
   endif()

@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "common/fs.h"
+#include "tests/testdata.h"
 
 namespace fleetcal {
 namespace {
@@ -85,7 +86,7 @@ TEST(SafetensorsTest, HalfConversionRoundTripsAllHalves) {
 }
 
 TEST(SafetensorsTest, OpensOfficialReferenceFile) {
-  auto f = SafetensorsFile::Open("../shared/reference/dust3r/A_io.safetensors");
+  auto f = SafetensorsFile::Open(testdata::Dust3rReferenceDir() + "A_io.safetensors");
   ASSERT_TRUE(f.ok()) << f.status();
   auto img = (*f)->Get("img1");
   ASSERT_TRUE(img.ok());

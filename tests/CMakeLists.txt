@@ -1,5 +1,10 @@
 # integration tests and end-to-end scripts.
 
+# Where tests find testdata/ (tests/testdata.h); fleetcal_add_test links it into
+# every test.
+add_library(fleetcal_testdata STATIC testdata.cc)
+target_compile_definitions(fleetcal_testdata PRIVATE FLEETCAL_TESTDATA_DIR="${CMAKE_SOURCE_DIR}/testdata")
+
 # A worker process with a test-only "sleep" kind (the product binary has none).
 add_executable(fleetcal_test_worker test_worker_main.cc)
 target_link_libraries(fleetcal_test_worker PRIVATE fleetcal_worker CLI11::CLI11)

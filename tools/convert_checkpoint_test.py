@@ -7,7 +7,7 @@ the config and, when FLEETCAL_BIN names the fleetcal binary, that
 
     python3 tools/convert_checkpoint_test.py [--fleetcal build/fleetcal]
 
-Run from the repository root (reads ../shared/reference/dust3r/).
+Reads the reference data in testdata/dust3r/ of this repository.
 """
 
 import argparse
@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import convert_checkpoint  # noqa: E402
 
-REF = os.path.join("..", "shared", "reference", "dust3r")
+REF = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "testdata", "dust3r")
 DT = {"F32": torch.float32, "F64": torch.float64, "I64": torch.int64, "I32": torch.int32,
       "U8": torch.uint8, "F16": torch.float16}
 

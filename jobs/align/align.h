@@ -7,7 +7,7 @@
 //   options.robust = true;
 //   StatusOr<AlignResult> r = GlobalAlign(problem, options);
 //
-// Conventions (those of DUSt3R and of ../shared/reference/dust3r/README.md):
+// Conventions (those of DUSt3R and of testdata/dust3r/README.md):
 // world_from_cam is camera-to-world, OpenCV axes (x right, y down, z forward),
 // one focal per view in pixels, principal point (W/2, H/2), pixel (u, v) =
 // (column, row) at integer coordinates, depth = camera z. Every image buffer is

@@ -1,5 +1,5 @@
 // Reads an alignment benchmark file (the format of
-// ../shared/reference/dust3r/ga_64x48.safetensors): DUSt3R pair predictions
+// testdata/dust3r/ga_64x48.safetensors): DUSt3R pair predictions
 // with ground truth, outlier masks and the official aligner's result.
 #pragma once
 

@@ -4,16 +4,13 @@
 
 #include <gtest/gtest.h>
 
-#include "common/fs.h"
+#include "tests/testdata.h"
 
 namespace fleetcal::eval {
 namespace {
 
-constexpr char kFile[] = "../shared/reference/dust3r/ga_64x48.safetensors";
-
 TEST(AlignBenchmarkTest, ReferenceFileMeetsAccuracyAndCalibrationCriteria) {
-  if (!FileExists(kFile)) GTEST_SKIP() << kFile << " not present";
-  auto bench = align::LoadAlignBenchmark(kFile);
+  auto bench = align::LoadAlignBenchmark(testdata::Dust3rReferenceDir() + "ga_64x48.safetensors");
   ASSERT_TRUE(bench.ok()) << bench.status();
   auto official = EvaluateOfficial(*bench);
   ASSERT_TRUE(official.ok() && official->present);

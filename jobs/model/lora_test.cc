@@ -16,11 +16,12 @@
 #include "jobs/model/inference.h"
 #include "jobs/model/lora.h"
 #include "jobs/model/tensor_io.h"
+#include "tests/testdata.h"
 
 namespace fleetcal::model {
 namespace {
 
-const std::string kRef = "../shared/reference/dust3r/";
+const std::string kRef = testdata::Dust3rReferenceDir();
 
 std::string TempDir() {
   auto dir = std::filesystem::temp_directory_path() /

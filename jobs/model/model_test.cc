@@ -1,4 +1,4 @@
-// Golden tests against the official DUSt3R (../shared/reference/dust3r), the
+// Golden tests against the official DUSt3R (testdata/dust3r), the
 // released configuration's key list, and checkpoint errors.
 #include <unistd.h>
 
@@ -13,11 +13,12 @@
 #include "jobs/model/dust3r.h"
 #include "jobs/model/hashgen.h"
 #include "jobs/model/tensor_io.h"
+#include "tests/testdata.h"
 
 namespace fleetcal::model {
 namespace {
 
-const std::string kRef = "../shared/reference/dust3r/";
+const std::string kRef = testdata::Dust3rReferenceDir();
 
 std::string TempDir() {
   auto dir = std::filesystem::temp_directory_path() /
