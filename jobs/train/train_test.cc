@@ -11,11 +11,12 @@
 #include "jobs/model/tensor_io.h"
 #include "jobs/train/finetune.h"
 #include "jobs/train/loss.h"
+#include "tests/testdata.h"
 
 namespace fleetcal::train {
 namespace {
 
-const std::string kRef = "../shared/reference/dust3r/";
+const std::string kRef = testdata::Dust3rReferenceDir();
 
 std::shared_ptr<model::Dust3rImpl> TinyModel() {
   auto c = model::Dust3rConfig::FromJsonFile(kRef + "A_config.json");
