@@ -1,6 +1,6 @@
 // A driving segment as the method sees it: an ordered list of frames from one
 // camera, with optional ground truth (intrinsics, camera-to-world poses, depth).
-// Readers for the native layout (../shared/DESIGN.md) and TUM RGB-D folders both
+// Readers for the native layout (docs/DESIGN.md) and TUM RGB-D folders both
 // produce this struct, so the rest of the pipeline never knows where frames came
 // from.
 #pragma once
