@@ -1,83 +1,16 @@
 // SUBMIT with an idempotency key: a resent request (its reply was slow or
 // lost) gives the same run and queues nothing, also after a restart.
-#include <filesystem>
 #include <thread>
 
 #include <gtest/gtest.h>
 #include <zmq.hpp>
 
-#include "common/ids.h"
-#include "scheduler/client.h"
-#include "scheduler/scheduler.h"
-#include "storage/store.h"
+#include "scheduler/submit_test_fixture.h"
 
 namespace fleetcal::scheduler {
 namespace {
 
-namespace fs = std::filesystem;
-using nlohmann::json;
-
-class SubmitIdempotencyTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fleetcal-idem-" + RandomHex(4));
-    fs::create_directories(dir_);
-    Start();
-  }
-  void TearDown() override {
-    Stop();
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-  void Start() {
-    SchedulerOptions o;
-    o.db = (dir_ / "t.db").string();
-    o.bind = "tcp://127.0.0.1:0";
-    auto s = Scheduler::Create(o, &clock_);
-    ASSERT_TRUE(s.ok()) << s.status();
-    scheduler_ = std::move(*s);
-    stop_ = false;
-    thread_ = std::thread([this] { (void)scheduler_->Run(stop_); });
-  }
-  void Stop() {
-    stop_ = true;
-    if (thread_.joinable()) thread_.join();
-    scheduler_.reset();
-  }
-  StatusOr<protocol::Message> Ask(protocol::Type t, json body) {
-    curve::ClientKeys plain;
-    ASSIGN_OR_RETURN(auto c, Client::Connect(scheduler_->endpoint(), 5000, &plain));
-    return c->Request(protocol::Make(t, std::move(body)));
-  }
-  static json Body(const std::string& key, int scenes = 2) {
-    json segs = json::array();
-    for (int i = 0; i < scenes; ++i) {
-      segs.push_back({{"scene", "s" + std::to_string(i)}, {"path", "/x/" + std::to_string(i)}});
-    }
-    json b = {{"segments", segs}, {"tag", "idem"}};  // calibrate + evaluate per scene
-    if (!key.empty()) b["idempotency_key"] = key;
-    return b;
-  }
-  // Every run and job in the store, read through a connection of its own.
-  std::pair<size_t, size_t> StoredRunsAndJobs() {
-    storage::StoreOptions so;
-    so.path = (dir_ / "t.db").string();
-    so.read_only = true;
-    auto store = storage::Store::Open(so);
-    EXPECT_TRUE(store.ok()) << store.status();
-    if (!store.ok()) return {0, 0};
-    auto runs = (*store)->ListRuns();
-    size_t jobs = 0;
-    for (const auto& r : *runs) jobs += (*store)->ListJobs(r.id)->size();
-    return {runs->size(), jobs};
-  }
-
-  SystemClock clock_;
-  fs::path dir_;
-  std::unique_ptr<Scheduler> scheduler_;
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-};
+class SubmitIdempotencyTest : public SubmitTest {};
 
 TEST_F(SubmitIdempotencyTest, TheSameSubmitTwiceGivesOneRunAndOneSetOfJobs) {
   const std::string key = RandomHex(16);
