@@ -1,5 +1,6 @@
 # fleetcal_scheduler: the broker (state machine, ROUTER loop, client helper).
-# Never links libtorch: common + storage + ZeroMQ only.
+# Never links libtorch: common + storage + ZeroMQ, and of jobs/ only the
+# torch-free run config, which SUBMIT validates.
 add_library(fleetcal_scheduler STATIC
   job_table.cc
   job_table_workers.cc
@@ -11,16 +12,18 @@ add_library(fleetcal_scheduler STATIC
   client.cc
   security.cc
 )
-target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq)
+target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq
+  PRIVATE fleetcal_jobs_config)
 
 fleetcal_add_test(scheduler_test
   SOURCES job_table_test.cc scheduler_loop_test.cc late_result_test.cc
   LIBS fleetcal_scheduler fleetcal_worker)
 
-# CURVE with the ZAP handler in-process on loopback, and idempotent SUBMIT (issue 7).
+# CURVE with the ZAP handler in-process on loopback; SUBMIT: idempotency and
+# the run config check.
 fleetcal_add_test(security_test
-  SOURCES security_test.cc submit_idempotency_test.cc
-  LIBS fleetcal_scheduler fleetcal_worker)
+  SOURCES security_test.cc submit_idempotency_test.cc submit_config_test.cc
+  LIBS fleetcal_scheduler fleetcal_worker fleetcal_jobs_config)
 
 # The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own
 # thread reads the loop's snapshots and a read-only store connection.

@@ -3,11 +3,23 @@
 #include <cstdio>
 #include <set>
 
+#include "jobs/run_config.h"
+
 namespace fleetcal::scheduler {
 
 using nlohmann::json;
 using storage::JobRecord;
 using storage::JobState;
+
+namespace {
+
+// The product kinds (jobs/handlers): their handlers read a job's config as a
+// run config. Any other kind (the tests', the benchmarks', chaos's) takes a
+// config of its own, which the scheduler passes through unread.
+constexpr char kCalibrateKind[] = "calibrate";
+constexpr char kEvaluateKind[] = "evaluate";
+
+}  // namespace
 
 StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, int64_t now_ms,
                                  int default_max_attempts) {
@@ -20,12 +32,20 @@ StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, 
   const int group = static_cast<int>(submit.value("group_size", 1));
   const int priority = static_cast<int>(submit.value("priority", 0));
   const int max_attempts = static_cast<int>(submit.value("max_attempts", default_max_attempts));
-  std::string cal_kind = "calibrate", eval_kind = "evaluate";
+  std::string cal_kind = kCalibrateKind, eval_kind = kEvaluateKind;
   if (submit.contains("kinds")) {
     cal_kind = submit["kinds"].value("calibrate", cal_kind);
     eval_kind = submit["kinds"].value("evaluate", eval_kind);
   }
   if (cal_kind.empty()) return InvalidArgument("submit: the calibrate kind must not be empty");
+  // A bad run config is refused here, naming the field, rather than stored
+  // and failing every job of the run on a worker. The run keeps the canonical
+  // form (every field, defaults filled), as `fleetcal submit` sends it.
+  if (cal_kind == kCalibrateKind || eval_kind == kEvaluateKind) {
+    auto config = jobs::RunConfig::FromJson(g.run.config);
+    if (!config.ok()) return InvalidArgument("submit: " + config.status().message());
+    g.run.config = config->ToJson();
+  }
 
   std::set<std::string> seen;
   for (const auto& s : submit["segments"]) {

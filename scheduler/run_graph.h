@@ -23,7 +23,10 @@ struct RunGraph {
 
 // `submit`: a validated SUBMIT body {segments:[{scene,path}], tag, priority,
 // config, group_size, max_attempts, kinds:{calibrate, evaluate}}. An empty
-// evaluate kind means calibrate jobs only (tests and benchmarks).
+// evaluate kind means calibrate jobs only (tests and benchmarks). When a kind
+// is a product one (calibrate, evaluate), `config` must be a valid run config
+// (jobs/run_config.h; InvalidArgument naming the field) and the graph carries
+// its canonical form.
 StatusOr<RunGraph> BuildRunGraph(const nlohmann::json& submit, const std::string& run_id,
                                  int64_t now_ms, int default_max_attempts);
 
