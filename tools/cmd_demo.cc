@@ -74,13 +74,13 @@ int RunDemo(const DemoOptions& o) {
     }
   }
   if (o.config.empty()) {
-    // The shipped tiny model's confidences are far below DUSt3R's: on most
-    // pixels C is 1 to float precision (log C = 0), so the paper's log
-    // transform and absolute thresholds (exclude < 0.5, keep > 1.5 on log C)
-    // would weigh and keep almost nothing. Weigh by C itself, and keep the
-    // ranking but make the selection relative.
-    config["align"] = {{"exclude_below", 0.0}, {"conf_transform", "none"}};
-    config["pseudo"] = {{"keep_fraction", 0.3}};
+    // The paper's defaults, with the study's pair graph and sampling
+    // (scripts/study_config.json): each frame paired with its two successors
+    // (10 and 20 frames apart, inside the gaps the shipped model was trained
+    // on) instead of the complete graph's pairs up to 90 frames apart, and the
+    // calibration frames spaced like the test frames.
+    config["pair_graph"] = "swin-2";
+    config["calib_sampling"] = "even";
   }
   // Two workers share the machine: one torch thread each unless told otherwise.
   if (!config.contains("threads")) config["threads"] = std::max(1u, std::thread::hardware_concurrency() / std::max(1, o.workers));
@@ -161,12 +161,12 @@ int RunDemo(const DemoOptions& o) {
     auto it = m[scene].find(k);
     return it == m[scene].end() ? NAN : it->second;
   };
-  std::printf("\n%-22s %22s %22s %10s %8s\n", "scene", "ATE cm (pre -> cal)", "AFE % (pre -> cal)", "adapter", "minutes");
+  std::printf("\n%-22s %22s %22s %10s %8s\n", "scene", "ATE m (pre -> cal)", "AFE % (pre -> cal)", "adapter", "minutes");
   int improved = 0, n = 0;
   for (const auto& s : *set) {
-    double a0 = get(s.id, "pretrained/ate_m") * 100, a1 = get(s.id, "calibrated/ate_m") * 100;
+    double a0 = get(s.id, "pretrained/ate_m"), a1 = get(s.id, "calibrated/ate_m");
     double f0 = get(s.id, "pretrained/afe_pct"), f1 = get(s.id, "calibrated/afe_pct");
-    std::printf("%-22s %10.2f -> %-9.2f %10.2f -> %-9.2f %7.0f KB %8.2f\n", s.id.c_str(), a0, a1, f0, f1,
+    std::printf("%-22s %10.3f -> %-9.3f %10.2f -> %-9.2f %7.0f KB %8.2f\n", s.id.c_str(), a0, a1, f0, f1,
                 adapter_bytes[s.id] / 1024, job_minutes[s.id]);
     if (std::isfinite(a0) && std::isfinite(a1)) {
       ++n;
