@@ -159,14 +159,18 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(image_size == 0 || (image_size >= 32 && image_size <= 2048 && image_size % 16 == 0),
                           "image_size must be 0 (the model's size) or a multiple of 16 in [32, 2048]"));
   bool graph_ok = pair_graph == "complete";
-  if (pair_graph.rfind("swin-", 0) == 0) {
+  for (const std::string prefix : {"swin-", "seq-"}) {
+    if (pair_graph.rfind(prefix, 0) != 0) continue;
     try {
-      graph_ok = std::stoi(pair_graph.substr(5)) >= 1;
+      size_t used = 0;
+      const std::string k = pair_graph.substr(prefix.size());
+      graph_ok = std::stoi(k, &used) >= 1 && used == k.size();
     } catch (...) {
       graph_ok = false;
     }
   }
-  RETURN_IF_ERROR(Require(graph_ok, "pair_graph must be \"complete\" or \"swin-K\" (K >= 1), got \"" + pair_graph + "\""));
+  RETURN_IF_ERROR(Require(graph_ok, "pair_graph must be \"complete\", \"swin-K\" or \"seq-K\" (K >= 1), got \"" +
+                                        pair_graph + "\""));
   RETURN_IF_ERROR(Require(device == "auto" || device == "cpu" || device.rfind("cuda", 0) == 0,
                           "device must be auto, cpu or cuda[:N], got \"" + device + "\""));
   RETURN_IF_ERROR(Require(threads >= 0 && threads <= 256, "threads must be in [0, 256]"));

@@ -92,7 +92,9 @@ struct RunConfig {
   // split/calib_images-th frame, the spacing of the test frames).
   std::string calib_sampling = "random";
   int image_size = 0;          // long side in pixels; 0 = the model's own size
-  std::string pair_graph = "complete";  // "complete" (all ordered pairs) or "swin-K"
+  // "complete" (all ordered pairs), "swin-K" (each frame with its K
+  // successors, both orders) or "seq-K" (the same pairs, time order only).
+  std::string pair_graph = "complete";
   std::string device = "auto";
   int threads = 0;             // torch/solver threads; 0 = all cores
   AlignConfig align;

@@ -72,6 +72,8 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
       {R"({"lora":{"rank":0}})", "lora.rank"},
       {R"({"train":{"lr":-1}})", "train.lr"},
       {R"({"pair_graph":"star"})", "pair_graph"},
+      {R"({"pair_graph":"seq-0"})", "pair_graph"},
+      {R"({"pair_graph":"seq-2x"})", "pair_graph"},
       {R"({"pseudo":{"select":"best"}})", "pseudo.select"},
       {R"({"image_size":100})", "image_size"},
       {R"({"align":3})", "align"},
@@ -86,6 +88,8 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
     EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
     EXPECT_NE(r.status().message().find(c.key), std::string::npos) << r.status();
   }
+  for (const char* graph : {"complete", "swin-2", "seq-3"})
+    EXPECT_TRUE(RunConfig::FromJson({{"pair_graph", graph}}).ok()) << graph;
   EXPECT_FALSE(RunConfig::FromJson(json::array()).ok());
   EXPECT_EQ(RunConfig::FromFile("no/such/run.json").status().code(), StatusCode::kNotFound);
 }

@@ -62,6 +62,8 @@ struct PretrainOptions {
   int width = 128;
   int height = 96;
   GapSampler gaps;
+  PairOrder order = PairOrder::kRandom;
+  std::string order_name = "random";
   int max_frames = 0;  // per segment, 0 = all
   std::vector<int> eval_gaps = {1, 5, 10, 20};
   int eval_pairs = 32;  // per gap
@@ -83,7 +85,7 @@ std::string CommandLine(const PretrainOptions& o) {
   s << " --out " << o.out << " --steps " << o.steps << " --batch " << o.batch << " --lr " << o.lr << " --min-lr "
     << o.min_lr << " --warmup " << o.warmup << " --weight-decay " << o.weight_decay << " --conf-alpha "
     << o.conf_alpha << " --size " << o.width << "x" << o.height << " --min-gap " << o.gaps.min_gap << " --max-gap "
-    << o.gaps.max_gap << " --gap-power " << o.gaps.power << " --seed " << o.seed << " --threads " << o.threads
+    << o.gaps.max_gap << " --gap-power " << o.gaps.power << " --order " << o.order_name << " --seed " << o.seed << " --threads " << o.threads
     << " --enc " << o.enc_dim << "/" << o.enc_depth << "/" << o.enc_heads << " --dec " << o.dec_dim << "/"
     << o.dec_depth << "/" << o.dec_heads;
   if (o.max_frames > 0) s << " --max-frames " << o.max_frames;
@@ -186,7 +188,7 @@ struct EvalFigures {
 
 EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegment>& segs, const PretrainOptions& o,
                          const torch::Device& device) {
-  auto per_gap = MeasureAtGaps(net, segs, o.eval_gaps, o.eval_pairs, o.batch, device);
+  auto per_gap = MeasureAtGaps(net, segs, o.eval_gaps, o.eval_pairs, o.order, o.batch, device);
   EvalFigures f;
   double err = 0, v2 = 0, blind = 0;
   int n = 0;
@@ -205,6 +207,9 @@ EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegmen
 
 int RunPretrain(PretrainOptions o) {
   torch::set_num_threads(std::max(1, o.threads));
+  // AdamW's second moments of small gradients fall below float's normal range,
+  // and x86 arithmetic on subnormals is tens of times slower: flush them to 0.
+  at::globalContext().setFlushDenormal(true);
   torch::manual_seed(o.seed);
   auto device = model::ParseDevice(o.device);
   if (!device.ok()) {
@@ -343,7 +348,7 @@ int RunPretrain(PretrainOptions o) {
       eval_all(step, elapsed(), lr, acc_n ? loss_acc / acc_n : NAN);
     auto td = Clock::now();
     std::vector<PairRef> pairs;
-    for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(train, o.gaps, rng));
+    for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(train, o.gaps, o.order, rng));
     PairBatch b = MakePairBatch(train, pairs, *device);
     auto ts = Clock::now();
     auto loss = train::TrainStep(*net, opt, b.img1, b.img2, b.target, fo, params);
@@ -416,6 +421,9 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     app->add_option("--max-gap", o->gaps.max_gap, "largest frame gap of a pair")->capture_default_str();
                     app->add_option("--gap-power", o->gaps.power, "gap d drawn with weight d^power")
                         ->capture_default_str();
+                    app->add_option("--order", o->order_name,
+                                    "view 1 of a pair: random (either frame) or time (the earlier one)")
+                        ->capture_default_str();
                     app->add_option("--max-frames", o->max_frames, "frames per segment (0 all)")->capture_default_str();
                     app->add_option("--eval-gaps", o->eval_gaps, "frame gaps of the held-out pairs")
                         ->delimiter(',')
@@ -450,6 +458,12 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                         std::cerr << "pretrain: --resume continues the run at --out (and takes no --init)\n";
                         return kExitUsage;
                       }
+                      auto order = ParsePairOrder(o->order_name);
+                      if (!order.ok()) {
+                        std::cerr << "pretrain: --order: " << order.status().message() << "\n";
+                        return kExitUsage;
+                      }
+                      o->order = *order;
                       if (auto st = o->gaps.Check(); !st.ok()) {
                         std::cerr << "pretrain: " << st.message() << "\n";
                         return kExitUsage;

@@ -38,6 +38,7 @@ struct ProbeOptions {
   std::string ate_list;
   std::vector<int> gaps = {1, 5, 10, 15, 20, 25};
   int pairs_per_gap = 32;
+  std::string order = "random";
   int batch = 8;
   int threads = 2;
   bool json = false;
@@ -107,7 +108,12 @@ int RunProbe(const ProbeOptions& o) {
       std::cerr << "probe: " << segs.status().message() << "\n";
       return kExitUsage;
     }
-    auto per_gap = MeasureAtGaps(net, *segs, o.gaps, o.pairs_per_gap, o.batch, torch::Device(device));
+    auto order = ParsePairOrder(o.order);
+    if (!order.ok()) {
+      std::cerr << "probe: --order: " << order.status().message() << "\n";
+      return kExitUsage;
+    }
+    auto per_gap = MeasureAtGaps(net, *segs, o.gaps, o.pairs_per_gap, *order, o.batch, torch::Device(device));
     json rows = json::array();
     if (!o.json)
       std::printf("pairs of %s (%zu segments)\n%5s %6s %8s %8s %14s %8s\n", o.pairs_list.c_str(), segs->size(), "gap",
@@ -161,6 +167,8 @@ Command kProbe("probe", "Measure whether a base model sees the motion between fr
                  app->add_option("--ate", o->ate_list, "segment list whose test frames are aligned (needs GT poses)");
                  app->add_option("--gaps", o->gaps, "frame gaps of the pairs")->delimiter(',')->capture_default_str();
                  app->add_option("--pairs-per-gap", o->pairs_per_gap, "pairs at each gap")->capture_default_str();
+                 app->add_option("--order", o->order, "view 1 of a pair: random (either frame) or time (the earlier)")
+                     ->capture_default_str();
                  app->add_option("--batch", o->batch, "pairs per forward pass")->capture_default_str();
                  app->add_option("--threads", o->threads, "torch threads")->capture_default_str();
                  app->add_flag("--json", o->json, "one JSON object");

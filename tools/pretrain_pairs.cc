@@ -79,19 +79,26 @@ int GapSampler::Sample(std::mt19937_64& rng, int longest) const {
   return lo + pick(rng);
 }
 
-PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, std::mt19937_64& rng) {
+StatusOr<PairOrder> ParsePairOrder(const std::string& name) {
+  if (name == "random") return PairOrder::kRandom;
+  if (name == "time") return PairOrder::kTime;
+  return InvalidArgument("pair order '" + name + "': random or time");
+}
+
+PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, PairOrder order,
+                   std::mt19937_64& rng) {
   PairRef p;
   p.segment = static_cast<size_t>(rng() % segments.size());
   const int n = static_cast<int>(segments[p.segment].frames.size());
   const int gap = gaps.Sample(rng, n - 1);
   p.first = static_cast<int>(rng() % uint64_t(n - gap));
   p.second = p.first + gap;
-  if (rng() & 1) std::swap(p.first, p.second);
+  if (order == PairOrder::kRandom && (rng() & 1)) std::swap(p.first, p.second);
   return p;
 }
 
 std::vector<PairRef> FixedPairsAtGap(const std::vector<CompactSegment>& segments, int gap, int count,
-                                     uint64_t seed) {
+                                     PairOrder order, uint64_t seed) {
   std::vector<size_t> long_enough;
   for (size_t s = 0; s < segments.size(); ++s)
     if (static_cast<int>(segments[s].frames.size()) > gap) long_enough.push_back(s);
@@ -104,7 +111,7 @@ std::vector<PairRef> FixedPairsAtGap(const std::vector<CompactSegment>& segments
     const int n = static_cast<int>(segments[p.segment].frames.size());
     p.first = static_cast<int>(rng() % uint64_t(n - gap));
     p.second = p.first + gap;
-    if (k & 1) std::swap(p.first, p.second);
+    if (order == PairOrder::kRandom && (k & 1)) std::swap(p.first, p.second);
     out.push_back(p);
   }
   return out;
@@ -164,7 +171,7 @@ PairBatch MakePairBatch(const std::vector<CompactSegment>& segments, const std::
 }
 
 std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
-                                     const std::vector<int>& gaps, int pairs_per_gap, int batch,
+                                     const std::vector<int>& gaps, int pairs_per_gap, PairOrder order, int batch,
                                      const torch::Device& device) {
   torch::NoGradGuard no_grad;
   const bool was_training = net.is_training();
@@ -173,7 +180,7 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
   for (int gap : gaps) {
     GapErrors g;
     g.gap = gap;
-    const std::vector<PairRef> pairs = FixedPairsAtGap(segments, gap, pairs_per_gap, /*seed=*/12345);
+    const std::vector<PairRef> pairs = FixedPairsAtGap(segments, gap, pairs_per_gap, order, /*seed=*/12345);
     for (size_t first = 0; first < pairs.size(); first += static_cast<size_t>(batch)) {
       std::vector<PairRef> chunk(pairs.begin() + static_cast<std::ptrdiff_t>(first),
                                  pairs.begin() + static_cast<std::ptrdiff_t>(std::min(pairs.size(), first + batch)));

@@ -55,6 +55,14 @@ struct GapSampler {
   int Sample(std::mt19937_64& rng, int longest) const;
 };
 
+// Which frame of a pair is view 1. kRandom: either, with probability 1/2
+// (the official training; the model must tell from the images which camera is
+// ahead, and the symmetric pair graphs give it both orders). kTime: the
+// earlier frame (the sequential pair graphs, "seq-K", give it only that
+// order: in a driving segment the frame order is known from the timestamps).
+enum class PairOrder { kRandom, kTime };
+StatusOr<PairOrder> ParsePairOrder(const std::string& name);  // "random" or "time"
+
 // One pair: frames `first` (view 1) and `second` (view 2) of segment `segment`.
 struct PairRef {
   size_t segment = 0;
@@ -63,13 +71,13 @@ struct PairRef {
   int gap() const { return second > first ? second - first : first - second; }
 };
 
-// A random pair of a random segment, its order swapped with probability 1/2
-// (the model sees both orders, as the symmetric pair graphs give them).
-PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, std::mt19937_64& rng);
+// A random pair of a random segment, in `order`.
+PairRef SamplePair(const std::vector<CompactSegment>& segments, const GapSampler& gaps, PairOrder order,
+                   std::mt19937_64& rng);
 // `count` pairs at exactly `gap` frames, from segments long enough, seeded:
-// the same pairs for every model measured.
+// the same pairs for every model measured (kRandom: every other one reversed).
 std::vector<PairRef> FixedPairsAtGap(const std::vector<CompactSegment>& segments, int gap, int count,
-                                     uint64_t seed);
+                                     PairOrder order, uint64_t seed);
 
 struct PairBatch {
   torch::Tensor img1, img2;  // [B, 3, H, W] in [-1, 1]
@@ -94,7 +102,7 @@ struct GapErrors {
   double view2_no_motion = 0;
 };
 std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
-                                     const std::vector<int>& gaps, int pairs_per_gap, int batch,
+                                     const std::vector<int>& gaps, int pairs_per_gap, PairOrder order, int batch,
                                      const torch::Device& device);
 
 }  // namespace fleetcal::tools

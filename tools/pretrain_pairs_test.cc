@@ -88,14 +88,37 @@ TEST_F(PretrainPairsTest, MotionBlindErrorGrowsWithTheGapAndEachGapGetsItsPairs)
   model::Dust3rConfig c = jobs::testutil::TinyModelConfig();
   c.img_size_h = 48;
   model::Dust3rImpl net(c);
-  auto rows = MeasureAtGaps(net, segs, {1, 8, 20}, 5, 2, torch::kCPU);
+  auto rows = MeasureAtGaps(net, segs, {1, 8, 20}, 5, PairOrder::kRandom, 2, torch::kCPU);
   ASSERT_EQ(rows.size(), 3u);
   for (const auto& r : rows) EXPECT_EQ(r.pairs, 5) << "gap " << r.gap;
   EXPECT_LT(rows[0].view2_no_motion, rows[1].view2_no_motion);
   EXPECT_LT(rows[1].view2_no_motion, rows[2].view2_no_motion);
   EXPECT_TRUE(net.is_training()) << "measuring must leave the model's mode as it was";
   // A gap longer than every segment has no pairs.
-  EXPECT_EQ(MeasureAtGaps(net, segs, {30}, 5, 2, torch::kCPU)[0].pairs, 0);
+  EXPECT_EQ(MeasureAtGaps(net, segs, {30}, 5, PairOrder::kRandom, 2, torch::kCPU)[0].pairs, 0);
+}
+
+TEST(PairOrderTest, TimeOrderPutsTheEarlierFrameFirstAndRandomOrderBoth) {
+  CompactSegment s;
+  s.frames.resize(30);
+  std::vector<CompactSegment> segs = {s};
+  std::mt19937_64 rng(3);
+  GapSampler gaps{1, 10, 0.0};
+  int reversed = 0;
+  for (int k = 0; k < 400; ++k) {
+    EXPECT_LT(SamplePair(segs, gaps, PairOrder::kTime, rng).gap(), 11);
+    PairRef t = SamplePair(segs, gaps, PairOrder::kTime, rng);
+    EXPECT_LT(t.first, t.second);
+    PairRef r = SamplePair(segs, gaps, PairOrder::kRandom, rng);
+    reversed += r.first > r.second;
+  }
+  EXPECT_GT(reversed, 150);
+  EXPECT_LT(reversed, 250);
+  for (const PairRef& p : FixedPairsAtGap(segs, 7, 20, PairOrder::kTime, 1)) EXPECT_EQ(p.second - p.first, 7);
+  int fixed_reversed = 0;
+  for (const PairRef& p : FixedPairsAtGap(segs, 7, 20, PairOrder::kRandom, 1)) fixed_reversed += p.first > p.second;
+  EXPECT_EQ(fixed_reversed, 10);
+  EXPECT_FALSE(ParsePairOrder("backwards").ok());
 }
 
 TEST(GapSamplerTest, DrawsWithinBoundsWeightedByThePower) {

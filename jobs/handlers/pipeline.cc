@@ -141,17 +141,18 @@ StatusOr<std::vector<std::pair<int, int>>> PairGraph(int n, const std::string& g
   if (n < 2) return InvalidArgument("a pair graph needs at least 2 views, got " + std::to_string(n));
   std::vector<std::pair<int, int>> edges;
   if (graph == "complete") return model::SymmetricPairs(n);
-  if (graph.rfind("swin-", 0) == 0) {
-    int k = std::atoi(graph.c_str() + 5);
+  const bool swin = graph.rfind("swin-", 0) == 0, seq = graph.rfind("seq-", 0) == 0;
+  if (swin || seq) {
+    int k = std::atoi(graph.c_str() + (swin ? 5 : 4));
     if (k < 1) return InvalidArgument("pair graph '" + graph + "': K must be >= 1");
     for (int i = 0; i < n; ++i)
       for (int d = 1; d <= k && i + d < n; ++d) {
         edges.emplace_back(i, i + d);
-        edges.emplace_back(i + d, i);
+        if (swin) edges.emplace_back(i + d, i);
       }
     return edges;
   }
-  return InvalidArgument("unknown pair graph '" + graph + "' (complete or swin-K)");
+  return InvalidArgument("unknown pair graph '" + graph + "' (complete, swin-K or seq-K)");
 }
 
 StatusOr<align::AlignProblem> PredictPairs(model::Dust3rImpl& net, const ViewSet& views,

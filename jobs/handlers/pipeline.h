@@ -59,8 +59,11 @@ void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std:
 // eval.max_frames.
 std::vector<int> TestPositions(size_t num_frames, const RunConfig& cfg);
 
-// Ordered edges of the pair graph: "complete" (all ordered pairs) or "swin-K"
-// (each view with its K successors in sequence, both directions).
+// Ordered edges of the pair graph: "complete" (all ordered pairs), "swin-K"
+// (each view with its K successors in sequence, both directions) or "seq-K"
+// (the same pairs in time order only, the earlier view first: for a model
+// trained on time-ordered pairs, `fleetcal pretrain --order time`). Views are
+// in the order of their frame positions.
 StatusOr<std::vector<std::pair<int, int>>> PairGraph(int num_views, const std::string& graph);
 
 // DUSt3R on every edge; the predictions laid out for the aligner.
