@@ -42,7 +42,7 @@ class LoopTest : public ::testing::Test {
   void SetUp() override {
     dir_ = fs::temp_directory_path() / ("fleetcal-loop-" + RandomHex(4));
     fs::create_directories(dir_);
-    SchedulerOptions o;
+    SchedulerOptions& o = options_;
     o.db = (dir_ / "t.db").string();
     o.bind = "tcp://127.0.0.1:0";
     o.heartbeat_ms = 100;
@@ -118,6 +118,7 @@ class LoopTest : public ::testing::Test {
 
   SystemClock clock_;
   fs::path dir_;
+  SchedulerOptions options_;  // what the scheduler runs with
   std::unique_ptr<Scheduler> scheduler_;
   std::atomic<bool> stop_{false}, stop_workers_{false}, run_returned_{false};
   std::thread thread_;

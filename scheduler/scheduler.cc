@@ -174,7 +174,7 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
       return Unavailable(std::string("scheduler: poll: ") + e.what());
     }
     // Drain what is waiting, bounded so timers still run under a flood.
-    for (int i = 0; i < 2000; ++i) {
+    for (int i = 0; i < kMessagesPerIteration; ++i) {
       std::string identity, user_id;
       auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler, &identity,
                                      &user_id);

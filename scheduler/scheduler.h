@@ -16,6 +16,11 @@
 
 namespace fleetcal::scheduler {
 
+// Messages one iteration of the loop reads before it persists and sends:
+// bounded so that timers still run under a flood. The replies to them wait,
+// built, until the iteration sends them.
+inline constexpr int kMessagesPerIteration = 2000;
+
 struct SchedulerOptions {
   std::string db = "fleetcal.db";
   std::string bind = "tcp://127.0.0.1:5555";
@@ -36,10 +41,13 @@ struct SchedulerOptions {
   int max_active_uploads = 16;      // chunked uploads receiving credit at once
   // Send and receive high-water marks, messages per peer: what a peer that
   // never reads can make the scheduler hold is at most this many replies (of
-  // at most one 64 KiB PULL slice each: ~64 MiB per peer). Not much lower: a
-  // worker with many slots gets one ASSIGN per slot in one dispatch, and an
-  // ASSIGN that does not fit counts the worker as gone (`bench memory` runs
-  // 100-slot workers; at 100 it lost a fifth of its jobs).
+  // at most one 64 KiB PULL slice each: ~64 MiB per peer), and while an
+  // iteration runs the replies it builds (kMessagesPerIteration at most; the
+  // budgets below make most of a flood's replies small errors). Not much
+  // lower: a worker with many slots gets one ASSIGN per slot in one
+  // dispatch, and an ASSIGN that does not fit counts the worker as gone
+  // (`bench memory` runs 100-slot workers; at 100 it lost a fifth of its
+  // jobs).
   int hwm = 1000;
   // Client requests answered per peer: on average per second, and at once.
   // Past that a request gets a small "rate_limited" error. Workers' own

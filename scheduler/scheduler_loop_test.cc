@@ -1,5 +1,7 @@
 // The scheduler's loop in-process on loopback with an in-process worker:
 // chunked uploads under credit, malformed traffic, cancel of a running job.
+#include <limits>
+
 #include "scheduler/loop_test_fixture.h"
 
 namespace fleetcal::scheduler {
@@ -238,6 +240,11 @@ class RawClient {
  public:
   explicit RawClient(const std::string& endpoint) : sock_(ctx_, zmq::socket_type::dealer) {
     sock_.set(zmq::sockopt::linger, 0);
+    // It queues at most one reply of its own: the replies it does not read
+    // wait in the scheduler's send queue, which the flood tests measure. Its
+    // own queue, in this process too, would add up to another 1,000 (the
+    // default mark) to their figures, memory no scheduler holds.
+    sock_.set(zmq::sockopt::rcvhwm, 1);
     sock_.connect(endpoint);
   }
   // False when our queue is full (the scheduler's receive side is too).
@@ -252,12 +259,13 @@ class RawClient {
     }
     return true;
   }
-  // Replies that arrive within `ms` of quiet: {ok replies, rate_limited errors}.
-  std::pair<int, int> Drain(int ms) {
+  // Replies until `want` arrived or none did for `quiet_ms`: {ok replies,
+  // rate_limited errors}.
+  std::pair<int, int> Drain(int quiet_ms, int want = std::numeric_limits<int>::max()) {
     int ok = 0, limited = 0;
-    while (true) {
+    while (ok + limited < want) {
       zmq::pollitem_t item{static_cast<void*>(sock_), 0, ZMQ_POLLIN, 0};
-      if (zmq::poll(&item, 1, std::chrono::milliseconds(ms)) == 0) break;
+      if (zmq::poll(&item, 1, std::chrono::milliseconds(quiet_ms)) == 0) break;
       auto r = protocol::RecvMessage(sock_, false, protocol::Direction::kFromScheduler, nullptr);
       if (!r.ok()) continue;
       if (r->type == protocol::Type::kError) {
@@ -290,10 +298,14 @@ TEST_F(SmallBudgetTest, ClientOverItsRequestBudgetGetsRateLimitedRepliesAndOther
   const auto t0 = std::chrono::steady_clock::now();
   for (int batch = 0; batch < 6; ++batch) {
     for (int i = 0; i < 50; ++i) ASSERT_TRUE(flood.Send(status));
-    auto [o, l] = flood.Drain(100);
+    auto [o, l] = flood.Drain(100);  // paces the batches: the budget refills meanwhile
     ok += o;
     limited += l;
   }
+  // The replies a busy machine had not sent within a batch's 100 ms of quiet.
+  auto [late_ok, late_limited] = flood.Drain(10'000, 300 - ok - limited);
+  ok += late_ok;
+  limited += late_limited;
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   // The burst of 100 answered in full, plus 10 a second refilled; the rest
   // refused cheaply; every request got exactly one reply.
@@ -322,10 +334,22 @@ class Flooder {
           }
         }) {}
   ~Flooder() { Stop(); }
-  // Waits (up to a minute) until `n` requests went out; how many did.
-  int64_t WaitForSent(int64_t n) {
-    for (int i = 0; i < 1200 && sent_.load() < n; ++i) {
+  // Waits until `n` requests went out and `min_ms` passed; how many went
+  // out. However slowly a loaded machine lets the flood go, it waits; it
+  // gives up only when none went out for 30 s (the scheduler stopped reading).
+  int64_t WaitForSent(int64_t n, int64_t min_ms = 0) {
+    using Clock = std::chrono::steady_clock;
+    const auto min_end = Clock::now() + std::chrono::milliseconds(min_ms);
+    int64_t seen = sent_.load();
+    auto seen_at = Clock::now();
+    while (sent_.load() < n || Clock::now() < min_end) {
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      if (sent_.load() != seen) {
+        seen = sent_.load();
+        seen_at = Clock::now();
+      } else if (Clock::now() - seen_at > std::chrono::seconds(30)) {
+        break;
+      }
     }
     return sent_.load();
   }
@@ -339,6 +363,95 @@ class Flooder {
   std::atomic<int64_t> sent_{0};
   std::thread thread_;
 };
+
+// What a client that floods requests and never reads may make the
+// scheduler hold, from its options and the reply the flood gets in full,
+// rather than from the requests.
+struct FloodMemoryModel {
+  FloodMemoryModel(const SchedulerOptions& options, const protocol::Message& full_reply) {
+    // Each reply adds 8 KiB for allocation headers and the partly used pages
+    // at the ends of its buffers.
+    constexpr int64_t kPerReplySlack = 8 << 10;
+    int64_t encoded = 0, frames = 0;
+    for (const auto& f : protocol::Encode(full_reply, true)) {
+      encoded += static_cast<int64_t>(f.size());
+    }
+    for (const auto& f : full_reply.frames) frames += static_cast<int64_t>(f.size());
+    // nlohmann::json holds each value in 16 bytes and each object member in
+    // a map node of about 100: a body takes up to 8 bytes of memory per byte
+    // of its text (a 40-job run's status: 85 KB for 12 KB).
+    const int64_t built = frames + 8 * static_cast<int64_t>(full_reply.body.dump().size());
+    queued_reply_bytes = encoded + kPerReplySlack;
+    queue_bytes = options.hwm * queued_reply_bytes;
+    batch_bytes = kMessagesPerIteration * (built + kPerReplySlack);
+  }
+  // A full reply as it waits in the send queue: encoded.
+  int64_t queued_reply_bytes;
+  // The send queue to that client: the high-water mark, in such replies.
+  int64_t queue_bytes;
+  // The replies one loop iteration builds and holds until it sends them,
+  // when the full queue drops them: those to kMessagesPerIteration requests
+  // at most. The budgets make most of them small rate_limited errors (they
+  // let through 1,000 statuses at once and 1,000 a second, 512 slices at
+  // once and 1,024 a second), so where the machine is fast a flood's batches
+  // stay well below this; a loaded one, its iterations long, brings them to
+  // it (the PULL flood: 84 MB unloaded, 187 MB loaded, which is the queue's
+  // 1,000 slices and 2,000 more).
+  int64_t batch_bytes;
+  // The rest of the process meanwhile: the 40-job run through the store
+  // (SQLite's page cache is 2 MiB a connection), the workers and the test's
+  // own clients, the errors of a batch. That measured about 3 MB.
+  static constexpr int64_t kRestOfProcessBytes = int64_t{16} << 20;
+  // AddressSanitizer's quarantine keeps up to 256 MB of freed memory
+  // resident, filling as the flood goes.
+  static constexpr int64_t kQuarantineBytes = kUnderAddressSanitizer ? int64_t{256} << 20 : 0;
+  // How much two samples with the queue full may differ by: a larger batch.
+  int64_t level_off_bytes() const { return batch_bytes + kRestOfProcessBytes + kQuarantineBytes; }
+  int64_t ceiling_bytes() const { return queue_bytes + level_off_bytes(); }
+  // How far apart the marks are, so that a queue that kept its replies would
+  // grow past level_off_bytes, and half as much again: in requests (a
+  // machine too slow for the budget to bind answers each in full), and in
+  // milliseconds for the budget's `full_replies_per_s` (where it binds).
+  int64_t mark_requests() const { return 3 * level_off_bytes() / (2 * queued_reply_bytes); }
+  int64_t mark_ms(double full_replies_per_s) const {
+    return static_cast<int64_t>(1000.0 * static_cast<double>(mark_requests()) / full_replies_per_s);
+  }
+};
+
+// This process's resident memory when the flood had sent `sent` requests.
+// It keeps the peak of what the process held: glibc keeps a batch's freed
+// memory in the scheduler thread's arena for the next batch rather than
+// give it back to the system, so the figure levels off at the queue and the
+// largest batch so far.
+struct FloodSample {
+  int64_t sent;
+  int64_t resident;
+};
+
+FloodSample SampleFlood(int64_t sent) { return {sent, ResidentBytes()}; }
+
+// Prints the samples of the flood named `flood` (before it, and at two marks
+// with the queue full) and checks them against `model`.
+void ExpectFloodMemoryBounded(const std::string& flood, const FloodMemoryModel& model,
+                              const FloodSample& before, const FloodSample& a,
+                              const FloodSample& b) {
+  auto mb = [](int64_t bytes) { return std::to_string(bytes >> 20) + " MB"; };
+  const std::string figures =
+      flood + " flood: resident memory +" + mb(a.resident - before.resident) + " after " +
+      std::to_string(a.sent) + " requests, +" + mb(b.resident - before.resident) + " after " +
+      std::to_string(b.sent) + " (ceiling " + mb(model.ceiling_bytes()) + ": queue " +
+      mb(model.queue_bytes) + ", batch " + mb(model.batch_bytes) + ")";
+  std::cout << figures << "\n";
+  // It levels off: the queue is as full at both marks, so they differ by a
+  // larger batch at most, where a queue that kept its replies would grow by
+  // every full one the budget let through between them.
+  EXPECT_LT(b.resident - a.resident, model.level_off_bytes()) << figures;
+  // Under the sanitizer its quarantine, shadow and redzones add to what is
+  // held: no ceiling there.
+  if (!kUnderAddressSanitizer) {
+    EXPECT_LT(b.resident - before.resident, model.ceiling_bytes()) << figures;
+  }
+}
 
 TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
   if (kUnderAddressSanitizer) {
@@ -357,32 +470,31 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   });
   StartWorker(&reg, 2);
   std::string run = Submit("short", 40);
-  const int64_t rss_before = ResidentBytes();
+  const FloodSample before = SampleFlood(0);
   Flooder flood(scheduler_->endpoint(), protocol::Make(protocol::Type::kStatus, {{"run", run}}));
   json b = WaitRun(run);
+  // A full reply is the run's status (the finished run's is the largest).
+  const FloodMemoryModel model(options_, protocol::Make(protocol::Type::kStatus, b));
   // The flood goes on: what the scheduler holds for the client must level
   // off (replies past the high-water mark are dropped, requests past the
   // budget answered with a small error), not grow with the requests. The
   // marks are counted in requests, not seconds, so that a loaded machine
   // (a slower flood) measures the same thing: from 5,000 requests on, the
-  // budget's burst and both high-water marks (1,000 each) are used up.
-  const int64_t sent_a = flood.WaitForSent(5'000);
-  const int64_t rss_a = ResidentBytes();
-  const int64_t sent_b = flood.WaitForSent(sent_a + 40'000);
-  const int64_t rss_b = ResidentBytes();
+  // budget's burst and the high-water mark (1,000 each) are used up. They
+  // are not held apart in time as well, as the PULL flood's are: at the
+  // budget's 1,000 statuses a second that would take 16 s, and the send
+  // queue's bound, the same for every reply, shows sooner there.
+  const FloodSample at_a = SampleFlood(flood.WaitForSent(5'000));
+  const FloodSample at_b = SampleFlood(flood.WaitForSent(at_a.sent + model.mark_requests()));
   flood.Stop();
   ASSERT_EQ(b["state"], "succeeded") << b.dump();
   EXPECT_EQ(runs.load(), 40);
-  ASSERT_GE(sent_a, 5'000) << "the flood was not a flood";
-  ASSERT_GE(sent_b - sent_a, 40'000) << "the flood was not a flood";
-  // With the earlier high-water mark of 100,000 messages and no budget, each
-  // request was answered with a full run status and held: it kept growing
-  // (528 MB to 710 MB over 25,500 requests past the first mark).
-  EXPECT_LT(rss_b - rss_a, int64_t{64} << 20)
-      << "grew from " << (rss_a - rss_before) / (1 << 20) << " MB to "
-      << (rss_b - rss_before) / (1 << 20) << " MB while " << sent_b - sent_a
-      << " more requests came";
-  EXPECT_LT(rss_b - rss_before, int64_t{256} << 20);
+  ASSERT_GE(at_a.sent, 5'000) << "the scheduler stopped taking the flood's requests";
+  ASSERT_GE(at_b.sent - at_a.sent, model.mark_requests())
+      << "the scheduler stopped taking the flood's requests";
+  // A queue of 100,000 messages and no request budget hold a status for each
+  // request: 528 MB at the first mark, then 180 MB more over 25,500 requests.
+  ExpectFloodMemoryBounded("STATUS", model, before, at_a, at_b);
 }
 
 TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
@@ -406,30 +518,27 @@ TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMe
   auto first = Ask(protocol::Type::kPull, {{"scene", "s0"}});  // what the flood asks for
   ASSERT_TRUE(first.ok()) << first.status();
   ASSERT_EQ(first->frames.size(), 1u);
+  ASSERT_EQ(first->frames[0].size(), protocol::kPullChunkBytes) << "a reply carries one slice";
   std::string run = Submit("short", 40);
-  const int64_t rss_before = ResidentBytes();
+  const FloodSample before = SampleFlood(0);
   Flooder flood(scheduler_->endpoint(), protocol::Make(protocol::Type::kPull, {{"scene", "s0"}}));
   json b = WaitRun(run);
-  const int64_t sent_a = flood.WaitForSent(3'000);
-  const int64_t rss_a = ResidentBytes();
-  const int64_t sent_b = flood.WaitForSent(sent_a + 20'000);
-  const int64_t rss_b = ResidentBytes();
+  // A full reply is `first`: a slice and its body. The pull budget lets
+  // through 1,024 a second.
+  const FloodMemoryModel model(options_, *first);
+  const double slices_per_s =
+      options_.client_pull_bytes_per_s / static_cast<double>(protocol::kPullChunkBytes);
+  const FloodSample at_a = SampleFlood(flood.WaitForSent(3'000));
+  const FloodSample at_b = SampleFlood(
+      flood.WaitForSent(at_a.sent + model.mark_requests(), model.mark_ms(slices_per_s)));
   flood.Stop();
   ASSERT_EQ(b["state"], "succeeded") << b.dump();
   EXPECT_EQ(runs.load(), 40);
-  ASSERT_GE(sent_b - sent_a, 20'000) << "the flood was not a flood";
-  std::cout << "PULL flood: resident memory +" << (rss_a - rss_before) / (1 << 20) << " MB after "
-            << sent_a << " requests, +" << (rss_b - rss_before) / (1 << 20) << " MB after " << sent_b
-            << "\n";
-  // With 1 MiB chunks, a high-water mark of 1,000 and no byte budget the
-  // same flood grew the process by 3.6 GB (and took 15 s). It must level
-  // off; and, but under AddressSanitizer (whose quarantine keeps 256 MB of
-  // freed memory resident), stay small.
-  const std::string grew = "grew by " + std::to_string((rss_a - rss_before) >> 20) + " MB, then to " +
-                           std::to_string((rss_b - rss_before) >> 20) + " MB while " +
-                           std::to_string(sent_b - sent_a) + " more requests came";
-  EXPECT_LT(rss_b - rss_a, int64_t{64} << 20) << grew;
-  if (!kUnderAddressSanitizer) EXPECT_LT(rss_b - rss_before, int64_t{128} << 20) << grew;
+  ASSERT_GE(at_b.sent - at_a.sent, model.mark_requests())
+      << "the scheduler stopped taking the flood's requests";
+  // Replies of 1 MiB slices and no byte budget make the same flood grow the
+  // process by 3.6 GB.
+  ExpectFloodMemoryBounded("PULL", model, before, at_a, at_b);
   // A well-behaved client still pulls the whole adapter, intact.
   auto c = Client::Connect(scheduler_->endpoint(), 10'000);
   ASSERT_TRUE(c.ok()) << c.status();

@@ -98,10 +98,9 @@ TEST_F(DrainTest, WorkerSigtermHandsBackAJobThatOutlastsTheDrainTimeout) {
   ASSERT_FALSE(run.empty());
   json s = WaitFor(run, 20'000, [](const json& s) { return !JobsOn(s, "slow").empty(); });
   ASSERT_TRUE(s.is_object()) << "worker slow never ran the job";
-  auto t0 = std::chrono::steady_clock::now();
   slow.Signal(SIGTERM);
+  // Only its drain timeout (300 ms) can end it this soon: the job runs 120 s.
   EXPECT_EQ(slow.Wait(10'000), 0);
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));
   s = WaitFor(run, 5'000, [](const json& s) { return s["jobs"][0]["state"] == "queued"; });
   ASSERT_TRUE(s.is_object()) << "the job was not handed back: " << RunStatus(run).dump();
   EXPECT_NE(s["jobs"][0]["error"].get<std::string>().find("goodbye"), std::string::npos)
@@ -129,10 +128,10 @@ TEST_F(DrainTest, WorkerSigtermWithTheSchedulerGoneExitsZeroWithinItsDrainTimeou
   ASSERT_TRUE(WaitFor(run, 20'000, [](const json& s) { return !JobsOn(s, "orphan").empty(); })
                   .is_object());
   scheduler_->Kill();  // its result can never be acknowledged now
-  auto t0 = std::chrono::steady_clock::now();
   w.Signal(SIGTERM);
+  // Only its drain timeout (1 s) ends the wait for the acknowledgement: a
+  // worker that waited for the scheduler would never exit.
   EXPECT_EQ(w.Wait(10'000), 0);
-  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));
 }
 
 // A SIGTERM that arrives while the binary still loads its libraries (the

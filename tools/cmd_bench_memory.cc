@@ -8,9 +8,11 @@
 // adapter file. Every upload is chunked; the scheduler spools chunks to disk
 // and grants credit to a bounded number of uploads at once, so its peak RSS
 // should not grow with N x M. Printed: the scheduler's RSS when idle (after
-// start-up), its peak (VmHWM) over the run, and N x M for scale. The
-// adapters are one file's bytes, so the store keeps a single blob on disk
-// while every upload still travels and is hashed and spooled in full.
+// start-up), its peak (VmHWM) over the run, the credit window (the chunks
+// in flight at most: uploads at once x credit chunks x chunk size) and N x M
+// for scale. The adapters are one file's bytes, so the store keeps a single
+// blob on disk while every upload still travels and is hashed and spooled in
+// full.
 #include <sys/types.h>
 
 #include <chrono>
@@ -25,7 +27,9 @@
 
 #include "common/ids.h"
 #include "common/job.h"
+#include "common/protocol.h"
 #include "scheduler/client.h"
+#include "scheduler/scheduler.h"
 #include "tools/command.h"
 #include "tools/local_cluster.h"
 #include "tools/run_client.h"
@@ -183,6 +187,10 @@ int RunMemory(const MemoryOptions& o) {
   const json& counts = (*final_status)["counts"];
   const int succeeded = counts.value("succeeded", 0);
   const double total_mb = static_cast<double>(o.jobs) * o.mb;
+  // The scheduler runs with its default credit (no --credit above).
+  const double window_mb = static_cast<double>(o.max_uploads) *
+                           scheduler::SchedulerOptions{}.credit_chunks *
+                           static_cast<double>(protocol::kChunkBytes) / (1 << 20);
   if (o.json) {
     std::cout << json{{"jobs", o.jobs},
                       {"adapter_mb", o.mb},
@@ -191,6 +199,7 @@ int RunMemory(const MemoryOptions& o) {
                       {"scheduler_idle_rss_mb", idle_kb / 1024.0},
                       {"scheduler_peak_rss_mb", hwm_kb / 1024.0},
                       {"scheduler_peak_sampled_rss_mb", peak_sampled_kb / 1024.0},
+                      {"credit_window_mb", window_mb},
                       {"uploaded_mb", total_mb},
                       {"seconds", secs}}
                      .dump()
@@ -200,8 +209,9 @@ int RunMemory(const MemoryOptions& o) {
                 o.jobs, o.mb, o.workers);
     std::printf("  succeeded:                 %d of %d in %.1f s\n", succeeded, o.jobs, secs);
     std::printf("  scheduler RSS idle:        %.1f MB\n", idle_kb / 1024.0);
-    std::printf("  scheduler RSS peak (HWM):  %.1f MB  (uploaded %.0f MB; %d uploads at once)\n",
-                hwm_kb / 1024.0, total_mb, o.max_uploads);
+    std::printf("  scheduler RSS peak (HWM):  %.1f MB  (uploaded %.0f MB; %d uploads at once, "
+                "%.1f MB of chunks in flight at most)\n",
+                hwm_kb / 1024.0, total_mb, o.max_uploads, window_mb);
   }
   return succeeded == o.jobs ? kExitOk : kExitFailed;
 }
