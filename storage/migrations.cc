@@ -99,10 +99,50 @@ CREATE TABLE logs (
 CREATE INDEX logs_by_job ON logs (job, attempt, seq);
 )sql";
 
+// v3: adapter lineage and aliases. Each adapter artifact carries the SHA-256
+// of the base weights it was trained on and of its run config (read from its
+// safetensors metadata; '' when it has none). `aliases` holds, per scene and
+// base model, which adapter is the `candidate` (the newest) and which the
+// `champion` (the approved one that PULL by scene serves); adapter_scenes
+// records when and by what an adapter last became champion of a scene.
+// A store from before v3 keeps serving what it served: each scene's newest
+// adapter of a succeeded job becomes its candidate and its champion, under
+// the unknown base ''.
+constexpr const char* kV3 = R"sql(
+ALTER TABLE artifacts ADD COLUMN base_sha256 TEXT NOT NULL DEFAULT '';
+ALTER TABLE artifacts ADD COLUMN config_sha256 TEXT NOT NULL DEFAULT '';
+ALTER TABLE adapter_scenes ADD COLUMN promoted_ms INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE adapter_scenes ADD COLUMN promoted_by TEXT NOT NULL DEFAULT '';
+CREATE TABLE aliases (
+  scene TEXT NOT NULL,
+  base_sha256 TEXT NOT NULL,
+  alias TEXT NOT NULL CHECK (alias IN ('champion', 'candidate')),
+  artifact INTEGER NOT NULL REFERENCES artifacts (id),
+  set_ms INTEGER NOT NULL,
+  PRIMARY KEY (scene, base_sha256, alias)
+);
+CREATE INDEX aliases_by_artifact ON aliases (artifact);
+INSERT INTO aliases (scene, base_sha256, alias, artifact, set_ms)
+  SELECT newest.scene, '', kinds.alias, newest.artifact, CAST(strftime('%s', 'now') AS INTEGER) * 1000
+  FROM (SELECT s.scene AS scene,
+               (SELECT a.id FROM adapter_scenes s2 JOIN artifacts a ON a.id = s2.artifact
+                  JOIN jobs j ON j.id = a.job
+                WHERE s2.scene = s.scene AND a.kind = 'adapter' AND j.state = 'succeeded'
+                ORDER BY a.created_ms DESC, a.id DESC LIMIT 1) AS artifact
+        FROM (SELECT DISTINCT scene FROM adapter_scenes) s) newest,
+       (SELECT 'champion' AS alias UNION ALL SELECT 'candidate') kinds
+  WHERE newest.artifact IS NOT NULL;
+UPDATE adapter_scenes SET promoted_ms = CAST(strftime('%s', 'now') AS INTEGER) * 1000,
+                          promoted_by = 'migration: the newest adapter when aliases began'
+  WHERE EXISTS (SELECT 1 FROM aliases al WHERE al.alias = 'champion'
+                AND al.artifact = adapter_scenes.artifact AND al.scene = adapter_scenes.scene);
+)sql";
+
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> migrations = {
       {1, "base schema", kV1},
       {2, "backoff, retryable errors, artifact attempts, logs", kV2},
+      {3, "adapter lineage, champion and candidate aliases", kV3},
   };
   return migrations;
 }

@@ -63,6 +63,13 @@ TEST_P(MigrationTest, OpensAndMigratesFromVersion) {
     auto adapter = store->LatestAdapterForScene("s");
     ASSERT_TRUE(adapter.ok()) << adapter.status();
     EXPECT_EQ(adapter->attempt, 0);
+    // Aliases begin with what PULL served before them: the newest adapter is
+    // the scene's champion and candidate, on the unknown base.
+    auto champion = store->AliasedAdapter("s", kChampion);
+    ASSERT_TRUE(champion.ok()) << champion.status();
+    EXPECT_EQ(champion->id, adapter->id);
+    EXPECT_EQ(store->AliasedAdapter("s", kCandidate, "")->id, adapter->id);
+    EXPECT_NE(store->ListAdapters("s")->at(0).promoted_by.find("migration"), std::string::npos);
     EXPECT_EQ(store->ListMetrics("old-run")->size(), 1u);
   }
   // Everything of the latest schema works on the migrated file.

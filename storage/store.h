@@ -74,6 +74,34 @@ struct ArtifactInput {
   std::vector<std::string> scenes;  // for adapters: the scenes it was trained on
 };
 
+// The two aliases of a scene on one base model (DESIGN.md, "Champion and
+// candidate"): the candidate is the newest adapter, the champion the one a
+// fleet is meant to use.
+inline constexpr const char* kChampion = "champion";
+inline constexpr const char* kCandidate = "candidate";
+
+// One adapter of a scene with its lineage and where it stands.
+struct AdapterRecord {
+  int64_t artifact = 0;
+  std::string job;
+  std::string run;
+  std::string scene;
+  std::string base_sha256;    // '' when the adapter does not say (or predates v3)
+  std::string config_sha256;
+  std::string sha256;
+  int64_t bytes = 0;
+  int64_t created_ms = 0;
+  std::vector<std::string> aliases;  // "champion", "candidate", both or none
+  int64_t promoted_ms = 0;           // when it last became champion of the scene; 0: never
+  std::string promoted_by;           // what made it champion ("fleetcal promote", "nightly RUN", ...)
+};
+
+// Makes `artifact` the champion of `scene` on the artifact's base model.
+struct Promotion {
+  std::string scene;
+  int64_t artifact = 0;
+};
+
 struct ArtifactRecord {
   int64_t id = 0;
   std::string job;
@@ -129,6 +157,8 @@ struct StoreOptions {
 inline constexpr const char* kFaultResultBlobsDurable = "result.blobs_durable";
 // UpdateJobs (the scheduler's transitions), before its transaction.
 inline constexpr const char* kFaultJobsUpdate = "jobs.update";
+// Promote: every champion row of the batch written, the transaction not committed.
+inline constexpr const char* kFaultPromoteWritten = "promote.written";
 
 struct CheckReport {
   bool integrity_ok = false;
@@ -214,6 +244,22 @@ class Store {
   // Newest adapter of a succeeded job trained on `scene` (in `run` when given).
   StatusOr<ArtifactRecord> LatestAdapterForScene(const std::string& scene,
                                                  const std::string& run = "");
+  // --- adapter aliases (store_aliases.cc) -----------------------------------
+  // The adapter `alias` (kChampion or kCandidate) names for `scene` on base
+  // model `base_sha256`. With base "*": on whichever base the scene has that
+  // alias; InvalidArgument naming the bases when it has it on more than one.
+  // NotFound names the scene and says how to get another adapter.
+  StatusOr<ArtifactRecord> AliasedAdapter(const std::string& scene, const std::string& alias,
+                                          const std::string& base_sha256 = "*");
+  // Every adapter trained on `scene`, newest first, with lineage, aliases and
+  // promotion. NotFound when the scene has none.
+  StatusOr<std::vector<AdapterRecord>> ListAdapters(const std::string& scene);
+  // Champion moves for all `promotions` in one transaction, one event each
+  // (on the adapter's job), `by` recorded as what promoted them. Every one is
+  // checked first (an adapter of a succeeded job, trained on that scene);
+  // one bad promotion changes nothing. Promoting the champion again is a no-op.
+  Status Promote(const std::vector<Promotion>& promotions, const std::string& by);
+
   // Total bytes of all stored artifacts.
   StatusOr<int64_t> ArtifactBytes();
 

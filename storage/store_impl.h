@@ -60,9 +60,23 @@ StatusOr<std::vector<std::string>> ParseStringArray(const std::string& text,
 extern const char* const kJobColumns;
 StatusOr<JobRecord> ReadJobRow(const Stmt& stmt);
 
+// The artifact columns that ReadArtifactRow expects (from `offset` on), in order.
+extern const char* const kArtifactColumns;
+ArtifactRecord ReadArtifactRow(const Stmt& stmt, int offset = 0);
+
 // Writes the mutable fields (see Store::UpdateJobs) of `job` and one event.
 // NotFound when no such job. REQUIRES: a transaction is open.
 Status WriteJobUpdate(Db& db, const JobRecord& job, const std::string& event, int64_t now_ms);
 Status InsertEvent(Db& db, const std::string& job, const std::string& what, int64_t now_ms);
+
+// A newly stored adapter of `job` trained on `scene`: it becomes the scene's
+// candidate on its base, and its champion when the scene has none there yet.
+// REQUIRES: a transaction is open.
+Status SetAliasesOfNewAdapter(Db& db, int64_t artifact, const std::string& job,
+                              const std::string& scene, const std::string& base_sha256,
+                              int64_t now_ms);
+// What Check reports about aliases: each must name an adapter of a succeeded
+// job trained on its scene, on its base.
+StatusOr<std::vector<std::string>> AliasProblems(Db& db);
 
 }  // namespace fleetcal::storage

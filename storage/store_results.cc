@@ -4,6 +4,7 @@
 #include <set>
 
 #include "common/sha256.h"
+#include "storage/adapter_lineage.h"
 #include "storage/store.h"
 #include "storage/store_impl.h"
 
@@ -24,22 +25,6 @@ Status CheckCurrentAttempt(Db& db, const JobRecord& job) {
                               " at attempt " + std::to_string(attempt) + "; nothing stored");
   }
   return Status::Ok();
-}
-
-constexpr const char* kArtifactColumns =
-    "id, job, attempt, kind, name, sha256, bytes, created_ms";
-
-ArtifactRecord ReadArtifactRow(const Stmt& stmt, int offset = 0) {
-  ArtifactRecord a;
-  a.id = stmt.Int(offset + 0);
-  a.job = stmt.Text(offset + 1);
-  a.attempt = static_cast<int>(stmt.Int(offset + 2));
-  a.kind = stmt.Text(offset + 3);
-  a.name = stmt.Text(offset + 4);
-  a.sha256 = stmt.Text(offset + 5);
-  a.bytes = stmt.Int(offset + 6);
-  a.created_ms = stmt.Int(offset + 7);
-  return a;
 }
 
 StatusOr<std::vector<ArtifactRecord>> CollectArtifacts(Stmt& stmt) {
@@ -69,12 +54,33 @@ StatusOr<std::vector<MetricRecord>> CollectMetrics(Stmt& stmt) {
 
 }  // namespace
 
+const char* const kArtifactColumns = "id, job, attempt, kind, name, sha256, bytes, created_ms";
+
+ArtifactRecord ReadArtifactRow(const Stmt& stmt, int offset) {
+  ArtifactRecord a;
+  a.id = stmt.Int(offset + 0);
+  a.job = stmt.Text(offset + 1);
+  a.attempt = static_cast<int>(stmt.Int(offset + 2));
+  a.kind = stmt.Text(offset + 3);
+  a.name = stmt.Text(offset + 4);
+  a.sha256 = stmt.Text(offset + 5);
+  a.bytes = stmt.Int(offset + 6);
+  a.created_ms = stmt.Int(offset + 7);
+  return a;
+}
+
 namespace {
 
+// What step 1 learns of an artifact for its row.
+struct DurableArtifact {
+  int64_t bytes = 0;
+  AdapterLineage lineage;  // adapters only
+};
+
 // Step 1 of a result: every artifact's bytes durable and verified before any
-// row exists. Fills `sizes`; releases the bytes it has written.
+// row exists. Fills `durable`; releases the bytes it has written.
 Status MakeResultBlobsDurable(BlobStore& blobs, Store::ResultInput& r,
-                              std::vector<int64_t>* sizes) {
+                              std::vector<DurableArtifact>* durable) {
   const JobRecord& job = r.job;
   for (ArtifactInput& a : r.artifacts) {
     if (a.kind.empty() || a.name.empty()) {
@@ -83,39 +89,44 @@ Status MakeResultBlobsDurable(BlobStore& blobs, Store::ResultInput& r,
     bool spooled = a.bytes.empty() && !a.sha256.empty() && blobs.Size(a.sha256).ok();
     if (spooled) {  // uploaded earlier through PutBlobFile
       ASSIGN_OR_RETURN(int64_t size, blobs.Size(a.sha256));
-      sizes->push_back(size);
-      continue;
+      durable->push_back({size, {}});
+    } else {
+      std::string actual = Sha256Hex(a.bytes);
+      if (!a.sha256.empty() && a.sha256 != actual) {
+        return DataLoss("job " + job.id + " artifact " + a.name + ": bytes hash to " + actual +
+                        ", the worker claimed " + a.sha256 + " (corrupt upload; nothing stored)");
+      }
+      a.sha256 = actual;
+      RETURN_IF_ERROR(blobs.PutHashed(a.bytes, actual));
+      durable->push_back({static_cast<int64_t>(a.bytes.size()), {}});
+      std::string().swap(a.bytes);  // adapters are ~20 MB: don't hold them longer
     }
-    std::string actual = Sha256Hex(a.bytes);
-    if (!a.sha256.empty() && a.sha256 != actual) {
-      return DataLoss("job " + job.id + " artifact " + a.name + ": bytes hash to " + actual +
-                      ", the worker claimed " + a.sha256 + " (corrupt upload; nothing stored)");
-    }
-    a.sha256 = actual;
-    RETURN_IF_ERROR(blobs.PutHashed(a.bytes, actual));
-    sizes->push_back(static_cast<int64_t>(a.bytes.size()));
-    std::string().swap(a.bytes);  // adapters are ~20 MB: don't hold them longer
+    if (a.kind == "adapter") durable->back().lineage = ReadAdapterLineage(blobs.PathFor(a.sha256));
   }
   return Status::Ok();
 }
 
+
 // Step 2, inside the batch's transaction: the rows of one result.
-Status InsertResultRows(Db& db, const Store::ResultInput& r, const std::vector<int64_t>& sizes,
-                        int64_t now) {
+Status InsertResultRows(Db& db, const Store::ResultInput& r,
+                        const std::vector<DurableArtifact>& durable, int64_t now) {
   const JobRecord& job = r.job;
   RETURN_IF_ERROR(CheckCurrentAttempt(db, job));
   for (size_t i = 0; i < r.artifacts.size(); ++i) {
     const ArtifactInput& a = r.artifacts[i];
     ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(
-        "INSERT INTO artifacts (job, attempt, kind, name, sha256, bytes, created_ms) "
-        "VALUES (?, ?, ?, ?, ?, ?, ?)"));
+        "INSERT INTO artifacts (job, attempt, kind, name, sha256, bytes, created_ms, "
+        "base_sha256, config_sha256) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+    const AdapterLineage& lineage = durable[i].lineage;
     RETURN_IF_ERROR(stmt.Bind(1, job.id)
                         .Bind(2, job.attempt)
                         .Bind(3, a.kind)
                         .Bind(4, a.name)
                         .Bind(5, a.sha256)
-                        .Bind(6, sizes[i])
+                        .Bind(6, durable[i].bytes)
                         .Bind(7, now)
+                        .Bind(8, lineage.base_sha256)
+                        .Bind(9, lineage.config_sha256)
                         .Run());
     int64_t artifact_id = db.LastInsertRowid();
     std::vector<std::string> scenes = a.scenes;
@@ -124,6 +135,10 @@ Status InsertResultRows(Db& db, const Store::ResultInput& r, const std::vector<i
       ASSIGN_OR_RETURN(Stmt st, db.Prepare(
           "INSERT OR IGNORE INTO adapter_scenes (artifact, scene) VALUES (?, ?)"));
       RETURN_IF_ERROR(st.Bind(1, artifact_id).Bind(2, scene).Run());
+      if (a.kind == "adapter") {
+        RETURN_IF_ERROR(
+            SetAliasesOfNewAdapter(db, artifact_id, job.id, scene, lineage.base_sha256, now));
+      }
     }
   }
   for (const MetricRecord& m : r.metrics) {
@@ -163,10 +178,10 @@ std::vector<Status> Store::CommitResults(std::vector<ResultInput> results) {
   Db& db = impl_->db;
   // 1. Blobs, per result. Checked before the blobs too, so a stale result
   // does not even write bytes.
-  std::vector<std::vector<int64_t>> sizes(results.size());
+  std::vector<std::vector<DurableArtifact>> durable(results.size());
   for (size_t i = 0; i < results.size(); ++i) {
     out[i] = CheckCurrentAttempt(db, results[i].job);
-    if (out[i].ok()) out[i] = MakeResultBlobsDurable(impl_->blobs, results[i], &sizes[i]);
+    if (out[i].ok()) out[i] = MakeResultBlobsDurable(impl_->blobs, results[i], &durable[i]);
   }
   // 2. One transaction for every row, one savepoint per result. A crash
   // before COMMIT leaves at most orphan blobs, which no row refers to.
@@ -179,7 +194,7 @@ std::vector<Status> Store::CommitResults(std::vector<ResultInput> results) {
     if (!out[i].ok()) continue;
     st = db.Exec("SAVEPOINT result");
     if (!st.ok()) return std::vector<Status>(results.size(), st);
-    out[i] = InsertResultRows(db, results[i], sizes[i], now);
+    out[i] = InsertResultRows(db, results[i], durable[i], now);
     if (!out[i].ok()) {
       st = db.Exec("ROLLBACK TO result");
       if (!st.ok()) return std::vector<Status>(results.size(), st);
@@ -352,6 +367,10 @@ StatusOr<CheckReport> Store::Check() {
       auto job = ReadJobRow(stmt);
       if (!job.ok()) report.problems.push_back(job.status().message());
     }
+  }
+  {
+    ASSIGN_OR_RETURN(std::vector<std::string> alias_problems, AliasProblems(db));
+    report.problems.insert(report.problems.end(), alias_problems.begin(), alias_problems.end());
   }
   std::map<std::string, Status> verified;  // each blob hashed once
   {
