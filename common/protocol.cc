@@ -10,13 +10,14 @@ namespace {
 
 using nlohmann::json;
 
-constexpr std::array<std::pair<Type, const char*>, 17> kTypeNames = {{
+constexpr std::array<std::pair<Type, const char*>, 19> kTypeNames = {{
     {Type::kHello, "HELLO"},     {Type::kWelcome, "WELCOME"}, {Type::kHeartbeat, "HEARTBEAT"},
     {Type::kAssign, "ASSIGN"},   {Type::kCancel, "CANCEL"},   {Type::kResult, "RESULT"},
     {Type::kAck, "ACK"},         {Type::kCredit, "CREDIT"},   {Type::kChunk, "CHUNK"},
     {Type::kLog, "LOG"},         {Type::kBye, "BYE"},         {Type::kSubmit, "SUBMIT"},
     {Type::kStatus, "STATUS"},   {Type::kPull, "PULL"},       {Type::kRetry, "RETRY"},
-    {Type::kLogs, "LOGS"},       {Type::kError, "ERROR"},
+    {Type::kLogs, "LOGS"},       {Type::kPromote, "PROMOTE"}, {Type::kAdapters, "ADAPTERS"},
+    {Type::kError, "ERROR"},
 }};
 
 enum class Kind { kString, kInt, kNumber, kBool, kObject, kArray };
@@ -186,6 +187,23 @@ Status ExpectFrames(const Message& m, size_t lo, size_t hi, const std::string& w
   return Status::Ok();
 }
 
+// PULL's alias, when given, is one the store keeps.
+Status ValidateAliasName(const json& body, const std::string& where) {
+  auto it = body.find("alias");
+  if (it == body.end() || *it == "champion" || *it == "candidate") return Status::Ok();
+  return InvalidArgument(where + ": field 'alias' must be \"champion\" or \"candidate\"");
+}
+
+// PULL's base, when given, is a SHA-256 as the store keeps it ('' is the
+// unknown base of adapters without lineage).
+Status ValidateBaseSha(const json& body, const std::string& where) {
+  auto it = body.find("base");
+  if (it == body.end() || it->get<std::string>().empty() || IsHex64(it->get<std::string>())) {
+    return Status::Ok();
+  }
+  return InvalidArgument(where + ": field 'base' must be 64 lower-case hex digits (a SHA-256)");
+}
+
 Status ValidateToScheduler(const Message& m, const std::string& where) {
   const json& b = m.body;
   Fields f(b, where);
@@ -271,12 +289,34 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("job", Kind::kString));
       RETURN_IF_ERROR(f.May("artifact", Kind::kInt));
       RETURN_IF_ERROR(f.May("run", Kind::kString));
+      RETURN_IF_ERROR(f.May("alias", Kind::kString));  // with scene: champion (default) or candidate
+      RETURN_IF_ERROR(f.May("base", Kind::kString));   // with scene: the base model's SHA-256
+      RETURN_IF_ERROR(ValidateAliasName(b, where));
+      RETURN_IF_ERROR(ValidateBaseSha(b, where));
       RETURN_IF_ERROR(f.May("offset", Kind::kInt));
       RETURN_IF_ERROR(f.NonNegative("offset"));
       if (!b.contains("scene") && !b.contains("artifact") && !b.contains("job")) {
         return InvalidArgument(where + ": needs 'scene', 'job' or 'artifact'");
       }
       return Status::Ok();
+    case Type::kPromote:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      RETURN_IF_ERROR(f.Need("promotions", Kind::kArray));
+      if (b["promotions"].empty()) return InvalidArgument(where + ": 'promotions' is empty");
+      RETURN_IF_ERROR(f.May("by", Kind::kString));
+      return EachObject(b, "promotions", where,
+                        [](const Fields& g, const json& e, const std::string& w) -> Status {
+        RETURN_IF_ERROR(g.Need("scene", Kind::kString));
+        RETURN_IF_ERROR(g.May("artifact", Kind::kInt));
+        RETURN_IF_ERROR(g.May("run", Kind::kString));
+        if (e.contains("artifact") == e.contains("run")) {
+          return InvalidArgument(w + ": needs exactly one of 'artifact' and 'run'");
+        }
+        return Status::Ok();
+      });
+    case Type::kAdapters:
+      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
+      return f.Need("scene", Kind::kString);
     case Type::kCancel:
     case Type::kRetry:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
@@ -307,6 +347,8 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
     case Type::kStatus:
     case Type::kRetry:
     case Type::kLogs:
+    case Type::kPromote:
+    case Type::kAdapters:
       return ExpectFrames(m, 0, 0, where);
     case Type::kPull:
       return ExpectFrames(m, 0, 1, where);

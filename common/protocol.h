@@ -42,8 +42,8 @@ inline constexpr int64_t kMaxSocketMessageBytes = 8 << 20;  // ZMQ_MAXMSGSIZE
 
 // Message types. Worker -> scheduler: HELLO, HEARTBEAT, RESULT, CHUNK, LOG, BYE.
 // Scheduler -> worker: WELCOME, ASSIGN, CANCEL, ACK, CREDIT, HEARTBEAT.
-// Client <-> scheduler: SUBMIT, STATUS, PULL, CANCEL, RETRY, LOGS, answered by
-// the same type or ERROR.
+// Client <-> scheduler: SUBMIT, STATUS, PULL, CANCEL, RETRY, LOGS, PROMOTE,
+// ADAPTERS, answered by the same type or ERROR.
 enum class Type {
   kHello,
   kWelcome,
@@ -61,6 +61,8 @@ enum class Type {
   kPull,
   kRetry,
   kLogs,
+  kPromote,
+  kAdapters,
   kError,
 };
 const char* TypeName(Type type);

@@ -150,6 +150,41 @@ TEST(ProtocolTest, ClientRequestsAreChecked) {
   EXPECT_TRUE(Decode(Frames("PULL", R"({"scene":"s"})"), true, Direction::kToScheduler).ok());
 }
 
+// Each bad PROMOTE, ADAPTERS and aliased PULL is refused naming its field.
+TEST(ProtocolTest, AliasRequestsAreCheckedNamingTheField) {
+  const std::string sha(64, 'a');
+  for (const char* good : {R"({"promotions":[{"scene":"s","artifact":3}]})",
+                           R"({"promotions":[{"scene":"s","run":"r"}],"by":"nightly r"})"}) {
+    EXPECT_TRUE(Decode(Frames("PROMOTE", good), true, Direction::kToScheduler).ok()) << good;
+  }
+  const std::vector<std::pair<std::string, std::string>> bad = {
+      {R"({})", "'promotions'"},
+      {R"({"promotions":[]})", "'promotions' is empty"},
+      {R"({"promotions":{"scene":"s"}})", "'promotions'"},
+      {R"({"promotions":[{"artifact":3}]})", "promotions[0]: missing field 'scene'"},
+      {R"({"promotions":[{"scene":"s"}]})", "promotions[0]: needs exactly one"},
+      {R"({"promotions":[{"scene":"s","artifact":3,"run":"r"}]})", "needs exactly one"},
+      {R"({"promotions":[{"scene":"s","artifact":"3"}]})", "'artifact' must be an integer"},
+      {R"({"promotions":[{"scene":"s","run":"r"}],"by":1})", "'by'"},
+  };
+  for (const auto& [body, says] : bad) {
+    auto m = Decode(Frames("PROMOTE", body), true, Direction::kToScheduler);
+    ASSERT_FALSE(m.ok()) << body;
+    EXPECT_NE(m.status().message().find(says), std::string::npos) << m.status();
+  }
+  EXPECT_TRUE(Decode(Frames("ADAPTERS", R"({"scene":"s"})"), true, Direction::kToScheduler).ok());
+  auto adapters = Decode(Frames("ADAPTERS", R"({"scene":7})"), true, Direction::kToScheduler);
+  EXPECT_NE(adapters.status().message().find("'scene'"), std::string::npos) << adapters.status();
+  EXPECT_TRUE(Decode(Frames("PULL", R"({"scene":"s","alias":"candidate","base":")" + sha + R"("})"),
+                     true, Direction::kToScheduler).ok());
+  auto alias = Decode(Frames("PULL", R"({"scene":"s","alias":"best"})"), true,
+                      Direction::kToScheduler);
+  EXPECT_NE(alias.status().message().find("'alias'"), std::string::npos) << alias.status();
+  auto base = Decode(Frames("PULL", R"({"scene":"s","base":"abc"})"), true,
+                     Direction::kToScheduler);
+  EXPECT_NE(base.status().message().find("'base'"), std::string::npos) << base.status();
+}
+
 // Fuzz: random frame sequences built from plausible pieces never crash and
 // never decode unless they are well formed.
 TEST(ProtocolTest, RandomFrameSequencesNeverCrash) {

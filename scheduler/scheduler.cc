@@ -312,6 +312,8 @@ void Scheduler::Impl::Handle(Message& m) {
     case Type::kPull:
     case Type::kCancel:
     case Type::kRetry:
+    case Type::kPromote:
+    case Type::kAdapters:
       if (!client_budget.Take(m.identity, clock->NowMs())) {
         ++rate_limited;
         return ReplyError(m, "rate_limited",
@@ -336,6 +338,8 @@ void Scheduler::Impl::Handle(Message& m) {
     case Type::kPull: return HandlePull(m);
     case Type::kCancel: return HandleCancel(m);
     case Type::kRetry: return HandleRetry(m);
+    case Type::kPromote: return HandlePromote(m);
+    case Type::kAdapters: return HandleAdapters(m);
     case Type::kError:
       spdlog::warn("scheduler: peer {} reports {}: {}", m.identity,
                    m.body["code"].get<std::string>(), m.body["message"].get<std::string>());

@@ -23,6 +23,10 @@
 
 namespace fleetcal::scheduler {
 
+// The ERROR code a client request's failure gets ("not_found", "bad_request", ...).
+const char* ErrorCodeFor(const Status& st);
+nlohmann::json ArtifactJson(const storage::ArtifactRecord& a);
+
 // One artifact of a result on its way in: inline (bytes came with RESULT) or
 // chunked (arriving in CHUNK messages under credit).
 // Chunked ones stream into a spool file under the blob folder, never into
@@ -109,6 +113,13 @@ struct Scheduler::Impl {
   void HandlePull(const protocol::Message& m);
   void HandleCancel(const protocol::Message& m);
   void HandleRetry(const protocol::Message& m);
+
+  // scheduler_adapters.cc
+  void HandleAdapters(const protocol::Message& m);
+  void HandlePromote(const protocol::Message& m);
+  // What a PULL by scene serves: the run's adapter with `run`, else the
+  // champion (or `alias`) on `base` (any one base when absent).
+  StatusOr<storage::ArtifactRecord> SceneAdapter(const nlohmann::json& body);
   // Loads the jobs of a finished run back into the table (for retry).
   Status AdoptRun(const std::string& run);
   nlohmann::json JobJson(const storage::JobRecord& j) const;

@@ -1,5 +1,6 @@
-// Client requests: SUBMIT, STATUS, LOGS, PULL, CANCEL, RETRY. Each is answered
-// with a message of the same type or ERROR {code, message}.
+// Client requests: SUBMIT, STATUS, LOGS, PULL, CANCEL, RETRY (PROMOTE and
+// ADAPTERS: scheduler_adapters.cc). Each is answered with a message of the
+// same type or ERROR {code, message}.
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -22,9 +23,7 @@ using protocol::Type;
 using storage::JobRecord;
 using storage::JobState;
 
-namespace {
-
-const char* ErrorCode(const Status& st) {
+const char* ErrorCodeFor(const Status& st) {
   switch (st.code()) {
     case StatusCode::kNotFound: return "not_found";
     case StatusCode::kInvalidArgument: return "bad_request";
@@ -32,6 +31,14 @@ const char* ErrorCode(const Status& st) {
     default: return "internal";
   }
 }
+
+json ArtifactJson(const storage::ArtifactRecord& a) {
+  return {{"id", a.id},         {"job", a.job},       {"attempt", a.attempt},
+          {"kind", a.kind},     {"name", a.name},     {"sha256", a.sha256},
+          {"bytes", a.bytes},   {"created", a.created_ms}};
+}
+
+namespace {
 
 template <typename Counts>
 json CountsJson(const Counts& by_state) {
@@ -111,12 +118,6 @@ StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
   return json{{"run", existing.id}, {"jobs", jobs}, {"repeated", true}};
 }
 
-json ArtifactJson(const storage::ArtifactRecord& a) {
-  return {{"id", a.id},         {"job", a.job},       {"attempt", a.attempt},
-          {"kind", a.kind},     {"name", a.name},     {"sha256", a.sha256},
-          {"bytes", a.bytes},   {"created", a.created_ms}};
-}
-
 }  // namespace
 
 json Scheduler::Impl::JobJson(const JobRecord& j) const {
@@ -179,18 +180,18 @@ void Scheduler::Impl::HandleSubmit(const Message& m) {
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
       auto reply = RepeatedSubmitReply(*store, *graph, *existing);
-      if (!reply.ok()) return ReplyError(m, ErrorCode(reply.status()), reply.status().message());
+      if (!reply.ok()) return ReplyError(m, ErrorCodeFor(reply.status()), reply.status().message());
       spdlog::info("scheduler: repeated SUBMIT of run {}: nothing queued", run_id);
       return Reply(m, protocol::Make(Type::kSubmit, *reply));
     }
     if (existing.status().code() != StatusCode::kNotFound) {
-      return ReplyError(m, ErrorCode(existing.status()), "submit: " + existing.status().message());
+      return ReplyError(m, ErrorCodeFor(existing.status()), "submit: " + existing.status().message());
     }
   }
   Status st = store->CreateRun(graph->run, graph->scenes, graph->jobs);
   if (!st.ok()) {
     spdlog::error("scheduler: submit: {}", st.ToString());
-    return ReplyError(m, ErrorCode(st), "submit: " + st.message());
+    return ReplyError(m, ErrorCodeFor(st), "submit: " + st.message());
   }
   // The store numbers jobs (seq); the table keeps its own FIFO order, the same.
   table.AddJobs(graph->jobs);
@@ -218,14 +219,14 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   if (!m.body.contains("run")) {
     auto runs = store->ListRuns(m.body.value("tag", std::string()),
                                 static_cast<int>(m.body.value("limit", 20)));
-    if (!runs.ok()) return ReplyError(m, ErrorCode(runs.status()), runs.status().message());
+    if (!runs.ok()) return ReplyError(m, ErrorCodeFor(runs.status()), runs.status().message());
     json list = json::array();
     for (const auto& r : *runs) list.push_back(RunSummary(r));
     return Reply(m, protocol::Make(Type::kStatus, {{"runs", list}, {"workers", workers}}));
   }
   const std::string id = m.body["run"].get<std::string>();
   auto run = store->GetRun(id);
-  if (!run.ok()) return ReplyError(m, ErrorCode(run.status()), run.status().message());
+  if (!run.ok()) return ReplyError(m, ErrorCodeFor(run.status()), run.status().message());
   std::string state = run->status;
   json list = json::array();
   json counts;
@@ -235,7 +236,7 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
     counts = CountsJson(table.RunCounts(id));
   } else {
     auto stored = store->ListJobs(id);
-    if (!stored.ok()) return ReplyError(m, ErrorCode(stored.status()), stored.status().message());
+    if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
     std::array<int64_t, 6> by_state{};
     for (const auto& j : *stored) {
       list.push_back(JobJson(j));
@@ -249,7 +250,7 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   if (m.body.value("metrics", false)) {
     // Per-scene metrics of the run (nightly comparisons, the demo's table).
     auto metrics = store->ListMetrics(id);
-    if (!metrics.ok()) return ReplyError(m, ErrorCode(metrics.status()), metrics.status().message());
+    if (!metrics.ok()) return ReplyError(m, ErrorCodeFor(metrics.status()), metrics.status().message());
     json ms = json::array();
     for (const auto& x : *metrics)
       ms.push_back({{"job", x.job}, {"scene", x.scene}, {"variant", x.variant}, {"name", x.name},
@@ -263,11 +264,11 @@ void Scheduler::Impl::HandleLogs(const Message& m) {
   const std::string job = m.body["job"].get<std::string>();
   if (!table.Has(job)) {
     auto rec = store->GetJob(job);
-    if (!rec.ok()) return ReplyError(m, ErrorCode(rec.status()), rec.status().message());
+    if (!rec.ok()) return ReplyError(m, ErrorCodeFor(rec.status()), rec.status().message());
   }
   auto lines = store->GetLogs(job, static_cast<int>(m.body.value("attempt", -1)),
                               m.body.value("after", static_cast<int64_t>(0)));
-  if (!lines.ok()) return ReplyError(m, ErrorCode(lines.status()), lines.status().message());
+  if (!lines.ok()) return ReplyError(m, ErrorCodeFor(lines.status()), lines.status().message());
   json out = json::array();
   for (const auto& l : *lines) {
     out.push_back({{"attempt", l.attempt}, {"seq", l.seq}, {"line", l.line}});
@@ -282,19 +283,18 @@ void Scheduler::Impl::HandlePull(const Message& m) {
   storage::ArtifactRecord art;
   if (m.body.contains("artifact")) {
     auto a = store->GetArtifact(m.body["artifact"].get<int64_t>());
-    if (!a.ok()) return ReplyError(m, ErrorCode(a.status()), a.status().message());
+    if (!a.ok()) return ReplyError(m, ErrorCodeFor(a.status()), a.status().message());
     art = *a;
   } else if (m.body.contains("job")) {
     // Without an artifact id: the list of a job's artifacts, no bytes.
     auto list = store->ListArtifacts(m.body["job"].get<std::string>());
-    if (!list.ok()) return ReplyError(m, ErrorCode(list.status()), list.status().message());
+    if (!list.ok()) return ReplyError(m, ErrorCodeFor(list.status()), list.status().message());
     json arts = json::array();
     for (const auto& a : *list) arts.push_back(ArtifactJson(a));
     return Reply(m, protocol::Make(Type::kPull, {{"artifacts", arts}}));
   } else {
-    auto a = store->LatestAdapterForScene(m.body["scene"].get<std::string>(),
-                                          m.body.value("run", ""));
-    if (!a.ok()) return ReplyError(m, ErrorCode(a.status()), a.status().message());
+    auto a = SceneAdapter(m.body);
+    if (!a.ok()) return ReplyError(m, ErrorCodeFor(a.status()), a.status().message());
     art = *a;
   }
   // One chunk per request: the client asks for the next offset, so at most one
@@ -325,7 +325,7 @@ void Scheduler::Impl::HandleCancel(const Message& m) {
     if (store->GetRun(id).ok() || store->GetJob(id).ok()) {
       return Reply(m, protocol::Make(Type::kCancel, {{"id", id}, {"cancelled", 0}}));
     }
-    return ReplyError(m, ErrorCode(n.status()), n.status().message());
+    return ReplyError(m, ErrorCodeFor(n.status()), n.status().message());
   }
   for (const auto& [worker, job] : tell) {
     Message c = protocol::Make(Type::kCancel, {{"job", job}});
@@ -356,9 +356,9 @@ void Scheduler::Impl::HandleRetry(const Message& m) {
   } else {
     return ReplyError(m, "not_found", "no run or job '" + id + "'");
   }
-  if (Status st = AdoptRun(run); !st.ok()) return ReplyError(m, ErrorCode(st), st.message());
+  if (Status st = AdoptRun(run); !st.ok()) return ReplyError(m, ErrorCodeFor(st), st.message());
   auto n = table.Retry(id);
-  if (!n.ok()) return ReplyError(m, ErrorCode(n.status()), n.status().message());
+  if (!n.ok()) return ReplyError(m, ErrorCodeFor(n.status()), n.status().message());
   if (*n > 0) {
     Status st = store->SetRunStatus(run, "active");
     if (!st.ok()) spdlog::warn("scheduler: run {} status: {}", run, st.ToString());

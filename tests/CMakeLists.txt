@@ -65,6 +65,9 @@ add_dependencies(curve_cli_test fleetcal)
 add_test(NAME e2e_nightly COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_nightly.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_nightly PROPERTIES TIMEOUT 600 LABELS e2e)
 # `fleetcal study` (the science figures of issue 6) on two small segments.
+add_test(NAME e2e_promote COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_promote.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_promote PROPERTIES TIMEOUT 600 LABELS e2e)
+
 add_test(NAME e2e_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_study.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_study PROPERTIES TIMEOUT 600 LABELS e2e)
 

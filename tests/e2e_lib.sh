@@ -4,6 +4,9 @@
 #   fail MESSAGE              prints the logs under $work and exits 1
 #   e2e_base_model            prints the base model: the shipped tiny model, else a
 #                             minute of the project's own pretraining on a day segment
+#   e2e_nightly_config MODEL EPOCHS LR LR_MIN
+#                             prints the small nightly run config (20 calibration
+#                             and 20 test frames of a 40-frame segment)
 #   e2e_start_cluster         a scheduler and two CPU workers on a free loopback port;
 #                             exports FLEETCAL_SCHEDULER
 #   e2e_wait_run RUN          waits (up to 10 min) until no job of RUN is pending,
@@ -39,6 +42,14 @@ e2e_base_model() {
     model=$work/mini.safetensors
   fi
   echo "$model"
+}
+e2e_nightly_config() {
+  cat <<JSON
+{"model": "$1", "calib_split": 100, "calib_images": 4, "threads": 1, "device": "cpu",
+ "align": {"conf_transform": "none"}, "pseudo": {"keep_fraction": 0.3},
+ "train": {"epochs": $2, "lr": $3, "lr_min": $4},
+ "eval": {"every": 1, "max_frames": 5}}
+JSON
 }
 e2e_start_cluster() {
   local port w

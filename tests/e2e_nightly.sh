@@ -23,18 +23,10 @@ e2e_init "${1:-build}" e2e-nightly
 model=$(e2e_base_model)
 # One torch thread per job and fixed seeds (sample_seed, train.seed): the same
 # config gives the same numbers whichever worker runs a job.
-config() {  # EPOCHS LR LR_MIN -> a run config (20 calibration and 20 test frames)
-  cat <<JSON
-{"model": "$model", "calib_split": 100, "calib_images": 4, "threads": 1, "device": "cpu",
- "align": {"conf_transform": "none"}, "pseudo": {"keep_fraction": 0.3},
- "train": {"epochs": $1, "lr": $2, "lr_min": $3},
- "eval": {"every": 1, "max_frames": 5}}
-JSON
-}
-config 2 0.001 0.00001 > "$work/good.json"
+e2e_nightly_config "$model" 2 0.001 0.00001 > "$work/good.json"
 # The planted regression: a constant learning rate 10x the default's peak
 # throws the adapter far from the base model (still finite: every job succeeds).
-config 3 0.01 0.01 > "$work/bad.json"
+e2e_nightly_config "$model" 3 0.01 0.01 > "$work/bad.json"
 
 e2e_start_cluster
 

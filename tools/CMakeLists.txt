@@ -32,7 +32,7 @@ set_source_files_properties(${FLEETCAL_BUILD_INFO} PROPERTIES SKIP_PRECOMPILE_HE
 add_dependencies(fleetcal fleetcal_build_info)
 
 # Pieces of subcommands that are tested on their own.
-add_library(fleetcal_tools_report STATIC nightly_report.cc)
+add_library(fleetcal_tools_report STATIC nightly_report.cc nightly_promotion.cc run_comparison.cc)
 # Run-driving helpers of demo, nightly and artifacts.
 target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)

@@ -3,10 +3,13 @@
 // with the last successful nightly (all jobs succeeded, no regression found;
 // see ReferenceNightly) and shows them against the pretrained model, writes an
 // HTML report with inline SVG plots and a JSON summary, and exits 1 on a
-// regression or a failed job.
+// regression or a failed job. With --promote, each scene that passed the gate
+// (nightly_promotion.h) gets this nightly's adapter as champion, all scenes in
+// one store transaction; the others keep theirs.
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <set>
 
 #include "common/fs.h"
 #include "common/segment_list.h"
@@ -14,8 +17,10 @@
 #include "jobs/eval/metrics.h"
 #include "tools/client_cli.h"
 #include "tools/command.h"
+#include "tools/nightly_promotion.h"
 #include "tools/nightly_report.h"
 #include "tools/run_client.h"
+#include "tools/threshold_options.h"
 
 namespace fleetcal::tools {
 namespace {
@@ -33,25 +38,32 @@ struct NightlyOptions {
   int history = 14;
   RegressionThresholds thresholds;
   bool fail_on_pretrained = false;
+  bool promote = false;
   bool json_out = false;
 };
 
-NightlySnapshot SnapshotOf(const json& status) {
-  NightlySnapshot s;
-  s.run = status.value("run", std::string());
-  s.created_ms = status.value("created", int64_t{0});
-  std::map<std::string, SceneResult> by_scene;
-  for (const auto& m : status.value("metrics", json::array())) {
-    std::string scene = m.value("scene", std::string());
-    std::string variant = m.value("variant", std::string());
-    auto& sr = by_scene[scene];
-    sr.scene = scene;
-    if (variant == "pretrained") sr.pretrained[m["name"]] = m["value"].get<double>();
-    if (variant == "calibrated") sr.calibrated[m["name"]] = m["value"].get<double>();
+// The scenes of the jobs of a run that did not succeed.
+std::set<std::string> ScenesOfFailedJobs(const json& status) {
+  std::set<std::string> scenes;
+  for (const auto& j : status["jobs"]) {
+    if (j["state"] == "succeeded") continue;
+    for (const auto& s : j["scenes"]) scenes.insert(s.get<std::string>());
   }
-  for (auto& [k, v] : by_scene)
-    if (!v.pretrained.empty() || !v.calibrated.empty()) s.scenes.push_back(v);
-  return s;
+  return scenes;
+}
+
+// Moves the champions of the scenes that passed to this run's adapters, in
+// one PROMOTE (one store transaction). Returns the decisions, or an error.
+StatusOr<std::vector<ScenePromotion>> PromotePassingScenes(scheduler::Client& client, const std::string& run,
+                                                           const NightlySnapshot& current,
+                                                           const std::vector<Finding>& gate_findings,
+                                                           const json& final_status) {
+  std::vector<ScenePromotion> decisions = DecidePromotions(current, gate_findings, ScenesOfFailedJobs(final_status));
+  json promotions = json::array();
+  for (const auto& d : decisions)
+    if (d.promote) promotions.push_back({{"scene", d.scene}, {"run", run}});
+  if (!promotions.empty()) RETURN_IF_ERROR(PromoteAdapters(client, promotions, "nightly " + run).status());
+  return decisions;
 }
 
 // Ground-plane (x, z) trajectories of a scene's evaluate job: the calibrated
@@ -129,7 +141,7 @@ int RunNightly(const NightlyOptions& o) {
     if (r.value("state", std::string()) != "succeeded") continue;
     auto st = RunStatus(**client, r["run"].get<std::string>(), true);
     if (!st.ok()) continue;
-    history.insert(history.begin(), SnapshotOf(*st));
+    history.insert(history.begin(), SnapshotFromStatus(*st));
     history_status.insert(history_status.begin(), std::move(*st));
   }
   const int reference = ReferenceNightly(history, failing);
@@ -159,7 +171,7 @@ int RunNightly(const NightlyOptions& o) {
     std::cerr << "fleetcal nightly: " << final_status.status().message() << "\n";
     return kExitFailed;
   }
-  NightlySnapshot current = SnapshotOf(*final_status);
+  NightlySnapshot current = SnapshotFromStatus(*final_status);
   AttachTrajectories(**client, *final_status, &current);
 
   RegressionThresholds vs_nightly = o.thresholds;
@@ -185,8 +197,19 @@ int RunNightly(const NightlyOptions& o) {
   summary["failed_jobs"] = failed_jobs;
   summary["thresholds"] = {{"relative", o.thresholds.relative}, {"abs_ate_m", o.thresholds.abs_ate_m},
                            {"abs_afe_pct", o.thresholds.abs_afe_pct}, {"abs_point_err", o.thresholds.abs_point_err}};
+  std::vector<ScenePromotion> promotions;
+  if (o.promote) {
+    auto decided = PromotePassingScenes(**client, *run, current, shown, *final_status);
+    if (!decided.ok()) {
+      std::cerr << "fleetcal nightly: promotion failed, no champion changed: " << decided.status().message() << "\n";
+      return kExitFailed;
+    }
+    promotions = std::move(*decided);
+    summary["promotion"] = PromotionJson(promotions);
+  }
   if (!o.report.empty()) {
-    std::string html = RenderNightlyHtml(current, previous ? &*previous : nullptr, history, shown);
+    std::string html = RenderNightlyHtml(current, previous ? &*previous : nullptr, history, shown,
+                                         o.promote ? PromotionHtml(promotions) : "");
     if (Status st = WriteFileAtomic(o.report, html); !st.ok()) {
       std::cerr << "fleetcal nightly: " << st.message() << "\n";
       return kExitFailed;
@@ -203,6 +226,13 @@ int RunNightly(const NightlyOptions& o) {
   for (const auto& f : vs_pre)
     if (!o.fail_on_pretrained) std::cout << "note: " << f.ToString() << "\n";
   for (const auto& j : failed_jobs) std::cout << "FAILED job " << j << "\n";
+  for (const auto& p : promotions) {
+    if (p.promote) {
+      std::cout << "PROMOTED " << p.scene << ": champion is now this nightly's adapter\n";
+    } else {
+      std::cout << "HELD BACK " << p.scene << ": keeps its champion\n";
+    }
+  }
   if (findings.empty() && failed_jobs.empty()) {
     std::cout << "nightly " << *run << ": no regression over " << current.scenes.size() << " scenes"
               << (previous ? " (vs " + previous->run + ")" : std::string(" (first nightly)")) << "\n";
@@ -220,16 +250,12 @@ Command kNightly("nightly", "Run the nightly suite, compare with the last nightl
                    app->add_option("--config", o->config, "run config JSON");
                    app->add_option("--tag", o->tag, "run tag that marks nightlies")->capture_default_str();
                    app->add_option("--timeout-min", o->timeout_min, "give up after this long")->capture_default_str();
-                   app->add_option("--rel", o->thresholds.relative, "relative worsening that counts")->capture_default_str();
-                   app->add_option("--abs-ate", o->thresholds.abs_ate_m, "absolute ATE worsening that counts (m)")
-                       ->capture_default_str();
-                   app->add_option("--abs-afe", o->thresholds.abs_afe_pct, "absolute AFE worsening that counts (%)")
-                       ->capture_default_str();
-                   app->add_option("--abs-point", o->thresholds.abs_point_err,
-                                   "absolute pairwise point error worsening that counts")
-                       ->capture_default_str();
+                   AddThresholdOptions(app, &o->thresholds);
                    app->add_flag("--fail-on-pretrained", o->fail_on_pretrained,
                                  "also fail when calibrated is worse than pretrained");
+                   app->add_flag("--promote", o->promote,
+                                 "make each scene's new adapter its champion where the scene passed the gate "
+                                 "(not worse than the reference nightly nor than pretrained)");
                    app->add_flag("--json", o->json_out, "print the JSON summary");
                    AddConnectOption(app, &o->connect);  // --connect and the CURVE keys
                    return [o] { return RunNightly(*o); };

@@ -7,9 +7,7 @@
 
 namespace fleetcal::tools {
 
-namespace {
-
-std::string Escape(const std::string& s) {
+std::string HtmlEscape(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
@@ -23,6 +21,8 @@ std::string Escape(const std::string& s) {
   }
   return out;
 }
+
+namespace {
 
 std::string Num(double v, int digits = 3) {
   if (!std::isfinite(v)) return "n/a";
@@ -58,8 +58,8 @@ std::string BarChart(const NightlySnapshot& s, const std::string& metric, const 
   if (vmax <= 0) vmax = 1;
   std::ostringstream o;
   o << "<svg xmlns='http://www.w3.org/2000/svg' width='" << w << "' height='" << h << "' role='img' aria-label='"
-    << Escape(title) << "'>";
-  o << "<text x='" << left << "' y='16' font-size='13'>" << Escape(title) << "</text>";
+    << HtmlEscape(title) << "'>";
+  o << "<text x='" << left << "' y='16' font-size='13'>" << HtmlEscape(title) << "</text>";
   o << "<line x1='" << left << "' y1='" << h - bottom << "' x2='" << w - 10 << "' y2='" << h - bottom
     << "' stroke='#444'/>";
   o << "<text x='4' y='" << top + 10 << "' font-size='10'>" << Num(vmax) << "</text>";
@@ -75,11 +75,11 @@ std::string BarChart(const NightlySnapshot& s, const std::string& metric, const 
         double bh = (*m / vmax) * (h - bottom - top);
         o << "<rect x='" << Num(x0 + k * bw, 1) << "' y='" << Num(h - bottom - bh, 1) << "' width='" << Num(bw, 1)
           << "' height='" << Num(bh, 1) << "' fill='" << (k ? "#2a7" : "#aaa") << "'><title>"
-          << Escape(sc.scene) << (k ? " calibrated " : " pretrained ") << Num(*m, 4) << "</title></rect>";
+          << HtmlEscape(sc.scene) << (k ? " calibrated " : " pretrained ") << Num(*m, 4) << "</title></rect>";
       }
       ++k;
     }
-    o << "<text x='" << Num(x0, 1) << "' y='" << h - bottom + 14 << "' font-size='10'>" << Escape(sc.scene.substr(0, 14))
+    o << "<text x='" << Num(x0, 1) << "' y='" << h - bottom + 14 << "' font-size='10'>" << HtmlEscape(sc.scene.substr(0, 14))
       << "</text>";
   }
   o << "<text x='" << w - 200 << "' y='16' font-size='11' fill='#888'>grey: pretrained</text>";
@@ -118,7 +118,7 @@ std::string TrendChart(const std::vector<NightlySnapshot>& runs) {
     double x = left + (ys.size() == 1 ? 0.5 : double(i) / (ys.size() - 1)) * (w - left - 20);
     double y = h - bottom - ys[i] / vmax * (h - bottom - top);
     pts += Num(x, 1) + "," + Num(y, 1) + " ";
-    o << "<circle cx='" << Num(x, 1) << "' cy='" << Num(y, 1) << "' r='3' fill='#27a'><title>" << Escape(runs[i].run)
+    o << "<circle cx='" << Num(x, 1) << "' cy='" << Num(y, 1) << "' r='3' fill='#27a'><title>" << HtmlEscape(runs[i].run)
       << " " << Num(ys[i], 4) << "</title></circle>";
   }
   o << "<polyline fill='none' stroke='#27a' points='" << pts << "'/></svg>";
@@ -143,13 +143,36 @@ std::string TrajectoryChart(const SceneResult& sc) {
   };
   std::ostringstream o;
   o << "<svg xmlns='http://www.w3.org/2000/svg' width='" << w << "' height='" << h << "' role='img' aria-label='trajectory "
-    << Escape(sc.scene) << "'><text x='4' y='14' font-size='12'>" << Escape(sc.scene)
+    << HtmlEscape(sc.scene) << "'><text x='4' y='14' font-size='12'>" << HtmlEscape(sc.scene)
     << " (black: ground truth, green: calibrated)</text>" << line(sc.trajectory_gt, "#000")
     << line(sc.trajectory_est, "#2a7") << "</svg>";
   return o.str();
 }
 
 }  // namespace
+
+bool IsRegression(const std::string& metric, double before, double now,
+                  const RegressionThresholds& t) {
+  return Worse(before, now, t.relative, AbsThreshold(t, metric));
+}
+
+NightlySnapshot SnapshotFromStatus(const nlohmann::json& status) {
+  NightlySnapshot s;
+  s.run = status.value("run", std::string());
+  s.created_ms = status.value("created", int64_t{0});
+  std::map<std::string, SceneResult> by_scene;
+  for (const auto& m : status.value("metrics", nlohmann::json::array())) {
+    std::string scene = m.value("scene", std::string());
+    std::string variant = m.value("variant", std::string());
+    auto& sr = by_scene[scene];
+    sr.scene = scene;
+    if (variant == "pretrained") sr.pretrained[m["name"]] = m["value"].get<double>();
+    if (variant == "calibrated") sr.calibrated[m["name"]] = m["value"].get<double>();
+  }
+  for (auto& [k, v] : by_scene)
+    if (!v.pretrained.empty() || !v.calibrated.empty()) s.scenes.push_back(v);
+  return s;
+}
 
 const SceneResult* NightlySnapshot::Find(const std::string& scene) const {
   for (const auto& s : scenes)
@@ -172,13 +195,13 @@ std::vector<Finding> FindRegressions(const NightlySnapshot& current, const Night
       if (previous) {
         if (const SceneResult* prev = previous->Find(sc.scene)) {
           if (const double* before = Get(prev->calibrated, metric);
-              before && Worse(*before, *now, t.relative, AbsThreshold(t, metric)))
+              before && IsRegression(metric, *before, *now, t))
             out.push_back({sc.scene, metric, "last_nightly", *before, *now});
         }
       }
       if (t.versus_pretrained) {
         if (const double* pre = Get(sc.pretrained, metric);
-            pre && Worse(*pre, *now, t.relative, AbsThreshold(t, metric)))
+            pre && IsRegression(metric, *pre, *now, t))
           out.push_back({sc.scene, metric, "pretrained", *pre, *now});
       }
     }
@@ -213,22 +236,23 @@ nlohmann::json NightlySummaryJson(const NightlySnapshot& current, const NightlyS
 
 std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnapshot* previous,
                               const std::vector<NightlySnapshot>& history,
-                              const std::vector<Finding>& findings) {
+                              const std::vector<Finding>& findings, const std::string& extra_html) {
   std::ostringstream o;
-  o << "<!DOCTYPE html><html><head><meta charset='utf-8'><title>fleetcal nightly " << Escape(current.run)
+  o << "<!DOCTYPE html><html><head><meta charset='utf-8'><title>fleetcal nightly " << HtmlEscape(current.run)
     << "</title><style>body{font-family:sans-serif;margin:24px}table{border-collapse:collapse}"
        "td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}td:first-child{text-align:left}"
        ".bad{background:#fdd}.ok{color:#2a7}</style></head><body>";
-  o << "<h1>fleetcal nightly " << Escape(current.run) << "</h1>";
-  o << "<p>Compared with " << (previous ? "nightly " + Escape(previous->run) : std::string("no earlier nightly"))
+  o << "<h1>fleetcal nightly " << HtmlEscape(current.run) << "</h1>";
+  o << "<p>Compared with " << (previous ? "nightly " + HtmlEscape(previous->run) : std::string("no earlier nightly"))
     << " and with the pretrained model.</p>";
   if (findings.empty()) {
     o << "<p class='ok' id='verdict'>No regression.</p>";
   } else {
     o << "<p id='verdict'><b>" << findings.size() << " regression(s):</b></p><ul>";
-    for (const auto& f : findings) o << "<li>" << Escape(f.ToString()) << "</li>";
+    for (const auto& f : findings) o << "<li>" << HtmlEscape(f.ToString()) << "</li>";
     o << "</ul>";
   }
+  o << extra_html;
   o << "<table><tr><th>scene</th><th>ATE pretrained (m)</th><th>ATE calibrated (m)</th><th>ATE last nightly (m)</th>"
        "<th>AFE pretrained (%)</th><th>AFE calibrated (%)</th><th>point error pretrained</th>"
        "<th>point error calibrated</th></tr>";
@@ -240,7 +264,7 @@ std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnaps
       const double* v = Get(*m, k);
       return v ? Num(*v, 4) : std::string("—");
     };
-    o << "<tr" << (bad ? " class='bad'" : "") << "><td>" << Escape(sc.scene) << "</td><td>" << cell(&sc.pretrained, "ate_m")
+    o << "<tr" << (bad ? " class='bad'" : "") << "><td>" << HtmlEscape(sc.scene) << "</td><td>" << cell(&sc.pretrained, "ate_m")
       << "</td><td>" << cell(&sc.calibrated, "ate_m") << "</td><td>" << cell(prev ? &prev->calibrated : nullptr, "ate_m")
       << "</td><td>" << cell(&sc.pretrained, "afe_pct") << "</td><td>" << cell(&sc.calibrated, "afe_pct")
       << "</td><td>" << cell(&sc.pretrained, "point_err") << "</td><td>" << cell(&sc.calibrated, "point_err")

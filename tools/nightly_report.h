@@ -59,6 +59,11 @@ struct Finding {
   std::string ToString() const;
 };
 
+// Whether `metric` ("ate_m", "afe_pct", "point_err") got worse from `before`
+// to `now` by more than both thresholds (false when either is not finite).
+bool IsRegression(const std::string& metric, double before, double now,
+                  const RegressionThresholds& thresholds);
+
 std::vector<Finding> FindRegressions(const NightlySnapshot& current, const NightlySnapshot* previous,
                                      const RegressionThresholds& thresholds);
 
@@ -70,10 +75,19 @@ std::vector<Finding> FindRegressions(const NightlySnapshot& current, const Night
 // night. Returns an index into `runs`, or -1 when `runs` is empty.
 int ReferenceNightly(const std::vector<NightlySnapshot>& runs, const RegressionThresholds& thresholds);
 
+// The per-scene metrics of a STATUS reply asked with metrics (pretrained and
+// calibrated variants; scenes with neither are left out). No trajectories.
+NightlySnapshot SnapshotFromStatus(const nlohmann::json& status);
+
+// Text made safe inside HTML elements and attributes.
+std::string HtmlEscape(const std::string& text);
+
 // history: earlier nightlies, oldest first (the trend plots); may be empty.
+// extra_html: a section put after the verdict (e.g. PromotionHtml).
 std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnapshot* previous,
                               const std::vector<NightlySnapshot>& history,
-                              const std::vector<Finding>& findings);
+                              const std::vector<Finding>& findings,
+                              const std::string& extra_html = "");
 
 nlohmann::json NightlySummaryJson(const NightlySnapshot& current, const NightlySnapshot* previous,
                                   const std::vector<Finding>& findings);

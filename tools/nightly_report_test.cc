@@ -1,6 +1,11 @@
 #include "tools/nightly_report.h"
 
+#include <map>
+
 #include <gtest/gtest.h>
+
+#include "tools/nightly_promotion.h"
+#include "tools/run_comparison.h"
 
 namespace fleetcal::tools {
 namespace {
@@ -87,6 +92,69 @@ TEST(NightlyReportTest, HtmlNamesRegressionsAndEscapes) {
   auto j = NightlySummaryJson(cur, &prev, f);
   EXPECT_TRUE(j["regression"].get<bool>());
   EXPECT_EQ(j["findings"][0]["scene"], "a");
+}
+
+// The promotion gate and the run comparison.
+TEST(NightlyPromotionTest, OnlyScenesThatPassedEveryCheckArePromoted) {
+  NightlySnapshot prev = Snap("n1", 0.20, 0.05);
+  NightlySnapshot cur = Snap("n2", 0.25, 0.05);  // a regressed vs n1
+  cur.scenes.push_back({"c", {{"ate_m", 0.1}}, {{"ate_m", 0.3}}, {}, {}});  // worse than pretrained
+  cur.scenes.push_back({"d", {{"ate_m", 0.1}}, {}, {}, {}});                 // never calibrated
+  std::vector<Finding> findings = FindRegressions(cur, &prev, {});
+  auto decisions = DecidePromotions(cur, findings, {"e"});
+  ASSERT_EQ(decisions.size(), 5u);
+  std::map<std::string, ScenePromotion> by;
+  for (const auto& d : decisions) by[d.scene] = d;
+  EXPECT_FALSE(by["a"].promote);
+  EXPECT_NE(by["a"].reasons[0].find("last nightly"), std::string::npos) << by["a"].reasons[0];
+  EXPECT_TRUE(by["b"].promote);
+  EXPECT_TRUE(by["b"].reasons.empty());
+  EXPECT_FALSE(by["c"].promote);
+  EXPECT_NE(by["c"].reasons[0].find("pretrained"), std::string::npos);
+  EXPECT_FALSE(by["d"].promote);
+  EXPECT_FALSE(by["e"].promote);
+  EXPECT_NE(by["e"].reasons[0].find("did not succeed"), std::string::npos);
+
+  auto j = PromotionJson(decisions);
+  EXPECT_EQ(j["promoted"], nlohmann::json::array({"b"}));
+  EXPECT_EQ(j["held_back"].size(), 4u);
+  EXPECT_EQ(j["held_back"][0]["scene"], "a");
+  const std::string html = PromotionHtml(decisions);
+  EXPECT_NE(html.find("<li>b: <span class='ok'>promoted</span>"), std::string::npos) << html;
+  EXPECT_NE(html.find("<li>a: <b>held back</b>"), std::string::npos) << html;
+}
+
+TEST(RunComparisonTest, NamesTheRegressedSceneAndMetricAndTheScenesOfOneRun) {
+  NightlySnapshot a = Snap("n1", 0.20, 0.05);
+  NightlySnapshot b = Snap("n2", 0.25, 0.051);
+  a.scenes.push_back({"only-a", {{"ate_m", 1}}, {}, {}, {}});
+  b.scenes.push_back({"only-b", {{"ate_m", 1}}, {}, {}, {}});
+  RunComparison c = CompareRuns(a, b, {});
+  EXPECT_FALSE(c.passes());
+  EXPECT_EQ(c.only_in_a, std::vector<std::string>{"only-a"});
+  EXPECT_EQ(c.only_in_b, std::vector<std::string>{"only-b"});
+  // 2 scenes x 2 variants x 2 metrics present (no point error).
+  ASSERT_EQ(c.rows.size(), 8u);
+  int failing = 0;
+  for (const auto& r : c.rows) {
+    if (r.passes) continue;
+    ++failing;
+    EXPECT_EQ(r.scene, "a");
+    EXPECT_EQ(r.variant, "calibrated");
+    EXPECT_EQ(r.metric, "ate_m");
+    EXPECT_DOUBLE_EQ(r.a, 0.20);
+    EXPECT_DOUBLE_EQ(r.b, 0.25);
+    EXPECT_NEAR(r.delta, 0.05, 1e-12);
+  }
+  EXPECT_EQ(failing, 1);
+  const std::string text = RunComparisonText(c);
+  EXPECT_NE(text.find("REGRESSION a"), std::string::npos) << text;
+  EXPECT_NE(text.find("only in A: only-a"), std::string::npos) << text;
+  auto j = RunComparisonJson(c);
+  EXPECT_FALSE(j["passes"].get<bool>());
+  EXPECT_EQ(j["metrics"].size(), 8u);
+  // Better is never a regression.
+  EXPECT_TRUE(CompareRuns(b, a, {}).passes());
 }
 
 }  // namespace

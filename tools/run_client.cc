@@ -103,4 +103,9 @@ StatusOr<std::vector<json>> ListJobArtifacts(scheduler::Client& client, const st
   return out;
 }
 
+StatusOr<json> PromoteAdapters(scheduler::Client& client, const json& promotions, const std::string& by) {
+  ASSIGN_OR_RETURN(auto reply, client.Request(protocol::Make(Type::kPromote, {{"promotions", promotions}, {"by", by}})));
+  return reply.body.value("promoted", json::array());
+}
+
 }  // namespace fleetcal::tools

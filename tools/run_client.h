@@ -48,4 +48,10 @@ StatusOr<std::string> PullBytes(scheduler::Client& client, nlohmann::json reques
 // The artifacts of a job: [{id, kind, name, sha256, bytes, ...}].
 StatusOr<std::vector<nlohmann::json>> ListJobArtifacts(scheduler::Client& client, const std::string& job);
 
+// Moves the champion of each scene: `promotions` is [{scene, run | artifact}],
+// all in one store transaction; `by` is recorded as what promoted them.
+// Returns the reply's [{scene, artifact}].
+StatusOr<nlohmann::json> PromoteAdapters(scheduler::Client& client, const nlohmann::json& promotions,
+                                         const std::string& by);
+
 }  // namespace fleetcal::tools
