@@ -15,10 +15,11 @@
 # (CONFIG= for the run config's defaults alone): the paper's defaults (log C,
 # exclusion 0.5, cutoff 1.5 on the calibrated weights, 10 calibration images)
 # with two choices of the study's own:
-#   - pair_graph swin-2: each frame with its two successors, both ways, in
+#   - pair_graph seq-2: each frame with its two successors, in time order, in
 #     calibration and evaluation alike: frames 10 and 20 apart, inside the
-#     gaps the model was trained on (1-25), where the complete graph's pairs
-#     reach 90 frames (45-135 m) with nothing in common;
+#     gaps the shipped model was trained on (1-25, earlier frame first),
+#     where the complete graph's pairs reach 90 frames (45-135 m) with
+#     nothing in common;
 #   - calib_sampling even: the calibration frames spaced like the test frames
 #     (every 10th of the calibration split).
 set -euo pipefail

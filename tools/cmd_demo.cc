@@ -32,7 +32,9 @@ struct DemoOptions {
   std::string size = "256x192";
   std::string config;  // optional run config JSON
   double timeout_min = 30;
-  uint64_t seed = 100;
+  // Streets no training or study set has: pretraining used seeds 100 and
+  // 1000, its held-out lists 200, the study 300.
+  uint64_t seed = 400;
 };
 
 std::string Fmt(const char* f, double v) {
@@ -76,10 +78,11 @@ int RunDemo(const DemoOptions& o) {
   if (o.config.empty()) {
     // The paper's defaults, with the study's pair graph and sampling
     // (scripts/study_config.json): each frame paired with its two successors
-    // (10 and 20 frames apart, inside the gaps the shipped model was trained
-    // on) instead of the complete graph's pairs up to 90 frames apart, and the
-    // calibration frames spaced like the test frames.
-    config["pair_graph"] = "swin-2";
+    // in time order (10 and 20 frames apart, as the shipped model was trained:
+    // gaps 1-25, earlier frame first) instead of the complete graph's pairs up
+    // to 90 frames apart, and the calibration frames spaced like the test
+    // frames.
+    config["pair_graph"] = "seq-2";
     config["calib_sampling"] = "even";
   }
   // Two workers share the machine: one torch thread each unless told otherwise.
