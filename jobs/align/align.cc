@@ -41,7 +41,6 @@ Status AlignProblem::Validate() const {
   const size_t P = static_cast<size_t>(height) * width;
   std::vector<int> parent(num_views);
   std::iota(parent.begin(), parent.end(), 0);
-  std::vector<bool> is_first(num_views, false);
   for (size_t e = 0; e < edges.size(); ++e) {
     const PairPrediction& ed = edges[e];
     const std::string name = "alignment: edge " + std::to_string(e) + " (" + std::to_string(ed.i) +
@@ -64,15 +63,11 @@ Status AlignProblem::Validate() const {
       for (float x : *c)
         if (!(x > 0.0f)) return InvalidArgument(name + ": confidence must be > 0 (raw DUSt3R C >= 1)");
     parent[Find(parent, ed.i)] = Find(parent, ed.j);
-    is_first[ed.i] = true;
   }
   for (int v = 0; v < num_views; ++v) {
     if (Find(parent, v) != Find(parent, 0))
       return InvalidArgument("alignment: the pair graph is disconnected (view " + std::to_string(v) +
                              " is not linked to view 0)");
-    if (!is_first[v])
-      return InvalidArgument("alignment: view " + std::to_string(v) +
-                             " is never the first view of an edge; symmetrize the pair graph");
   }
   return Status::Ok();
 }

@@ -53,6 +53,23 @@ TEST(GlobalAlignTest, PlainRecoversNoiseFreeScene) {
   EXPECT_NEAR(log_sum, 0.0, 1e-6);
 }
 
+TEST(GlobalAlignTest, TimeOrderedGraphRecoversTheViewThatIsOnlyEverSecond) {
+  // seq-2: pairs (i, i+1) and (i, i+2) only, the earlier view first, so the
+  // last view has no map in its own frame; its focal starts at the others'
+  // and its pose from its rays, and the solver recovers it like the rest.
+  const auto full = testing::MakeSyntheticScene(5, 12, 16);
+  testing::SyntheticScene scene = full;
+  scene.problem.edges.clear();
+  for (const auto& e : full.problem.edges)
+    if (e.j > e.i && e.j - e.i <= 2) scene.problem.edges.push_back(e);
+  ASSERT_EQ(scene.problem.edges.size(), 7u);
+  AlignOptions options;
+  options.robust = false;
+  auto r = GlobalAlign(scene.problem, options);
+  ASSERT_TRUE(r.ok()) << r.status();
+  ExpectRecovers(scene, *r, 1e-3, 0.05, 1e-3);
+}
+
 TEST(GlobalAlignTest, RobustRecoversSceneWithOverconfidentOutliersAndFlagsThem) {
   const auto scene = testing::MakeSyntheticScene(5, 12, 16, /*outlier_rate=*/0.05, /*seed=*/5);
   AlignOptions options;

@@ -59,20 +59,32 @@ StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
   state.world_from_pair.resize(n_edges);
 
   // Focal of every view from its own-frame point maps (Eq. 2): the median over
-  // the edges (v, *) is robust to one bad pair.
+  // the edges (v, *) is robust to one bad pair. A view that is only ever the
+  // second of its pairs (the last frame of a time-ordered graph) has no
+  // own-frame map and starts at the median focal of the others; the solver
+  // refines it like every focal.
+  std::vector<bool> has_own_map(n_views, false);
+  std::vector<double> all_focals;
   for (int v = 0; v < n_views; ++v) {
     std::vector<double> estimates;
     for (const auto& e : problem.edges) {
       if (e.i != v) continue;
+      has_own_map[v] = true;
       auto f = EstimateFocalWeiszfeld(e.pts_i, e.conf_i, H, W, options.focal_iterations);
       if (f.ok()) estimates.push_back(*f);
     }
+    if (!has_own_map[v]) continue;
     if (estimates.empty())
       return InvalidArgument("alignment init: no usable point map of view " + std::to_string(v) +
                              " in its own frame to estimate its focal");
     std::nth_element(estimates.begin(), estimates.begin() + estimates.size() / 2, estimates.end());
     state.focal[v] = estimates[estimates.size() / 2];
+    all_focals.push_back(state.focal[v]);
   }
+  if (all_focals.empty()) return InvalidArgument("alignment init: no view is the first of any edge");
+  std::nth_element(all_focals.begin(), all_focals.begin() + all_focals.size() / 2, all_focals.end());
+  for (int v = 0; v < n_views; ++v)
+    if (!has_own_map[v]) state.focal[v] = all_focals[all_focals.size() / 2];
 
   // Global points of each view, placed along the maximum spanning tree (Prim).
   std::vector<std::vector<double>> pts3d(n_views);
@@ -108,6 +120,7 @@ StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
   // Camera pose of view v: Procrustes of its own-frame prediction (best edge
   // (v, *)) onto its global points; depth = z of the global points in that camera.
   for (int v = 0; v < n_views; ++v) {
+    if (!has_own_map[v]) continue;
     int pick = -1;
     for (int e = 0; e < n_edges; ++e)
       if (problem.edges[e].i == v && (pick < 0 || score[e] > score[pick])) pick = e;
@@ -118,10 +131,40 @@ StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
     if (!sim.ok()) return sim.status().WithContext("alignment init, pose of view " + std::to_string(v));
     state.world_from_cam[v].rotation = sim->rotation;
     state.world_from_cam[v].translation = sim->translation;
+  }
+  // A view without an own-frame map: the rotation of the view it is best
+  // paired with (frames of one drive turn little between them), and the centre
+  // that puts its pixel rays closest to its global points, the least-squares
+  // point of the rays: sum_k w_k (I - r_k r_k^T) (p_k - c) = 0.
+  for (int v = 0; v < n_views; ++v) {
+    if (has_own_map[v]) continue;
+    int pick = -1;
+    for (int e = 0; e < n_edges; ++e)
+      if (problem.edges[e].j == v && (pick < 0 || score[e] > score[pick])) pick = e;
+    const auto& ed = problem.edges[pick];
+    const Eigen::Matrix3d R = state.world_from_cam[ed.i].rotation;
+    Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d b = Eigen::Vector3d::Zero();
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const size_t k = static_cast<size_t>(y) * W + x;
+        const Eigen::Vector3d r = (R * BackProject(x, y, 1.0, state.focal[v], W, H)).normalized();
+        const Eigen::Vector3d p(pts3d[v][3 * k], pts3d[v][3 * k + 1], pts3d[v][3 * k + 2]);
+        const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - r * r.transpose();
+        A += ed.conf_j[k] * proj;
+        b += ed.conf_j[k] * proj * p;
+      }
+    state.world_from_cam[v].rotation = R;
+    state.world_from_cam[v].translation = A.ldlt().solve(b);
+  }
+  for (int v = 0; v < n_views; ++v) {
+    const Rigid3d& pose = state.world_from_cam[v];
+    const Eigen::Matrix3d rotation = pose.rotation;
+    const Eigen::Vector3d translation = pose.translation;
     std::vector<double> z(P);
     for (size_t k = 0; k < P; ++k) {
       const Eigen::Vector3d p(pts3d[v][3 * k], pts3d[v][3 * k + 1], pts3d[v][3 * k + 2]);
-      z[k] = (sim->rotation.transpose() * (p - sim->translation)).z();
+      z[k] = (rotation.transpose() * (p - translation)).z();
     }
     // Points behind the camera (outliers) start at the median depth instead.
     std::vector<double> positive;
