@@ -9,6 +9,7 @@ add_library(fleetcal_common STATIC
   protocol.cc
   segment_list.cc
   curve.cc
+  trajectory_alignment.cc
 )
 target_link_libraries(fleetcal_common
   PUBLIC nlohmann_json::nlohmann_json spdlog::spdlog Eigen3::Eigen Threads::Threads cppzmq
@@ -23,7 +24,8 @@ fleetcal_add_test(common_protocol_test
   SOURCES protocol_test.cc segment_list_test.cc
   LIBS fleetcal_common)
 
-fleetcal_add_test(geometry_test SOURCES geometry_test.cc LIBS fleetcal_common)
+fleetcal_add_test(geometry_test SOURCES geometry_test.cc trajectory_alignment_test.cc
+  LIBS fleetcal_common)
 
 # CURVE key files and socket options (issue 7).
 fleetcal_add_test(curve_test SOURCES curve_test.cc LIBS fleetcal_common)

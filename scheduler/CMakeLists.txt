@@ -31,7 +31,8 @@ fleetcal_add_test(security_test
 find_package(prometheus-cpp CONFIG REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # GLOBAL: tests/ link it too
 target_sources(fleetcal_scheduler PRIVATE
-  snapshot.cc metrics.cc ops.cc http_server.cc web_api.cc web_page.cc)
+  snapshot.cc metrics.cc ops.cc http_server.cc web_api.cc web_page.cc
+  live_script.cc scene_metrics_html.cc trajectory_view.cc trajectory_svg.cc)
 target_link_libraries(fleetcal_scheduler PRIVATE prometheus-cpp::core PkgConfig::HTTPLIB)
 fleetcal_add_test(http_server_test
   SOURCES http_server_test.cc

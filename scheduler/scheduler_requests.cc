@@ -12,6 +12,7 @@
 
 #include "common/ids.h"
 #include "common/sha256.h"
+#include "scheduler/job_worker.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -128,10 +129,7 @@ json Scheduler::Impl::JobJson(const JobRecord& j) const {
             {"attempt", j.attempt},
             {"max_attempts", j.max_attempts},
             {"priority", j.priority},
-            // The lease holder, or once the job ended the worker that ran it last.
-            {"worker", !j.lease_owner.empty() ? json(j.lease_owner)
-                       : j.timings.is_object() && j.timings.contains("worker") ? j.timings["worker"]
-                                                                               : json(nullptr)},
+            {"worker", WorkerOfJob(j).empty() ? json(nullptr) : json(WorkerOfJob(j))},
             {"error", j.error.empty() ? json(nullptr) : json(j.error)},
             {"depends_on", j.depends_on},
             {"timings", j.timings}};

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <map>
 
+#include "scheduler/job_worker.h"
+#include "scheduler/trajectory_view.h"
 #include "scheduler/web_page.h"
 
 namespace fleetcal::scheduler::web {
@@ -23,7 +25,7 @@ const LiveJob* LiveOf(const Snapshot& live, const storage::JobRecord& j) {
 json JobRow(const storage::JobRecord& j, const Snapshot& live) {
   json o = {{"id", j.id},         {"kind", j.kind},       {"scenes", j.scenes},
             {"state", storage::JobStateName(j.state)},    {"attempt", j.attempt},
-            {"worker", NullIfEmpty(j.lease_owner)},       {"error", NullIfEmpty(j.error)}};
+            {"worker", NullIfEmpty(WorkerOfJob(j))},       {"error", NullIfEmpty(j.error)}};
   if (const LiveJob* l = LiveOf(live, j); l != nullptr && !l->stage.empty()) {
     o["stage"] = l->stage;
     o["progress"] = l->progress;
@@ -97,7 +99,13 @@ StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
                     {"counts", by_state},
                     {"jobs_total", total}});
   }
-  return json{{"runs", list}, {"workers", WorkersView(live)}};
+  json running = json::array();
+  for (const auto& [id, j] : live.running) {
+    running.push_back({{"id", id}, {"kind", j.kind}, {"worker", j.worker}, {"attempt", j.attempt},
+                       {"stage", j.stage.empty() ? "start" : j.stage}, {"progress", j.progress}});
+  }
+  return json{{"runs", list}, {"workers", WorkersView(live)}, {"running", running},
+              {"ready", live.ready}};
 }
 
 StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& id) {
@@ -127,6 +135,12 @@ StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::s
   json aj = json::array();
   for (const auto& a : arts) aj.push_back(ArtifactJson(a));
   o["artifacts"] = aj;
+  for (const auto& a : arts) {
+    if (a.kind == "trajectory" && a.name == "trajectory_gt.txt") {
+      ASSIGN_OR_RETURN(o["trajectories"], TrajectoryView(store, id));
+      break;
+    }
+  }
   ASSIGN_OR_RETURN(auto lines, store.GetLogs(id, -1, 0));
   const size_t first =
       lines.size() > static_cast<size_t>(max_log_lines) ? lines.size() - max_log_lines : 0;
@@ -139,6 +153,64 @@ StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::s
   return o;
 }
 
+namespace {
+
+bool IsEvaluation(const std::string& variant) {
+  return variant == "pretrained" || variant == "calibrated";
+}
+
+// Pretrained vs calibrated: each evaluation metric's newest value per
+// variant (the store lists metrics in insertion order, so later rows win).
+json CompareRows(const std::vector<storage::MetricRecord>& metrics) {
+  std::map<std::string, std::map<std::string, double>> newest;  // name -> variant -> value
+  for (const auto& m : metrics) {
+    if (IsEvaluation(m.variant)) newest[m.name][m.variant] = m.value;
+  }
+  json compare = json::array();
+  for (const auto& [name, by_variant] : newest) {
+    json row = {{"name", name}, {"pretrained", nullptr}, {"calibrated", nullptr}};
+    for (const auto& [variant, v] : by_variant) row[variant] = v;
+    compare.push_back(row);
+  }
+  return compare;
+}
+
+// The diagnostics of the newest calibrate job only: those of different jobs
+// describe different trainings and do not mix.
+json CalibrationOf(const std::vector<storage::MetricRecord>& metrics) {
+  std::string job;
+  for (const auto& m : metrics) {
+    if (m.variant == "calibration") job = m.job;
+  }
+  if (job.empty()) return nullptr;
+  json rows = json::array();
+  for (const auto& m : metrics) {
+    if (m.variant == "calibration" && m.job == job) rows.push_back({{"name", m.name}, {"value", m.value}});
+  }
+  return {{"job", job}, {"metrics", rows}};
+}
+
+json OtherMetrics(const std::vector<storage::MetricRecord>& metrics) {
+  std::map<std::pair<std::string, std::string>, double> newest;  // (variant, name) -> value
+  for (const auto& m : metrics) {
+    if (!IsEvaluation(m.variant) && m.variant != "calibration") newest[{m.variant, m.name}] = m.value;
+  }
+  json out = json::array();
+  for (const auto& [key, v] : newest) out.push_back({{"variant", key.first}, {"name", key.second}, {"value", v}});
+  return out;
+}
+
+// The newest job that reported evaluation metrics of the scene.
+std::string NewestEvaluation(const std::vector<storage::MetricRecord>& metrics) {
+  std::string job;
+  for (const auto& m : metrics) {
+    if (IsEvaluation(m.variant)) job = m.job;
+  }
+  return job;
+}
+
+}  // namespace
+
 StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
   ASSIGN_OR_RETURN(auto scene, store.GetScene(id));
   ASSIGN_OR_RETURN(auto metrics, store.ListMetricsForScene(id));
@@ -147,15 +219,9 @@ StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
     mj.push_back({{"run", m.run}, {"job", m.job}, {"variant", m.variant}, {"name", m.name},
                   {"value", m.value}});
   }
-  // Pretrained vs calibrated: each metric's newest value per variant (the
-  // store lists them in insertion order, so later rows win).
-  std::map<std::string, std::map<std::string, double>> newest;  // name -> variant -> value
-  for (const auto& m : metrics) newest[m.name][m.variant] = m.value;
-  json compare = json::array();
-  for (const auto& [name, by_variant] : newest) {
-    json row = {{"name", name}, {"pretrained", nullptr}, {"calibrated", nullptr}};
-    for (const auto& [variant, v] : by_variant) row[variant.empty() ? "value" : variant] = v;
-    compare.push_back(row);
+  json trajectories = nullptr;
+  if (const std::string job = NewestEvaluation(metrics); !job.empty()) {
+    ASSIGN_OR_RETURN(trajectories, TrajectoryView(store, job));
   }
   json adapter = nullptr;
   auto a = store.LatestAdapterForScene(id);
@@ -164,8 +230,15 @@ StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
   } else if (a.status().code() != StatusCode::kNotFound) {
     return a.status();
   }
-  return json{{"scene", scene.id}, {"path", scene.path},   {"meta", scene.meta},
-              {"metrics", mj},     {"compare", compare},   {"adapter", adapter}};
+  return json{{"scene", scene.id},
+              {"path", scene.path},
+              {"meta", scene.meta},
+              {"metrics", mj},
+              {"compare", CompareRows(metrics)},
+              {"calibration", CalibrationOf(metrics)},
+              {"other", OtherMetrics(metrics)},
+              {"trajectories", trajectories},
+              {"adapter", adapter}};
 }
 
 StatusOr<json> TrendsView(storage::Store& store, int limit) {

@@ -1,7 +1,9 @@
 // The HTML of the scheduler's web page: server-rendered from the JSON views (no
-// scripts, no external assets), so it works in any browser, in a terminal
-// browser and in a headless DOM dump alike. Pages that change reload
-// themselves with <meta http-equiv="refresh">.
+// external assets), so it works in any browser, in a terminal browser and in
+// a headless DOM dump alike. The index and run pages keep themselves current
+// with a small inline script over the same JSON (live_script.cc) and fall back
+// to <meta http-equiv="refresh"> with scripts off; the job page, whose log
+// grows, reloads itself.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -17,18 +19,6 @@ namespace {
 const char* const kStates[] = {"pending", "queued", "running", "succeeded", "failed",
                                "cancelled"};
 
-std::string Str(const json& v) {
-  if (v.is_string()) return v.get<std::string>();
-  if (v.is_null()) return "";
-  return v.dump();
-}
-
-std::string Fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), f, v);
-  return buf;
-}
-
 std::string Time(int64_t ms) {
   if (ms <= 0) return "";
   std::time_t t = static_cast<std::time_t>(ms / 1000);
@@ -39,10 +29,22 @@ std::string Time(int64_t ms) {
   return std::string(buf) + " UTC";
 }
 
-std::string Head(const std::string& title, int refresh_s) {
+// The attributes of a live page's body: which JSON LiveScript() polls, and
+// how often.
+std::string LiveAttrs(const std::string& page, const std::string& api, int refresh_s) {
+  return " data-page=\"" + page + "\" data-api=\"" + EscapeHtml(api) + "\" data-refresh=\"" +
+         std::to_string(refresh_s) + "\"";
+}
+
+// live_attrs (LiveAttrs) non-empty: the page updates itself with
+// LiveScript(), so the reload is only the fallback for scripts off.
+std::string Head(const std::string& title, int refresh_s, const std::string& live_attrs = "") {
+  const bool live = !live_attrs.empty();
   std::string h = "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">";
   if (refresh_s > 0) {
-    h += "<meta http-equiv=\"refresh\" content=\"" + std::to_string(refresh_s) + "\">";
+    const std::string meta =
+        "<meta http-equiv=\"refresh\" content=\"" + std::to_string(refresh_s) + "\">";
+    h += live ? "<noscript>" + meta + "</noscript>" : meta;
   }
   h += "<title>" + EscapeHtml(title) + "</title><style>"
        "body{font:14px system-ui,sans-serif;margin:1.5em;color:#222}"
@@ -55,7 +57,8 @@ std::string Head(const std::string& title, int refresh_s) {
        ".running{background:#2f7bd8}.queued{background:#e0b030}.pending{background:#ccc}"
        ".st{padding:1px 6px;border-radius:3px;color:#fff;font-size:12px}"
        ".st.pending{color:#333}pre{background:#f7f7f7;padding:.5em;overflow:auto;max-height:40em}"
-       "nav a{margin-right:1em}</style></head><body>"
+       "nav a{margin-right:1em}</style></head>";
+  h += "<body" + live_attrs + ">";
        "<nav><a href=\"/\">fleetcal</a><a href=\"/metrics\">/metrics</a>"
        "<a href=\"/api/runs\">/api/runs</a></nav>\n";
   return h;
@@ -121,10 +124,6 @@ std::string WorkersTable(const json& workers) {
   return h + "</table>";
 }
 
-std::string JobLink(const std::string& id) {
-  return "<a href=\"/jobs/" + EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a>";
-}
-
 std::string SceneLinks(const json& scenes) {
   std::string out;
   for (const auto& s : scenes) {
@@ -164,6 +163,22 @@ std::string EscapeHtml(const std::string& s) {
     }
   }
   return out;
+}
+
+std::string Str(const json& v) {
+  if (v.is_string()) return v.get<std::string>();
+  if (v.is_null()) return "";
+  return v.dump();
+}
+
+std::string Fmt(const char* f, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), f, v);
+  return buf;
+}
+
+std::string JobLink(const std::string& id) {
+  return "<a href=\"/jobs/" + EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a>";
 }
 
 std::string RenderTrendSvg(const json& trends, const std::string& metric) {
@@ -226,10 +241,11 @@ std::string RenderTrendSvg(const json& trends, const std::string& metric) {
 
 std::string RenderIndexHtml(const json& runs, const json& trends, const Snapshot& live,
                             int refresh_s) {
-  std::string h = Head("fleetcal", refresh_s);
+  std::string h = Head("fleetcal", refresh_s, LiveAttrs("index", "/api/runs", refresh_s));
   h += "<h1>fleetcal scheduler</h1><p>workers connect to <code>" + EscapeHtml(live.endpoint) +
-       "</code>; " + std::to_string(live.running.size()) + " jobs running, " +
-       std::to_string(live.ready) + " ready to dispatch</p>";
+       "</code>; <span id=\"live-summary\">" + std::to_string(runs["running"].size()) +
+       " jobs running, " + std::to_string(runs.value("ready", int64_t{0})) +
+       " ready to dispatch</span></p>";
   h += "<h2>Runs</h2>";
   if (runs["runs"].empty()) {
     h += "<p>No runs yet: <code>fleetcal submit segments.txt</code>.</p>";
@@ -244,38 +260,39 @@ std::string RenderIndexHtml(const json& runs, const json& trends, const Snapshot
       int total = r.value("jobs_total", 0);
       h += "<tr class=\"run\" data-run=\"" + EscapeHtml(id) + "\"><td><a href=\"/runs/" +
            EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a></td><td>" + EscapeHtml(Str(r["tag"])) +
-           "</td><td>" + Time(r.value("created", int64_t{0})) + "</td><td>" +
-           StateBadge(Str(r["state"])) + "</td><td>" + CountsBar(counts) + "<small>" +
-           std::to_string(done) + "/" + std::to_string(total) + "</small></td><td>" +
-           CountsText(counts) + "</td></tr>";
+           "</td><td>" + Time(r.value("created", int64_t{0})) + "</td><td class=\"state\">" +
+           StateBadge(Str(r["state"])) + "</td><td class=\"progress\">" + CountsBar(counts) +
+           "<small>" + std::to_string(done) + "/" + std::to_string(total) +
+           "</small></td><td class=\"counts\">" + CountsText(counts) + "</td></tr>";
     }
     h += "</table>";
   }
-  if (!live.running.empty()) {
-    h += "<h2>Running jobs</h2><table id=\"running\"><tr><th>job</th><th>kind</th><th>worker</th>"
-         "<th>attempt</th><th>stage</th></tr>";
-    for (const auto& [id, j] : live.running) {
-      json row = {{"stage", j.stage.empty() ? "start" : j.stage}, {"progress", j.progress}};
-      h += "<tr class=\"job\" data-job=\"" + EscapeHtml(id) + "\"><td>" + JobLink(id) + "</td><td>" +
-           EscapeHtml(j.kind) + "</td><td>" + EscapeHtml(j.worker) + "</td><td>" +
-           std::to_string(j.attempt) + "</td><td>" + StageCell(row) + "</td></tr>";
-    }
-    h += "</table>";
+  // Always present, so that the script can fill it when jobs start.
+  h += "<h2>Running jobs</h2><table id=\"running\"><thead><tr><th>job</th><th>kind</th>"
+       "<th>worker</th><th>attempt</th><th>stage</th></tr></thead><tbody id=\"running-jobs\">";
+  for (const auto& j : runs["running"]) {
+    const std::string id = Str(j["id"]);
+    h += "<tr class=\"job\" data-job=\"" + EscapeHtml(id) + "\"><td>" + JobLink(id) + "</td><td>" +
+         EscapeHtml(Str(j["kind"])) + "</td><td>" + EscapeHtml(Str(j["worker"])) + "</td><td>" +
+         std::to_string(j.value("attempt", 0)) + "</td><td>" + StageCell(j) + "</td></tr>";
   }
+  h += "</tbody></table>";
   h += WorkersTable(runs["workers"]);
   h += "<h2>Nightly trends</h2><div id=\"trends\">" + RenderTrendSvg(trends, "ate_m") +
        RenderTrendSvg(trends, "afe_pct") + "</div>";
-  return h + kTail;
+  return h + LiveScript() + kTail;
 }
 
 std::string RenderRunHtml(const json& run, int refresh_s) {
   const std::string id = Str(run["run"]);
   const bool active = Str(run["state"]) == "active";
-  std::string h = Head("run " + id, active ? refresh_s : 0);
-  h += "<h1>run <span id=\"run-id\">" + EscapeHtml(id) + "</span> " + StateBadge(Str(run["state"])) +
-       "</h1><p>tag '" + EscapeHtml(Str(run["tag"])) + "', created " +
-       Time(run.value("created", int64_t{0})) + " &middot; <a href=\"/api/runs/" + EscapeHtml(id) +
-       "\">JSON</a></p>" + CountsBar(run["counts"]) + "<p>" + CountsText(run["counts"]) + "</p>";
+  std::string h = active ? Head("run " + id, refresh_s, LiveAttrs("run", "/api/runs/" + id, refresh_s))
+                         : Head("run " + id, 0);
+  h += "<h1>run <span id=\"run-id\">" + EscapeHtml(id) + "</span> <span id=\"run-state\">" +
+       StateBadge(Str(run["state"])) + "</span></h1><p>tag '" + EscapeHtml(Str(run["tag"])) +
+       "', created " + Time(run.value("created", int64_t{0})) + " &middot; <a href=\"/api/runs/" +
+       EscapeHtml(id) + "\">JSON</a></p><div id=\"counts-bar\">" + CountsBar(run["counts"]) +
+       "</div><p id=\"counts-text\">" + CountsText(run["counts"]) + "</p>";
   h += "<h2>Jobs (" + std::to_string(run["jobs"].size()) + ")</h2>"
        "<table id=\"jobs\"><tr><th>job</th><th>kind</th><th>scenes</th><th>state</th>"
        "<th>attempt</th><th>worker</th><th>stage / error</th></tr>";
@@ -283,13 +300,14 @@ std::string RenderRunHtml(const json& run, int refresh_s) {
     const std::string jid = Str(j["id"]);
     h += "<tr class=\"job\" data-job=\"" + EscapeHtml(jid) + "\" data-state=\"" +
          EscapeHtml(Str(j["state"])) + "\"><td>" + JobLink(jid) + "</td><td>" +
-         EscapeHtml(Str(j["kind"])) + "</td><td>" + SceneLinks(j["scenes"]) + "</td><td>" +
-         StateBadge(Str(j["state"])) + "</td><td>" + std::to_string(j.value("attempt", 0)) +
-         "</td><td>" + EscapeHtml(Str(j["worker"])) + "</td><td>" + StageCell(j) + "</td></tr>";
+         EscapeHtml(Str(j["kind"])) + "</td><td>" + SceneLinks(j["scenes"]) +
+         "</td><td class=\"state\">" + StateBadge(Str(j["state"])) + "</td><td class=\"attempt\">" +
+         std::to_string(j.value("attempt", 0)) + "</td><td class=\"worker\">" +
+         EscapeHtml(Str(j["worker"])) + "</td><td class=\"stage\">" + StageCell(j) + "</td></tr>";
   }
   h += "</table>";
   h += WorkersTable(run["workers"]);
-  return h + kTail;
+  return h + (active ? LiveScript() : std::string()) + kTail;
 }
 
 std::string RenderJobHtml(const json& j, int refresh_s) {
@@ -316,6 +334,7 @@ std::string RenderJobHtml(const json& j, int refresh_s) {
     }
     h += "</table>";
   }
+  if (j.contains("trajectories")) h += RenderTrajectorySection(j["trajectories"]);
   h += "<h2>Events</h2><table id=\"events\">";
   for (const auto& e : j["events"]) {
     h += "<tr><td>" + Time(e.value("time", int64_t{0})) + "</td><td>" + EscapeHtml(Str(e["what"])) +
@@ -338,19 +357,19 @@ std::string RenderSceneHtml(const json& s) {
   std::string h = Head("scene " + id, 0);
   h += "<h1>scene " + EscapeHtml(id) + "</h1><p><code>" + EscapeHtml(Str(s["path"])) +
        "</code> &middot; <a href=\"/api/scenes/" + EscapeHtml(id) + "\">JSON</a></p>";
-  h += "<h2>Metrics</h2><table id=\"compare\"><tr><th>metric</th><th>pretrained</th>"
-       "<th>calibrated</th><th>change</th></tr>";
-  for (const auto& r : s["compare"]) {
-    std::string change;
-    if (r["pretrained"].is_number() && r["calibrated"].is_number() &&
-        r["pretrained"].get<double>() != 0) {
-      change = Fmt("%+.1f%%", 100 * (r["calibrated"].get<double>() / r["pretrained"].get<double>() - 1));
+  h += RenderEvaluationTable(s["compare"]);
+  h += RenderTrajectorySection(s["trajectories"]);
+  h += RenderCalibrationTable(s["calibration"]);
+  if (s.contains("other") && !s["other"].empty()) {
+    h += "<h2>Other metrics</h2><table id=\"other-metrics\"><tr><th>variant</th><th>metric</th>"
+         "<th>value</th></tr>";
+    for (const auto& m : s["other"]) {
+      h += "<tr><td>" + EscapeHtml(Str(m["variant"])) + "</td><td>" + EscapeHtml(Str(m["name"])) +
+           "</td><td>" + MetricCell(m["value"]) + "</td></tr>";
     }
-    auto cell = [](const json& v) { return v.is_number() ? Fmt("%.4g", v.get<double>()) : "-"; };
-    h += "<tr><td>" + EscapeHtml(Str(r["name"])) + "</td><td>" + cell(r["pretrained"]) +
-         "</td><td>" + cell(r["calibrated"]) + "</td><td>" + change + "</td></tr>";
+    h += "</table>";
   }
-  h += "</table><h2>Adapter</h2>";
+  h += "<h2>Adapter</h2>";
   if (s["adapter"].is_object()) {
     const json& a = s["adapter"];
     h += "<p><a id=\"adapter\" href=\"" + EscapeHtml(Str(a["url"])) + "\">download " +

@@ -5,13 +5,21 @@
 // show the same thing.
 //
 // Shapes (the `fleetcal status --json` ones, plus fields the page needs):
-//   /api/runs       {runs:[{run, created, tag, state, counts, jobs_total}], workers:[...]}
+//   /api/runs       {runs:[{run, created, tag, state, counts, jobs_total}], workers:[...],
+//                    running:[{id, kind, worker, attempt, stage, progress}], ready}
 //   /api/runs/ID    {run, tag, created, state, counts, jobs:[{id, kind, scenes, state,
 //                    attempt, worker, error, [stage, progress]}], workers:[...]}
 //   /api/jobs/ID    {id, run, kind, scenes, state, attempt, max_attempts, priority, worker,
-//                    error, depends_on, timings, [stage, progress], events, artifacts, logs}
-//   /api/scenes/ID  {scene, path, meta, metrics:[...], compare:[{name, pretrained,
-//                    calibrated}], adapter:{id, job, sha256, bytes, url} | null}
+//                    error, depends_on, timings, [stage, progress], events, artifacts, logs,
+//                    [trajectories] (trajectory_view.h, when the job stored them)}
+//   /api/scenes/ID  {scene, path, meta, metrics:[...],
+//                    compare:[{name, pretrained, calibrated}] (evaluation metrics),
+//                    calibration:{job, metrics:[{name, value}]} | null (the newest
+//                    calibrate job's diagnostics, variant "calibration"),
+//                    other:[{variant, name, value}], trajectories (of the newest
+//                    evaluation, trajectory_view.h) | null,
+//                    adapter:{id, job, sha256, bytes, url} | null}
+//   worker: the lease holder, or once the job ended the worker that ran it last.
 //   workers: [{id, host, device, slots, running, draining, last_heartbeat_ms,
 //              last_heartbeat_age_s, jobs}]
 #pragma once
@@ -70,6 +78,21 @@ std::string RenderSceneHtml(const json& scene);
 std::string RenderErrorHtml(int http_status, const std::string& message);
 // An inline SVG line plot of the trend series whose key ends in "/<metric>".
 std::string RenderTrendSvg(const json& trends, const std::string& metric);
+// The trajectory plot and per-frame error of a TrajectoryView
+// (trajectory_svg.cc); empty for null.
+std::string RenderTrajectorySection(const json& trajectories);
+// The scene page's metric tables (scene_metrics_html.cc): SceneView's
+// compare and calibration.
+std::string RenderEvaluationTable(const json& compare);
+std::string RenderCalibrationTable(const json& calibration);
+// The script of the live pages (live_script.cc), with its <script> tags.
+std::string LiveScript();
+
+// Shared by the page's parts.
 std::string EscapeHtml(const std::string& s);
+std::string Str(const json& v);               // a string as is, null as "", else JSON
+std::string Fmt(const char* format, double v);  // printf of one number
+std::string MetricCell(const json& v);        // "%.4g", or "-" when not a number
+std::string JobLink(const std::string& id);
 
 }  // namespace fleetcal::scheduler::web

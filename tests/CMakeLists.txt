@@ -23,7 +23,7 @@ add_dependencies(integration_test fleetcal fleetcal_test_worker)
 if(TARGET fleetcal_test_worker)
   fleetcal_add_test(web_test
     SOURCES web_test.cc
-    LIBS fleetcal_scheduler PkgConfig::HTTPLIB
+    LIBS fleetcal_scheduler fleetcal_jobs_eval PkgConfig::HTTPLIB
     TIMEOUT 180)
   target_compile_definitions(web_test PRIVATE
     FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"

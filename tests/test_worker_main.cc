@@ -3,9 +3,15 @@
 // The sleep handler sleeps --sleep-ms (in steps, honouring cancel),
 // logs, reports progress, and returns one adapter blob naming the job and
 // attempt (spec.config.blob_bytes pads it, to exercise chunked uploads) and a
-// metric.
+// metric. With spec.config.trajectory_frames = N it reports like the real
+// handlers, for the web page's tests: a job of an evaluate node (its spec
+// names the calibrate job) stores ground-truth, pretrained and calibrated TUM
+// trajectories of N frames plus pretrained/calibrated metrics, any other job
+// calibration diagnostics.
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <csignal>
 #include <thread>
 
@@ -18,6 +24,47 @@
 #include "worker/worker.h"
 
 namespace {
+
+// A curving drive along +z; the estimates are the truth in another frame and
+// scale (what the similarity alignment undoes) plus a wobble of `noise`
+// metres (what it cannot).
+std::string TumTrajectory(int frames, double scale, double noise) {
+  std::string out = "# timestamp tx ty tz qx qy qz qw\n";
+  const double c = std::cos(0.3), s = std::sin(0.3);
+  for (int k = 0; k < frames; ++k) {
+    const double x = 2.0 * std::sin(0.25 * k) + noise * std::sin(1.7 * k);
+    const double y = 0.1 * k * noise;
+    const double z = 1.5 * k + noise * std::cos(2.3 * k);
+    char line[256];
+    std::snprintf(line, sizeof(line), "%.3f %.9g %.9g %.9g 0 0 0 1\n", 0.1 * k,
+                  scale * (c * x + s * z) + 3.0, scale * y - 1.0, scale * (-s * x + c * z) + 0.5);
+    out += line;
+  }
+  return out;
+}
+
+void AddEvaluation(const fleetcal::JobSpec& spec, int frames, fleetcal::JobResult* r) {
+  const std::string scene = spec.scenes.empty() ? "" : spec.scenes[0];
+  const std::pair<const char*, std::string> trajectories[] = {
+      {"gt", TumTrajectory(frames, 1.0, 0.0)},
+      {"pretrained", TumTrajectory(frames, 0.2, 0.8)},
+      {"calibrated", TumTrajectory(frames, 0.5, 0.15)}};
+  for (const auto& [name, text] : trajectories) {
+    r->artifacts.push_back({"trajectory", std::string("trajectory_") + name + ".txt", text, "", {scene}});
+  }
+  r->metrics.push_back({scene, "pretrained", "ate_m", 0.8});
+  r->metrics.push_back({scene, "calibrated", "ate_m", 0.15});
+  r->metrics.push_back({scene, "pretrained", "afe_pct", 12.0});
+  r->metrics.push_back({scene, "calibrated", "afe_pct", 3.0});
+}
+
+void AddCalibration(const fleetcal::JobSpec& spec, fleetcal::JobResult* r) {
+  for (const auto& scene : spec.scenes) {
+    r->metrics.push_back({scene, "calibration", "pseudo_coverage_view1", 0.61});
+    r->metrics.push_back({scene, "calibration", "pseudo_coverage_view2", 0.58});
+    r->metrics.push_back({scene, "calibration", "seconds_train", 2.5});
+  }
+}
 
 std::atomic<bool> g_stop{false};
 int64_t g_sleep_ms = 50;  // --sleep-ms; spec.config.sleep_ms wins when present
@@ -51,6 +98,13 @@ fleetcal::StatusOr<fleetcal::JobResult> Sleep(const fleetcal::JobSpec& spec,
   r.artifacts.push_back(std::move(a));
   r.metrics.push_back({spec.scenes.empty() ? "" : spec.scenes[0], "test", "sleep_ms",
                        static_cast<double>(ms)});
+  if (const int frames = config.value("trajectory_frames", 0); frames > 0) {
+    if (spec.spec.contains("calibrate_job")) {
+      AddEvaluation(spec, frames, &r);
+    } else {
+      AddCalibration(spec, &r);
+    }
+  }
   ctx.Log("done");
   return r;
 }

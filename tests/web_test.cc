@@ -10,14 +10,20 @@
 #include <sstream>
 #include <thread>
 
+// Eigen before httplib: glibc's <resolv.h>, which httplib includes, defines
+// a macro `_res` that Eigen uses as a parameter name.
+#include <Eigen/Core>
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
 #include "common/ids.h"
 #include "common/protocol.h"
+#include "jobs/eval/export.h"
+#include "jobs/eval/metrics.h"
 #include "scheduler/client.h"
 #include "scheduler/metrics.h"
+#include "tests/cdp_pipe.h"
 #include "tests/process.h"
 
 namespace fleetcal {
@@ -50,6 +56,44 @@ std::string ReadAll(const fs::path& p) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+// The attribute `name` of the tag starting at `at` in `html`.
+std::string Attr(const std::string& html, size_t at, const std::string& name) {
+  const size_t end = html.find('>', at);
+  const size_t p = html.find(" " + name + "=\"", at);
+  if (p == std::string::npos || p > end) return "";
+  const size_t v = p + name.size() + 3;
+  return html.substr(v, html.find('"', v) - v);
+}
+
+// "z,x z,x ..." -> pairs.
+std::vector<std::pair<double, double>> Points(const std::string& attr) {
+  std::vector<std::pair<double, double>> out;
+  std::istringstream in(attr);
+  std::string pair;
+  while (in >> pair) {
+    const size_t comma = pair.find(',');
+    out.push_back({std::stod(pair.substr(0, comma)), std::stod(pair.substr(comma + 1))});
+  }
+  return out;
+}
+
+// The polylines of class `cls` by data-series.
+std::map<std::string, std::vector<std::pair<double, double>>> Polylines(const std::string& html,
+                                                                        const std::string& cls) {
+  std::map<std::string, std::vector<std::pair<double, double>>> out;
+  for (size_t at = html.find("<polyline"); at != std::string::npos; at = html.find("<polyline", at + 1)) {
+    if (Attr(html, at, "class") == cls) out[Attr(html, at, "data-series")] = Points(Attr(html, at, "points"));
+  }
+  return out;
+}
+
+// The HTML of the table row of `job` (class "job", data-job).
+std::string JobRowHtml(const std::string& html, const std::string& job) {
+  const size_t at = html.find("data-job=\"" + job + "\"");
+  if (at == std::string::npos) return "";
+  return html.substr(at, html.find("</tr>", at) - at);
 }
 
 class WebTest : public ::testing::Test {
@@ -287,6 +331,138 @@ TEST_F(WebTest, PageMetricsAndLogsAgreeWithTheCli) {
   scheduler_->Signal(SIGTERM);
   EXPECT_EQ(scheduler_->Wait(10'000), 0);
   if (chromium.empty()) GTEST_SKIP() << "chromium not installed: the browser part did not run";
+}
+
+// The scene page after a run whose jobs report like the real handlers: the
+// trajectory plot holds the stored TUM trajectories aligned exactly as the
+// ATE aligns them, the metrics sit in their own tables, and the run page names
+// the worker of every finished job.
+TEST_F(WebTest, ScenePageDrawsTheAlignedTrajectoriesAndTheRunPageItsWorkers) {
+  const std::string chromium = FindChromium();
+  if (chromium.empty()) GTEST_SKIP() << "chromium not installed";
+  StartScheduler();
+  StartWorker("web-wa", 1);
+  StartWorker("web-wb", 1);
+  constexpr int kFrames = 12;
+  const std::string run = Submit(2, {{"sleep_ms", 300}, {"trajectory_frames", kFrames}});
+  ASSERT_FALSE(run.empty());
+  json done = WaitRun(run, 60);
+  ASSERT_EQ(done["state"], "succeeded") << done.dump();
+  const std::string base = "http://127.0.0.1:" + std::to_string(http_port_);
+
+  std::string dom;
+  ASSERT_EQ(Chromium(chromium, "--dump-dom", base + "/runs/" + run, &dom), 0) << dom;
+  for (const auto& j : done["jobs"]) {
+    ASSERT_TRUE(j["worker"].is_string()) << j.dump();
+    EXPECT_NE(JobRowHtml(dom, j["id"]).find("<td class=\"worker\">" + j["worker"].get<std::string>() + "</td>"),
+              std::string::npos) << JobRowHtml(dom, j["id"]);
+  }
+
+  std::string eval_job;
+  for (const auto& j : done["jobs"]) {
+    if (j["scenes"] == json::array({"seg0"}) && j["id"].get<std::string>().find(".e") != std::string::npos) {
+      eval_job = j["id"];
+    }
+  }
+  ASSERT_FALSE(eval_job.empty()) << done.dump();
+  // The stored artifacts, read back as a client would, aligned by the ATE's own code.
+  json job = json::parse(HttpGet("/api/jobs/" + eval_job), nullptr, false);
+  ASSERT_TRUE(job.is_object());
+  std::map<std::string, std::vector<Eigen::Matrix4d>> poses;
+  for (const auto& a : job["artifacts"]) {
+    if (a["kind"] != "trajectory") continue;
+    auto parsed = eval::ParseTumTrajectory(HttpGet(a["url"]));
+    ASSERT_TRUE(parsed.ok()) << parsed.status();
+    for (const auto& p : *parsed) poses[a["name"]].push_back(p.world_from_cam);
+  }
+  ASSERT_EQ(poses["trajectory_gt.txt"].size(), static_cast<size_t>(kFrames));
+
+  ASSERT_EQ(Chromium(chromium, "--dump-dom", base + "/scenes/seg0", &dom), 0) << dom;
+  auto lines = Polylines(dom, "trajectory");
+  ASSERT_EQ(lines.size(), 3u) << dom;
+  for (const char* series : {"gt", "pretrained", "calibrated"}) {
+    ASSERT_EQ(lines[series].size(), static_cast<size_t>(kFrames)) << series;
+    const auto& gt = poses["trajectory_gt.txt"];
+    Sim3d align;  // identity for the truth
+    if (std::string(series) != "gt") {
+      auto ate = eval::ComputeAteFromPoses(poses[std::string("trajectory_") + series + ".txt"], gt);
+      ASSERT_TRUE(ate.ok()) << ate.status();
+      align = ate->gt_from_est;
+    }
+    const auto& est = std::string(series) == "gt" ? gt : poses[std::string("trajectory_") + series + ".txt"];
+    for (int k = 0; k < kFrames; ++k) {
+      const Eigen::Vector3d c = align * Eigen::Vector3d(est[k].topRightCorner<3, 1>());
+      EXPECT_NEAR(lines[series][k].first, c.z(), 1e-3) << series << " frame " << k;
+      EXPECT_NEAR(lines[series][k].second, c.x(), 1e-3) << series << " frame " << k;
+    }
+  }
+  EXPECT_EQ(Polylines(dom, "error").size(), 2u);
+  EXPECT_NE(dom.find("ground truth"), std::string::npos);
+  // Evaluation metrics compare; calibration diagnostics have their own table.
+  const size_t compare = dom.find("id=\"compare\""), calibration = dom.find("id=\"calibration\"");
+  ASSERT_NE(compare, std::string::npos);
+  ASSERT_NE(calibration, std::string::npos);
+  const std::string compare_html = dom.substr(compare, dom.find("</table>", compare) - compare);
+  EXPECT_NE(compare_html.find("data-metric=\"ate_m\""), std::string::npos);
+  EXPECT_NE(compare_html.find("-75.0%"), std::string::npos) << compare_html;  // AFE 12% -> 3%
+  EXPECT_EQ(compare_html.find("pseudo_coverage"), std::string::npos);
+  const std::string cal_html = dom.substr(calibration, dom.find("</table>", calibration) - calibration);
+  EXPECT_NE(cal_html.find("data-metric=\"pseudo_coverage_view2\""), std::string::npos) << cal_html;
+  if (const char* png = std::getenv("FLEETCAL_SCENE_SCREENSHOT"); png && *png) {
+    std::string out;
+    EXPECT_EQ(Chromium(chromium, "--screenshot=" + std::string(png), base + "/scenes/seg0", &out), 0);
+  }
+}
+
+// A running run's page follows the run in place: the same document (a marker
+// set in it survives) shows new counts, with no reload; scripts off, the
+// <noscript> refresh remains.
+TEST_F(WebTest, RunPageUpdatesItsCountsWithoutANavigation) {
+  const std::string chromium = FindChromium();
+  if (chromium.empty()) GTEST_SKIP() << "chromium not installed";
+  StartScheduler();
+  StartWorker("web-wa", 1);
+  const std::string run = Submit(2, {{"sleep_ms", 2000}});
+  ASSERT_FALSE(run.empty());
+  const std::string html = HttpGet("/runs/" + run);
+  EXPECT_NE(html.find("<noscript><meta http-equiv=\"refresh\""), std::string::npos) << html;
+  EXPECT_EQ(html.find("<meta http-equiv=\"refresh\""), html.find("<noscript>") + 10);
+
+  testing::CdpBrowser browser;
+  const fs::path profile = dir_ / "cdp-profile";
+  fs::create_directories(profile);
+  ASSERT_TRUE(browser.Start(chromium, profile.string(),
+                            "http://127.0.0.1:" + std::to_string(http_port_) + "/runs/" + run,
+                            (dir_ / "cdp.log").string()));
+  std::string session;
+  json first;
+  for (int i = 0; i < 100 && first.is_null(); ++i) {
+    if (session.empty()) session = browser.AttachToPage();
+    if (!session.empty()) {
+      first = browser.Evaluate(session,
+                               "document.readyState === 'complete' && document.getElementById('counts-text')"
+                               " ? (window.fleetcalMarker = 1, document.getElementById('counts-text').textContent)"
+                               " : null");
+    }
+    if (first.is_null()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_TRUE(first.is_string()) << "the page did not load; see " << dir_ / "cdp.log";
+  json now;
+  for (int i = 0; i < 150; ++i) {
+    now = browser.Evaluate(session,
+                           "JSON.stringify({marker: window.fleetcalMarker || 0,"
+                           " counts: document.getElementById('counts-text').textContent,"
+                           " updates: +document.body.dataset.updates || 0})");
+    if (now.is_string() && json::parse(now.get<std::string>())["counts"] != first) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  ASSERT_TRUE(now.is_string());
+  const json state = json::parse(now.get<std::string>());
+  EXPECT_NE(state["counts"], first) << "the counts never changed: " << state.dump();
+  EXPECT_EQ(state["marker"], 1) << "the page was reloaded";
+  EXPECT_GE(state["updates"].get<int>(), 1);
+  json done = WaitRun(run, 60);
+  EXPECT_EQ(done["state"], "succeeded");
 }
 
 }  // namespace
