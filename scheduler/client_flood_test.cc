@@ -102,6 +102,10 @@ TEST_F(SmallBudgetTest, ClientOverItsRequestBudgetGetsRateLimitedRepliesAndOther
   EXPECT_EQ(r->body["run"], run);
 }
 
+// The loop fixture under a name of this file's own (gtest needs one fixture
+// class per suite name, and the fixture header's LoopTest is per file).
+class ClientFloodTest : public LoopTest {};
+
 // A client on its own thread that sends `request` as fast as the scheduler
 // takes it and never reads a reply; counts what it sent.
 class Flooder {
@@ -237,7 +241,7 @@ void ExpectFloodMemoryBounded(const std::string& flood, const FloodMemoryModel& 
   }
 }
 
-TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
+TEST_F(ClientFloodTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
   if (kUnderAddressSanitizer) {
     // 1,000 full run statuses a second, built and encoded by a Debug ASan
     // scheduler, leave its status replies to the test's own client too slow
@@ -281,7 +285,7 @@ TEST_F(LoopTest, ClientFloodingStatusWithoutReadingNeitherStallsDispatchNorGrows
   ExpectFloodMemoryBounded("STATUS", model, before, at_a, at_b);
 }
 
-TEST_F(LoopTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
+TEST_F(ClientFloodTest, ClientFloodingPullWithoutReadingNeitherStallsDispatchNorGrowsMemory) {
   // A 3 MB adapter in the store, then a client that asks for its bytes as
   // fast as it can and never reads, while a 40-job run goes through. Each
   // PULL reply carries up to a chunk of bytes, so what the scheduler may hold
