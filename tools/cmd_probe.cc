@@ -66,7 +66,7 @@ StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentE
   const std::vector<int> positions = jobs::TestPositions(seg.frames.size(), cfg);
   if (positions.size() < 3) return InvalidArgument(entry.path + ": fewer than 3 test frames");
   const auto& mc = net.config();
-  const int size = cfg.image_size > 0 ? cfg.image_size : std::max(mc.img_size_w, mc.img_size_h);
+  const int size = jobs::ModelImageSize(cfg, mc);
   ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, size, mc.patch_size));
   ASSIGN_OR_RETURN(auto edges, jobs::PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
   ASSIGN_OR_RETURN(align::AlignProblem problem, jobs::PredictPairs(net, views, edges, device, nullptr, "probe"));

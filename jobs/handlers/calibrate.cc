@@ -69,7 +69,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
   ctx.Progress("load", 0);
   ASSIGN_OR_RETURN(BaseModel base, LoadBaseModel(cfg, device));
   const auto& mc = base.net->config();
-  const int size = cfg.image_size > 0 ? cfg.image_size : std::max(mc.img_size_w, mc.img_size_h);
+  const int size = ModelImageSize(cfg, mc);
   ctx.Log("calibrate: base model " + base.weights_path + " (sha256 " + base.sha256.substr(0, 12) + "), device " +
           device + ", image size " + std::to_string(size) + ", " + std::to_string(segments.size()) + " scene(s)");
 
@@ -85,10 +85,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     auto t0 = Clock::now();
     auto seg = data::ReadSegment(ref.path);
     if (!seg.ok()) return seg.status().WithContext("scene " + ref.scene);
-    data::SplitOptions so;
-    so.calibration_frames = cfg.calib_split;
-    so.reference_frames = std::max(so.reference_frames, 2 * cfg.calib_split);
-    data::Split split = data::SplitFrames(seg->frames.size(), so);
+    const data::Split split = SplitOfConfig(seg->frames.size(), cfg);
     if (static_cast<int>(split.calibration.size()) < 2)
       return InvalidArgument("scene " + ref.scene + ": segment " + ref.path + " has " +
                              std::to_string(seg->frames.size()) + " frames, too few for a calibration split");

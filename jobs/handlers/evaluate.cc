@@ -179,7 +179,7 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
 
   ASSIGN_OR_RETURN(BaseModel base, LoadBaseModel(cfg, device));
   const auto& mc = base.net->config();
-  const int size = cfg.image_size > 0 ? cfg.image_size : std::max(mc.img_size_w, mc.img_size_h);
+  const int size = ModelImageSize(cfg, mc);
   ASSIGN_OR_RETURN(ViewSet views, LoadViews(*seg, positions, size, mc.patch_size));
   ASSIGN_OR_RETURN(auto edges, PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
 

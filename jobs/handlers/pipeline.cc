@@ -124,11 +124,19 @@ void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std:
   PointsInCam(v.gt_depth[j], v.gt_focal[j], v.gt_world_from_cam[i].inverse() * v.gt_world_from_cam[j], pts, valid);
 }
 
-std::vector<int> TestPositions(size_t num_frames, const RunConfig& cfg) {
+data::Split SplitOfConfig(size_t num_frames, const RunConfig& cfg) {
   data::SplitOptions so;
   so.calibration_frames = cfg.calib_split;
   so.reference_frames = std::max(so.reference_frames, 2 * cfg.calib_split);
-  data::Split split = data::SplitFrames(num_frames, so);
+  return data::SplitFrames(num_frames, so);
+}
+
+int ModelImageSize(const RunConfig& cfg, const model::Dust3rConfig& model) {
+  return cfg.image_size > 0 ? cfg.image_size : std::max(model.img_size_w, model.img_size_h);
+}
+
+std::vector<int> TestPositions(size_t num_frames, const RunConfig& cfg) {
+  const data::Split split = SplitOfConfig(num_frames, cfg);
   std::vector<int> positions;
   for (size_t k = 0; k < split.test.size(); k += cfg.eval.every) {
     positions.push_back(split.test[k]);

@@ -54,6 +54,13 @@ void PointsInCam(const cv::Mat& depth_j, double focal_j, const Eigen::Matrix4d& 
 // are valid (ground-truth depth > 0). Needs the views' GT depth, focal, poses.
 void GtPointsInCam(const ViewSet& v, int i, int j, std::vector<float>* pts, std::vector<uint8_t>* valid);
 
+// The calibration / test split of a segment of `num_frames` frames under the
+// run config (the first calib_split frames calibrate).
+data::Split SplitOfConfig(size_t num_frames, const RunConfig& cfg);
+
+// The long side the jobs resize frames to: image_size, or the model's own.
+int ModelImageSize(const RunConfig& cfg, const model::Dust3rConfig& model);
+
 // The evaluate job's test frames of a segment of `num_frames` frames: every
 // eval.every-th frame of the test split (after calib_split), at most
 // eval.max_frames.
