@@ -25,6 +25,7 @@ if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal
   add_library(fleetcal_jobs_handlers STATIC
     handlers/pipeline.cc
     handlers/calibrate.cc
+    handlers/label_quality.cc
     handlers/evaluate.cc
   )
   target_link_libraries(fleetcal_jobs_handlers PUBLIC
@@ -33,7 +34,7 @@ if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal
   fleetcal_reuse_torch_pch(fleetcal_jobs_handlers)
   target_link_libraries(fleetcal_jobs INTERFACE fleetcal_jobs_handlers)
   fleetcal_add_test(jobs_handlers_test SOURCES handlers/handlers_test.cc handlers/bad_inputs_test.cc
-    handlers/oracle_test.cc
+    handlers/oracle_test.cc handlers/label_quality_test.cc
     LIBS fleetcal_jobs_handlers opencv_imgcodecs)
   fleetcal_reuse_torch_pch(jobs_handlers_test)
 endif()

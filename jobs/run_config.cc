@@ -188,8 +188,10 @@ Status RunConfig::Check() const {
                           "pseudo.keep_fraction must be in [0, 1]"));
   RETURN_IF_ERROR(Require(pseudo.keep_by == "scene" || pseudo.keep_by == "view",
                           "pseudo.keep_by must be \"scene\" or \"view\", got \"" + pseudo.keep_by + "\""));
-  RETURN_IF_ERROR(Require(pseudo.source == "alignment" || pseudo.source == "ground_truth",
-                          "pseudo.source must be \"alignment\" or \"ground_truth\", got \"" + pseudo.source + "\""));
+  RETURN_IF_ERROR(Require(pseudo.source == "alignment" || pseudo.source == "ground_truth" ||
+                              pseudo.source == "ground_truth_all",
+                          "pseudo.source must be \"alignment\", \"ground_truth\" or \"ground_truth_all\", got \"" +
+                              pseudo.source + "\""));
   RETURN_IF_ERROR(Require(lora.rank >= 1 && lora.rank <= 1024, "lora.rank must be in [1, 1024]"));
   RETURN_IF_ERROR(Require(lora.alpha > 0, "lora.alpha must be > 0"));
   RETURN_IF_ERROR(Require(lora.targets == "attn", "lora.targets must be \"attn\" (every attention linear)"));

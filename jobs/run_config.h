@@ -48,10 +48,11 @@ struct PseudoLabelConfig {
   // pair's motion) is less confident than its own-depth head keeps no view-2
   // pixel by the scene's quantile, and then learns no motion at all.
   std::string keep_by = "scene";
-  // Where the labels' geometry comes from: "alignment" (the method, Eq. 10)
-  // or "ground_truth" (a research upper bound: the segment's depth and poses
-  // in place of the aligned geometry, at the same selected pixels; the
-  // segment must have them).
+  // Where the labels' geometry comes from: "alignment" (the method, Eq. 10),
+  // or research upper bounds that need the segment's depth, poses and
+  // intrinsics: "ground_truth" (the true geometry at the same selected
+  // pixels: what the aligned geometry costs) and "ground_truth_all" (the true
+  // geometry at every pixel that has it: the paper's DUSt3R-GT-FT).
   std::string source = "alignment";
 };
 

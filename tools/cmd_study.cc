@@ -6,8 +6,8 @@
 // self-calibrated); with --ablation also calibrate with pseudo-labels selected
 // by the raw confidence (paper Fig. 7a-b) and evaluate that adapter under the
 // same evaluation config, so the pretrained side is computed once and cached;
-// with --upper-bound also fine-tune on the segment's ground truth at the
-// pixels the method selects (the paper's DUSt3R-GT-FT).
+// with --upper-bound also fine-tune on the segment's ground truth, every pixel
+// that has it (the paper's DUSt3R-GT-FT).
 //
 // Each segment's numbers go to OUT/results/<scene>.json as soon as they exist:
 // a rerun skips finished segments (same config), and `--shard K/N` splits the
@@ -181,16 +181,21 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   std::map<std::string, std::vector<double>> ate_change, afe_change, pe_change;
   std::map<std::string, int> improved, counted;
   std::vector<double> ate_pre_all, afe_pre_all, ate_collapsed_all;
+  // Label over prediction error (label_quality.h): view 1 and view 2 on the
+  // selected pixels, view 2 on all its pixels.
+  const char* lq_keys[3] = {"view1_selected", "view2_selected", "view2_all"};
+  std::vector<double> lq_all[3];
   if (print)
-    std::printf("\n%-14s %8s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s %6s\n", "scene", "ATE pre",
-                "ATE cal", "ATE raw", "ATE gt", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre", "PE cal", "PE raw",
-                "cover", "GA/1pt");
+    std::printf("\n%-14s %8s %8s %8s %8s %8s | %7s %7s %7s | %6s %6s %6s | %5s %6s | %5s %5s %5s\n", "scene",
+                "ATE pre", "ATE cal", "ATE raw", "ATE gt", "ATE 1pt", "AFE pre", "AFE cal", "AFE raw", "PE pre",
+                "PE cal", "PE raw", "cover", "GA/1pt", "LP1s", "LP2s", "LP2");
   for (const auto& seg : segments) {
     auto text = ReadFile(results_dir + "/" + seg.scene + ".json");
     if (!text.ok()) continue;
     json r = json::parse(*text, nullptr, false);
     if (!r.is_object()) continue;
     double ate_pre = NAN, afe_pre = NAN, pe_pre = NAN, cover = NAN, calib_ga = NAN;
+    double lq[3] = {NAN, NAN, NAN};
     std::map<std::string, double> ate, afe, pe;
     for (const auto& v : variants) {
       if (!r.contains(v.key)) continue;
@@ -208,6 +213,11 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
         cover = Get(r[v.key], "calibrate", "calibration/pseudo_coverage");
         calib_ga = Get(r[v.key], "calibrate", "calibration/align_ate_m") /
                    Get(r[v.key], "calibrate", "calibration/align_ate_collapsed_m");
+        for (int k = 0; k < 3; ++k) {
+          lq[k] = Get(r[v.key], "calibrate", std::string("calibration/label_err_") + lq_keys[k]) /
+                  Get(r[v.key], "calibrate", std::string("calibration/pred_err_") + lq_keys[k]);
+          if (std::isfinite(lq[k])) lq_all[k].push_back(lq[k]);
+        }
       }
       if (std::isfinite(ate_pre) && std::isfinite(ate[v.key])) {
         ++counted[v.key];
@@ -227,10 +237,11 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
     r["ate_collapsed_m"] = collapsed;
     ate_collapsed_all.push_back(collapsed);
     if (print)
-      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f %6.2f\n",
+      std::printf("%-14s %8.2f %8.2f %8.2f %8.2f %8.2f | %7.2f %7.2f %7.2f | %6.3f %6.3f %6.3f | %5.2f %6.2f | "
+                  "%5.2f %5.2f %5.2f\n",
                   seg.scene.c_str(), ate_pre, val(ate, "calibrated"), val(ate, "raw"), val(ate, "gt"), collapsed, afe_pre,
                   val(afe, "calibrated"), val(afe, "raw"), pe_pre, val(pe, "calibrated"), val(pe, "raw"), cover,
-                  calib_ga);
+                  calib_ga, lq[0], lq[1], lq[2]);
     summary["segments"].push_back(r);
   }
   json agg = json::object();
@@ -251,12 +262,18 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   agg["median_ate_pretrained_m"] = Median(ate_pre_all);
   agg["median_afe_pretrained_pct"] = Median(afe_pre_all);
   agg["median_ate_collapsed_m"] = Median(ate_collapsed_all);
+  for (int k = 0; k < 3; ++k)
+    if (!lq_all[k].empty()) agg[std::string("median_label_over_pred_err_") + lq_keys[k]] = Median(lq_all[k]);
   if (print)
     std::printf("pretrained: median ATE %.3f m (all cameras at one point: %.3f m), median AFE %.2f %%\n"
                 "(ATE in m; AFE in %%; PE: pairwise point error, Eq. 11-12; ATE 1pt: the ATE of a trajectory collapsed "
                 "to one point; cover: pseudo-label share; GA/1pt: the ATE of the calibration frames' alignment, the "
-                "geometry of the pseudo-labels, over that of those frames collapsed to one point)\n",
-                Median(ate_pre_all), Median(ate_collapsed_all), Median(afe_pre_all));
+                "geometry of the pseudo-labels, over that of those frames collapsed to one point; LP1s, LP2s: the "
+                "pseudo-labels' point error over the pretrained predictions' on the same selected pixels, view 1 and "
+                "view 2, and LP2 the same on every view-2 pixel: below 1, the labels know better than the model)\n"
+                "median label/prediction error: view 1 selected %.2f, view 2 selected %.2f, view 2 all %.2f\n",
+                Median(ate_pre_all), Median(ate_collapsed_all), Median(afe_pre_all), Median(lq_all[0]),
+                Median(lq_all[1]), Median(lq_all[2]));
   summary["aggregate"] = agg;
   return summary;
 }
@@ -312,11 +329,12 @@ int RunStudy(const StudyOptions& o) {
     calib["pseudo"]["select"] = "calibrated";
     if (!raw.contains("pseudo")) raw["pseudo"] = json::object();
     raw["pseudo"]["select"] = "raw";
-    // The paper's DUSt3R-GT-FT: the segment's own geometry at the pixels the
-    // method selects.
+    // The paper's DUSt3R-GT-FT: fine-tuning on the ground truth of the
+    // calibration frames, every pixel that has it (the method's selection
+    // would starve the pair's motion of labels as much as the method's).
     if (!gt.contains("pseudo")) gt["pseudo"] = json::object();
     gt["pseudo"]["select"] = "calibrated";
-    gt["pseudo"]["source"] = "ground_truth";
+    gt["pseudo"]["source"] = "ground_truth_all";
     // Validated once, before any work; the canonical form is what gets hashed.
     auto parsed = jobs::RunConfig::FromJson(calib);
     if (!parsed.ok() || !jobs::RunConfig::FromJson(raw).ok() || !jobs::RunConfig::FromJson(gt).ok()) {
@@ -399,7 +417,7 @@ Command kStudy("study",
                  app->add_option("--model", o->model, "base weights (default: the shipped tiny model)");
                  app->add_flag("--ablation", o->ablation, "also select pseudo-labels by raw confidence (Fig. 7a-b)");
                  app->add_flag("--upper-bound", o->upper_bound,
-                               "also fine-tune on the segment's ground truth at the selected pixels (DUSt3R-GT-FT)");
+                               "also fine-tune on the calibration frames' ground truth, every pixel (DUSt3R-GT-FT)");
                  app->add_flag("--ablation-only", o->ablation_only,
                                "only the ablation, on segments whose main result exists");
                  app->add_option("--threads", o->threads, "torch threads (0: all cores)")->capture_default_str();

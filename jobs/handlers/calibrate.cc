@@ -12,6 +12,7 @@
 #include "common/safetensors.h"
 #include "jobs/eval/metrics.h"
 #include "jobs/handlers/handlers.h"
+#include "jobs/handlers/label_quality.h"
 #include "jobs/handlers/pipeline.h"
 #include "jobs/model/lora.h"
 #include "jobs/train/finetune.h"
@@ -56,6 +57,10 @@ struct SceneDiag {
   double align_ate_m = std::nan("");
   double align_ate_collapsed_m = std::nan("");  // the same cameras all at one point
   double seconds_load = 0, seconds_predict = 0, seconds_align = 0;
+  // With ground truth: the labels' and the predictions' point error (Eq. 11-12)
+  // per view, on the selected pixels and on every pixel (label_quality.h).
+  bool has_label_quality = false;
+  LabelQuality label_quality{};
 };
 
 }  // namespace
@@ -146,12 +151,18 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
         else cutoff[0] = cutoff[1] = all[k];
       }
     }
-    const bool gt_labels = cfg.pseudo.source == "ground_truth";
-    if (gt_labels && (views.gt_depth.size() != views.images.size() ||
-                      views.gt_world_from_cam.size() != views.images.size() ||
-                      views.gt_focal.size() != views.images.size()))
-      return InvalidArgument("scene " + ref.scene + ": pseudo.source \"ground_truth\" needs the segment's depth, "
-                             "poses and intrinsics; " + ref.path + " lacks some");
+    // ground_truth: the true geometry at the selected pixels (what the labels'
+    // geometry costs); ground_truth_all: at every pixel that has ground truth,
+    // the paper's DUSt3R-GT-FT upper bound.
+    const bool gt_labels = cfg.pseudo.source != "alignment";
+    const bool gt_everywhere = cfg.pseudo.source == "ground_truth_all";
+    const bool has_gt = views.gt_depth.size() == views.images.size() &&
+                        views.gt_world_from_cam.size() == views.images.size() &&
+                        views.gt_focal.size() == views.images.size();
+    if (gt_labels && !has_gt)
+      return InvalidArgument("scene " + ref.scene + ": pseudo.source \"" + cfg.pseudo.source +
+                             "\" needs the segment's depth, poses and intrinsics; " + ref.path + " lacks some");
+    std::vector<std::vector<uint8_t>> selected_i, selected_j;  // the method's selection, per edge
     double kept = 0, total = 0, conf_sum = 0, weight_sum = 0, kept_view2 = 0;
     // ground_truth: each view's own true points, made once for all its pairs.
     std::vector<std::vector<float>> own_pts(gt_labels ? views.images.size() : 0);
@@ -165,8 +176,10 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
         weight_sum += pair.weight_i[p] + pair.weight_j[p];
         valid_i[p] = score(e, 0, p) > cutoff[0];
         valid_j[p] = score(e, 1, p) > cutoff[1];
-        kept += valid_i[p] + valid_j[p];
       }
+      if (has_gt) selected_i.push_back(valid_i), selected_j.push_back(valid_j);
+      if (gt_everywhere) std::fill(valid_i.begin(), valid_i.end(), 1), std::fill(valid_j.begin(), valid_j.end(), 1);
+      for (int64_t p = 0; p < hw; ++p) kept += valid_i[p] + valid_j[p];
       total += 2.0 * hw;
       train::PairSample s;
       s.img1 = views.images[pred.i];
@@ -193,6 +206,10 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       s.mask1 = ToMask(valid_i, {h, w});
       s.mask2 = ToMask(valid_j, {h, w});
       samples.push_back(std::move(s));
+    }
+    if (has_gt) {
+      d.has_label_quality = true;
+      d.label_quality = MeasureLabelQuality(views, problem, *aligned, selected_i, selected_j);
     }
     d.pseudo_cutoff = cutoff[0];
     d.pseudo_cutoff_view2 = cutoff[1];
@@ -296,6 +313,15 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
                                                      {"seconds_predict", d.seconds_predict},
                                                      {"seconds_align", d.seconds_align}})
       result.metrics.push_back({d.scene, "calibration", name, value});
+    if (d.has_label_quality)
+      for (int view = 0; view < 2; ++view)
+        for (int mask = 0; mask < 2; ++mask) {
+          const std::string suffix = "_view" + std::to_string(view + 1) + (mask ? "_selected" : "_all");
+          const double label = d.label_quality.label_error[view][mask];
+          const double pred = d.label_quality.prediction_error[view][mask];
+          if (std::isfinite(label)) result.metrics.push_back({d.scene, "calibration", "label_err" + suffix, label});
+          if (std::isfinite(pred)) result.metrics.push_back({d.scene, "calibration", "pred_err" + suffix, pred});
+        }
     result.metrics.push_back({d.scene, "calibration", "seconds_train", seconds_train});
     if (!trained->epoch_loss.empty())
       result.metrics.push_back({d.scene, "calibration", "train_loss_last", trained->epoch_loss.back()});
