@@ -41,6 +41,12 @@ TEST(RunConfigTest, CalibSamplingKeepsTheHashOfConfigsWithoutIt) {
   ASSERT_TRUE(gt.ok()) << gt.status();
   EXPECT_NE(gt->Hash(), def->Hash());
   EXPECT_EQ(RunConfig::FromJson(gt->ToJson())->pseudo.source, "ground_truth");
+  auto gt_all = RunConfig::FromJson(json::parse(R"({"pseudo":{"source":"ground_truth_all"}})"));
+  ASSERT_TRUE(gt_all.ok()) << gt_all.status();
+  EXPECT_NE(gt_all->Hash(), gt->Hash());
+  auto bad = RunConfig::FromJson(json::parse(R"({"pseudo":{"source":"truth"}})"));
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("pseudo.source"), std::string::npos) << bad.status();
   auto random = RunConfig::FromJson(json::parse(R"({"calib_sampling":"random"})"));
   ASSERT_TRUE(random.ok());
   EXPECT_EQ(random->Hash(), def->Hash());

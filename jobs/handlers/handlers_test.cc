@@ -263,6 +263,26 @@ TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   auto cal = RunCalibrate(spec, ctx);
   ASSERT_TRUE(cal.ok()) << cal.status();
   EXPECT_NE(Find(*cal, "adapter.safetensors"), nullptr);
+  auto metrics = [](const JobResult& r) {
+    std::map<std::string, double> m;
+    for (const auto& x : r.metrics) m[x.name] = x.value;
+    return m;
+  };
+  // ground_truth_all (DUSt3R-GT-FT) labels every pixel with ground truth, more
+  // than the selection, and both report how good the method's labels are.
+  spec.spec["config"]["pseudo"] = {{"source", "ground_truth_all"}};
+  spec.job = "j.gt_all";
+  TestContext ctx_all(root_ + "/scratch_gt_all");
+  auto all = RunCalibrate(spec, ctx_all);
+  ASSERT_TRUE(all.ok()) << all.status();
+  auto selected = metrics(*cal), everywhere = metrics(*all);
+  EXPECT_GT(everywhere["pseudo_coverage"], selected["pseudo_coverage"] + 0.1);
+  EXPECT_GT(everywhere["pseudo_coverage_view2"], 0.5);
+  for (const char* name : {"label_err_view1_all", "label_err_view2_all", "pred_err_view1_all", "pred_err_view2_all"}) {
+    ASSERT_TRUE(everywhere.count(name)) << name;
+    EXPECT_GT(everywhere[name], 0.0) << name;
+    EXPECT_DOUBLE_EQ(everywhere[name], selected[name]) << name << ": the same alignment, the same labels";
+  }
   // Without depth it is a clear error naming the scene, not labels from nothing.
   fs::copy(root_ + "/seg", root_ + "/seg_nodepth", fs::copy_options::recursive);
   fs::remove_all(root_ + "/seg_nodepth/depth");
