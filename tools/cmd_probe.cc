@@ -5,6 +5,9 @@
 //    prediction that sees no motion (perfect depth, view 2 left in its own
 //    frame). A view-2 error well below the motion-blind one means the model
 //    predicts where the second camera is.
+//  - partner spread: view 1's map beside a near and a far partner; how much
+//    it depends on the partner (the only thing a global alignment can fuse)
+//    against how wrong it is.
 //  - trajectories: the evaluate job's own test frames, pair graph and global
 //    alignment with this model (pretrained, no adapter), and the ATE over that
 //    of a trajectory collapsed to one point (1: no motion recovered).
@@ -126,6 +129,20 @@ int RunProbe(const ProbeOptions& o) {
         std::printf("%5d %6d %8.4f %8.4f %14.4f %8.3f\n", g.gap, g.pairs, g.view1, g.view2, g.view2_no_motion, ratio);
     }
     out["pairs"] = rows;
+    // The partner spread at the largest and the smallest gap asked for.
+    const int near_gap = *std::min_element(o.gaps.begin(), o.gaps.end());
+    const int far_gap = *std::max_element(o.gaps.begin(), o.gaps.end());
+    if (far_gap > near_gap) {
+      const PartnerSpread spread =
+          MeasurePartnerSpread(net, *segs, near_gap, far_gap, o.pairs_per_gap, o.batch, torch::Device(device));
+      out["partner_spread"] = {{"near_gap", near_gap}, {"far_gap", far_gap}, {"pairs", spread.pairs},
+                               {"spread", spread.spread}, {"view1_error", spread.error}};
+      if (!o.json)
+        std::printf("view 1 with a partner %d vs %d frames ahead (%d frames): the maps differ by %.4f, their error "
+                    "is %.4f (ratio %.3f; a consensus of pairs corrects at most what they disagree on)\n",
+                    near_gap, far_gap, spread.pairs, spread.spread, spread.error,
+                    spread.error > 0 ? spread.spread / spread.error : NAN);
+    }
   }
 
   if (!o.ate_list.empty()) {

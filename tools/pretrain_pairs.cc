@@ -204,4 +204,51 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
   return out;
 }
 
+namespace {
+
+// [B, H, W, 3] points over their mean distance to the origin on `mask`'s pixels.
+torch::Tensor NormalizedByMeanDistance(const torch::Tensor& pts, const torch::Tensor& mask) {
+  const torch::Tensor m = mask.to(pts.dtype());
+  const torch::Tensor z = (pts.norm(2, -1) * m).sum({1, 2}) / m.sum({1, 2}).clamp_min(1);
+  return pts / z.clamp_min(1e-8).view({-1, 1, 1, 1});
+}
+
+// Mean over `mask`'s pixels of |a - b|, summed over the batch's pairs.
+double MaskedDistanceSum(const torch::Tensor& a, const torch::Tensor& b, const torch::Tensor& mask) {
+  const torch::Tensor m = mask.to(a.dtype());
+  return (((a - b).norm(2, -1) * m).sum({1, 2}) / m.sum({1, 2}).clamp_min(1)).sum().item<double>();
+}
+
+}  // namespace
+
+PartnerSpread MeasurePartnerSpread(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
+                                   int near_gap, int far_gap, int count, int batch, const torch::Device& device) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = net.is_training();
+  net.eval();
+  // The far pairs decide which view-1 frames qualify; the near ones share them.
+  std::vector<PairRef> far = FixedPairsAtGap(segments, far_gap, count, PairOrder::kTime, /*seed=*/54321);
+  PartnerSpread out;
+  for (size_t first = 0; first < far.size(); first += static_cast<size_t>(batch)) {
+    std::vector<PairRef> far_chunk(far.begin() + static_cast<std::ptrdiff_t>(first),
+                                   far.begin() + static_cast<std::ptrdiff_t>(std::min(far.size(), first + batch)));
+    std::vector<PairRef> near_chunk = far_chunk;
+    for (PairRef& p : near_chunk) p.second = p.first + near_gap;
+    PairBatch nb = MakePairBatch(segments, near_chunk, device), fb = MakePairBatch(segments, far_chunk, device);
+    const torch::Tensor mask = nb.target.mask1;  // view 1's truth: the same frame in both
+    const torch::Tensor a = NormalizedByMeanDistance(net.forward(nb.img1, nb.img2).pts3d1, mask);
+    const torch::Tensor b = NormalizedByMeanDistance(net.forward(fb.img1, fb.img2).pts3d1, mask);
+    const torch::Tensor truth = NormalizedByMeanDistance(nb.target.pts1, mask);
+    out.spread += MaskedDistanceSum(a, b, mask);
+    out.error += 0.5 * (MaskedDistanceSum(a, truth, mask) + MaskedDistanceSum(b, truth, mask));
+    out.pairs += static_cast<int>(far_chunk.size());
+  }
+  if (out.pairs > 0) {
+    out.spread /= out.pairs;
+    out.error /= out.pairs;
+  }
+  if (was_training) net.train();
+  return out;
+}
+
 }  // namespace fleetcal::tools

@@ -105,4 +105,20 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
                                      const std::vector<int>& gaps, int pairs_per_gap, PairOrder order, int batch,
                                      const torch::Device& device);
 
+// Whether view 1's point map depends on its partner: the same view-1 frames
+// paired with a near partner (`near_gap` frames ahead) and a far one
+// (`far_gap`), each map normalized by its own mean distance (Eq. 12). `spread`
+// is the mean distance between the two normalized maps, `error` their mean
+// distance to the normalized truth. A global alignment fuses the pairs of a
+// view, so it can correct what its pairs disagree on and nothing else: a
+// spread far below the error means a consensus of pairs is as wrong as each
+// pair, and pseudo-labels from it are no better than the predictions.
+struct PartnerSpread {
+  int pairs = 0;
+  double spread = 0;
+  double error = 0;
+};
+PartnerSpread MeasurePartnerSpread(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
+                                   int near_gap, int far_gap, int count, int batch, const torch::Device& device);
+
 }  // namespace fleetcal::tools

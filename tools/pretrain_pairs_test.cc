@@ -28,6 +28,17 @@ class PretrainPairsTest : public testing::Test {
     ASSERT_TRUE(data::WriteSynthSegment(root_ + "/seg", "day-x", 7, so).ok());
   }
   static void TearDownTestSuite() { jobs::testutil::RemoveSuiteRoot(root_); }
+  // The suite's segment at 64x48, as the probes read it.
+  static void LoadSegment(std::vector<CompactSegment>* segs) {
+    auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, 0);
+    ASSERT_TRUE(seg.ok()) << seg.status();
+    segs->assign(1, *seg);
+  }
+  static model::Dust3rConfig ProbeModelConfig() {
+    model::Dust3rConfig c = jobs::testutil::TinyModelConfig();
+    c.img_size_h = 48;
+    return c;
+  }
   static std::string root_;
 };
 std::string PretrainPairsTest::root_;
@@ -82,12 +93,9 @@ TEST_F(PretrainPairsTest, TargetsPutViewTwoInViewOnesFrameAndTheMotionBlindRefer
 }
 
 TEST_F(PretrainPairsTest, MotionBlindErrorGrowsWithTheGapAndEachGapGetsItsPairs) {
-  auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, 0);
-  ASSERT_TRUE(seg.ok()) << seg.status();
-  std::vector<CompactSegment> segs = {*seg};
-  model::Dust3rConfig c = jobs::testutil::TinyModelConfig();
-  c.img_size_h = 48;
-  model::Dust3rImpl net(c);
+  std::vector<CompactSegment> segs;
+  ASSERT_NO_FATAL_FAILURE(LoadSegment(&segs));
+  model::Dust3rImpl net(ProbeModelConfig());
   auto rows = MeasureAtGaps(net, segs, {1, 8, 20}, 5, PairOrder::kRandom, 2, torch::kCPU);
   ASSERT_EQ(rows.size(), 3u);
   for (const auto& r : rows) EXPECT_EQ(r.pairs, 5) << "gap " << r.gap;
@@ -96,6 +104,22 @@ TEST_F(PretrainPairsTest, MotionBlindErrorGrowsWithTheGapAndEachGapGetsItsPairs)
   EXPECT_TRUE(net.is_training()) << "measuring must leave the model's mode as it was";
   // A gap longer than every segment has no pairs.
   EXPECT_EQ(MeasureAtGaps(net, segs, {30}, 5, PairOrder::kRandom, 2, torch::kCPU)[0].pairs, 0);
+}
+
+TEST_F(PretrainPairsTest, PartnerSpreadIsZeroForOnePartnerAndMeasuresHowViewOneDependsOnIt) {
+  std::vector<CompactSegment> segs;
+  ASSERT_NO_FATAL_FAILURE(LoadSegment(&segs));
+  model::Dust3rImpl net(ProbeModelConfig());
+  // The same partner twice: the same prediction, nothing to fuse.
+  const PartnerSpread same = MeasurePartnerSpread(net, segs, 8, 8, 4, 2, torch::kCPU);
+  EXPECT_EQ(same.pairs, 4);
+  EXPECT_NEAR(same.spread, 0.0, 1e-6);
+  EXPECT_GT(same.error, 0.01);
+  // Another partner: an untrained model's cross-attention moves view 1's map.
+  const PartnerSpread other = MeasurePartnerSpread(net, segs, 1, 8, 4, 2, torch::kCPU);
+  EXPECT_EQ(other.pairs, 4);
+  EXPECT_GT(other.spread, 1e-4);
+  EXPECT_TRUE(net.is_training()) << "measuring must leave the model's mode as it was";
 }
 
 TEST(PairOrderTest, TimeOrderPutsTheEarlierFrameFirstAndRandomOrderBoth) {
