@@ -202,7 +202,7 @@ Command kDemo("demo", "Synthesize segments, run scheduler + 2 workers on loopbac
                 auto o = std::make_shared<DemoOptions>();
                 app->add_option("--out", o->out, "working folder")->capture_default_str();
                 app->add_option("--segments", o->segments, "segments to synthesize")->capture_default_str();
-                app->add_option("--domain", o->domain, "day, dusk, night or fog (the shipped model knows day)")
+                app->add_option("--domain", o->domain, "day, dusk, night, fog or truck (the shipped model knows day)")
                     ->capture_default_str();
                 app->add_option("--workers", o->workers, "worker processes")->capture_default_str();
                 app->add_option("--frames", o->frames, "frames per segment")->capture_default_str();

@@ -408,7 +408,7 @@ Command kStudy("study",
                  app->add_option("--out", o->out, "working folder (segments/, results/, work/, cache/)")
                      ->capture_default_str();
                  app->add_option("--segments", o->segments, "segments to synthesize and study")->capture_default_str();
-                 app->add_option("--domain", o->domain, "day, dusk, night or fog")->capture_default_str();
+                 app->add_option("--domain", o->domain, "day, dusk, night, fog or truck")->capture_default_str();
                  app->add_option("--seed", o->seed, "synthesis seed (pretraining used 100, its held-out lists 200)")
                      ->capture_default_str();
                  app->add_option("--frames", o->frames, "frames per segment")->capture_default_str();

@@ -73,7 +73,7 @@ Command kSynth("synth", "Render synthetic driving segments with ground-truth dep
                  app->add_option("--segments", o->segments, "number of segments")->capture_default_str();
                  app->add_option("--frames", o->frames, "frames per segment (10 fps)")->capture_default_str();
                  app->add_option("--size", o->size, "image size WxH")->capture_default_str();
-                 app->add_option("--domain", o->domain, "day, dusk, night or fog")->capture_default_str();
+                 app->add_option("--domain", o->domain, "day, dusk, night, fog or truck")->capture_default_str();
                  app->add_option("--seed", o->seed, "seed of the set (geometry per segment)")->capture_default_str();
                  app->add_option("--moving-cars", o->moving_cars, "moving cars per segment (-1: 0-2 from the seed)")
                      ->capture_default_str();

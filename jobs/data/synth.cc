@@ -22,7 +22,8 @@ StatusOr<SynthDomain> ParseSynthDomain(const std::string& name) {
   if (name == "dusk") return SynthDomain::kDusk;
   if (name == "night") return SynthDomain::kNight;
   if (name == "fog") return SynthDomain::kFog;
-  return InvalidArgument("unknown domain '" + name + "' (use day, dusk, night or fog)");
+  if (name == "truck") return SynthDomain::kTruck;
+  return InvalidArgument("unknown domain '" + name + "' (use day, dusk, night, fog or truck)");
 }
 
 const char* SynthDomainName(SynthDomain domain) {
@@ -31,6 +32,7 @@ const char* SynthDomainName(SynthDomain domain) {
     case SynthDomain::kDusk: return "dusk";
     case SynthDomain::kNight: return "night";
     case SynthDomain::kFog: return "fog";
+    case SynthDomain::kTruck: return "truck";
   }
   return "day";
 }

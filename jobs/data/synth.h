@@ -21,7 +21,8 @@
 
 namespace fleetcal::data {
 
-enum class SynthDomain { kDay, kDusk, kNight, kFog };
+// kTruck: daylight as kDay, seen from a higher camera with a longer lens.
+enum class SynthDomain { kDay, kDusk, kNight, kFog, kTruck };
 StatusOr<SynthDomain> ParseSynthDomain(const std::string& name);
 const char* SynthDomainName(SynthDomain domain);
 

@@ -69,6 +69,7 @@ void SetLighting(uint64_t scene_seed, SynthDomain domain, Scene* s) {
   };
   switch (domain) {
     case SynthDomain::kDay:
+    case SynthDomain::kTruck:  // daylight; the rig differs (SetRig)
       sun(float(rng.Uniform(35, 65)));
       l.sun_color = Eigen::Vector3f(1.0f, 0.97f, 0.90f) * float(rng.Uniform(0.9, 1.1));
       l.ambient = {0.33f, 0.36f, 0.42f};
@@ -151,6 +152,17 @@ Eigen::Matrix4d Scene::WorldFromCam(int frame) const {
   m.topLeftCorner<3, 3>() = r;
   m.topRightCorner<3, 1>() = Eigen::Vector3d(x, y, z);
   return m;
+}
+
+void SetRig(uint64_t scene_seed, SynthDomain domain, Scene* s) {
+  if (domain != SynthDomain::kTruck) return;
+  // A truck's camera: mounted higher, with a longer lens (a narrower field of
+  // view) than any car of the pretraining set (focal 0.80-1.15 x width).
+  Rng rng(scene_seed ^ 0x7275636BULL);
+  s->cam_height = float(rng.Uniform(2.5, 2.9));
+  const double zoom = rng.Uniform(1.35, 1.6);
+  s->intrinsics.fx *= zoom;
+  s->intrinsics.fy *= zoom;
 }
 
 void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
@@ -266,6 +278,7 @@ void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
     }
   }
   SetLighting(scene_seed, options.domain, s);
+  SetRig(scene_seed, options.domain, s);
 }
 
 }  // namespace fleetcal::data::synth

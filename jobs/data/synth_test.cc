@@ -71,6 +71,22 @@ TEST(SynthTest, DomainsChangeLookAndHeightNotStreet) {
   EXPECT_LT(std_f[1], std_d[1]) << "fog washes out contrast";
 }
 
+TEST(SynthTest, TruckIsTheSameStreetInDaylightFromAHigherCameraWithALongerLens) {
+  for (uint64_t seed : {9u, 10u, 11u}) {
+    auto day = SynthScene::Generate(seed, Tiny(SynthDomain::kDay));
+    auto truck = SynthScene::Generate(seed, Tiny(SynthDomain::kTruck));
+    Eigen::Matrix4d pd = day->WorldFromCam(3), pt = truck->WorldFromCam(3);
+    EXPECT_DOUBLE_EQ(pd(2, 3), pt(2, 3)) << "the same path along the street";
+    EXPECT_LT(pt(1, 3), -2.4) << "y down: the camera at least 2.4 m up";
+    EXPECT_GT(pd(1, 3), -1.8);
+    const double zoom = truck->intrinsics().fx / day->intrinsics().fx;
+    EXPECT_GE(zoom, 1.35);
+    EXPECT_LE(zoom, 1.6);
+    EXPECT_DOUBLE_EQ(truck->intrinsics().cx, day->intrinsics().cx);
+  }
+  EXPECT_STREQ(SynthDomainName(*ParseSynthDomain("truck")), "truck");
+}
+
 TEST(SynthTest, DepthHasRoadNearAndSkyFar) {
   SynthOptions o = Tiny();
   auto s = SynthScene::Generate(1, o);
