@@ -47,13 +47,6 @@ struct ProbeOptions {
   bool json = false;
 };
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 struct TrajectoryProbe {
   std::string scene;
   double ate_m = NAN;
@@ -168,8 +161,8 @@ int RunProbe(const ProbeOptions& o) {
       if (!o.json) std::printf("%-18s %8.3f %12.3f %8.3f\n", t->scene.c_str(), t->ate_m, t->collapsed_m, ratio);
     }
     out["trajectories"] = rows;
-    out["median_ate_ratio"] = Median(ratios);
-    if (!o.json) std::printf("median ATE / collapsed: %.3f\n", Median(ratios));
+    out["median_ate_ratio"] = eval::MedianOfFinite(ratios);
+    if (!o.json) std::printf("median ATE / collapsed: %.3f\n", eval::MedianOfFinite(ratios));
   }
   if (o.json) std::cout << out.dump() << "\n";
   return kExitOk;

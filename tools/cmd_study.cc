@@ -142,14 +142,6 @@ double Get(const json& j, const std::string& a, const std::string& b) {
   return j[a][b].get<double>();
 }
 
-double Median(std::vector<double> v) {
-  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 // The ATE of a trajectory collapsed to one point, from a TUM file of the
 // ground truth (eval::CollapsedAte).
 double CollapsedAte(const std::string& tum_file) {
@@ -250,20 +242,20 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
     agg[v.key] = {{"segments", counted[v.key]},
                   {"ate_lower", improved[v.key]},
                   {"ate_lower_share", double(improved[v.key]) / counted[v.key]},
-                  {"median_ate_change_pct", Median(ate_change[v.key])},
-                  {"median_afe_change_pts", Median(afe_change[v.key])},
-                  {"median_point_err_change_pct", Median(pe_change[v.key])}};
+                  {"median_ate_change_pct", eval::MedianOfFinite(ate_change[v.key])},
+                  {"median_afe_change_pts", eval::MedianOfFinite(afe_change[v.key])},
+                  {"median_point_err_change_pct", eval::MedianOfFinite(pe_change[v.key])}};
     if (print)
       std::printf("%-22s ATE lower on %d of %d segments (%.0f %%), median ATE change %+.1f %%, median AFE change "
                   "%+.2f points, median point error change %+.1f %%\n",
                   v.label.c_str(), improved[v.key], counted[v.key], 100.0 * improved[v.key] / counted[v.key],
-                  Median(ate_change[v.key]), Median(afe_change[v.key]), Median(pe_change[v.key]));
+                  eval::MedianOfFinite(ate_change[v.key]), eval::MedianOfFinite(afe_change[v.key]), eval::MedianOfFinite(pe_change[v.key]));
   }
-  agg["median_ate_pretrained_m"] = Median(ate_pre_all);
-  agg["median_afe_pretrained_pct"] = Median(afe_pre_all);
-  agg["median_ate_collapsed_m"] = Median(ate_collapsed_all);
+  agg["median_ate_pretrained_m"] = eval::MedianOfFinite(ate_pre_all);
+  agg["median_afe_pretrained_pct"] = eval::MedianOfFinite(afe_pre_all);
+  agg["median_ate_collapsed_m"] = eval::MedianOfFinite(ate_collapsed_all);
   for (int k = 0; k < 3; ++k)
-    if (!lq_all[k].empty()) agg[std::string("median_label_over_pred_err_") + lq_keys[k]] = Median(lq_all[k]);
+    if (!lq_all[k].empty()) agg[std::string("median_label_over_pred_err_") + lq_keys[k]] = eval::MedianOfFinite(lq_all[k]);
   if (print)
     std::printf("pretrained: median ATE %.3f m (all cameras at one point: %.3f m), median AFE %.2f %%\n"
                 "(ATE in m; AFE in %%; PE: pairwise point error, Eq. 11-12; ATE 1pt: the ATE of a trajectory collapsed "
@@ -272,8 +264,8 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
                 "pseudo-labels' point error over the pretrained predictions' on the same selected pixels, view 1 and "
                 "view 2, and LP2 the same on every view-2 pixel: below 1, the labels know better than the model)\n"
                 "median label/prediction error: view 1 selected %.2f, view 2 selected %.2f, view 2 all %.2f\n",
-                Median(ate_pre_all), Median(ate_collapsed_all), Median(afe_pre_all), Median(lq_all[0]),
-                Median(lq_all[1]), Median(lq_all[2]));
+                eval::MedianOfFinite(ate_pre_all), eval::MedianOfFinite(ate_collapsed_all), eval::MedianOfFinite(afe_pre_all), eval::MedianOfFinite(lq_all[0]),
+                eval::MedianOfFinite(lq_all[1]), eval::MedianOfFinite(lq_all[2]));
   summary["aggregate"] = agg;
   return summary;
 }

@@ -23,6 +23,18 @@ double Median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
+}  // namespace
+
+double MedianOfFinite(std::vector<double> v) {
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+namespace {
+
 // nanoflann adaptor over the columns of a 3xN matrix.
 struct CloudAdaptor {
   const Eigen::Matrix3Xd& pts;

@@ -34,6 +34,11 @@ StatusOr<AteResult> ComputeAteFromPoses(const std::vector<Eigen::Matrix4d>& est_
 // estimate near it has recovered no motion at all. NaN for no poses.
 double CollapsedAte(const std::vector<Eigen::Vector3d>& gt_centres);
 
+// The median of the finite values of `v` (the mean of the middle two for an
+// even count), NaN when none is finite: how the study and the probe summarize
+// per-segment figures, some of which are missing.
+double MedianOfFinite(std::vector<double> v);
+
 // Mean of |f - f_gt| / f_gt (a fraction; AFE in % is 100x).
 StatusOr<double> MeanRelativeFocalError(const std::vector<double>& est, const std::vector<double>& gt);
 

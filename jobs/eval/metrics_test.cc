@@ -166,5 +166,13 @@ TEST(DepthErrorTest, MedianRelativeAfterScale) {
   EXPECT_FALSE(MedianRelativeDepthError({1}, {0}, 1.0).ok());
 }
 
+TEST(MedianOfFiniteTest, SkipsMissingValuesAndAveragesTheMiddleTwo) {
+  EXPECT_DOUBLE_EQ(MedianOfFinite({3, 1, 2}), 2);
+  EXPECT_DOUBLE_EQ(MedianOfFinite({4, 1, 3, 2}), 2.5);
+  EXPECT_DOUBLE_EQ(MedianOfFinite({NAN, 5, INFINITY, 1}), 3);
+  EXPECT_TRUE(std::isnan(MedianOfFinite({})));
+  EXPECT_TRUE(std::isnan(MedianOfFinite({NAN})));
+}
+
 }  // namespace
 }  // namespace fleetcal::eval
