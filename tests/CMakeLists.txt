@@ -88,3 +88,12 @@ set_tests_properties(bench_model_check PROPERTIES TIMEOUT 300)
 # Issue 2: `fleetcal bench scheduler --json` prints exactly its three figures.
 add_test(NAME bench_scheduler_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_scheduler_check.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_scheduler_check PROPERTIES TIMEOUT 120)
+
+# The fault-injecting TCP proxy the lossy-network tests put between workers
+# and the scheduler (latency, jitter, bandwidth cap, resets, partitions).
+add_library(fleetcal_fault_proxy STATIC fault_proxy.cc)
+target_link_libraries(fleetcal_fault_proxy PUBLIC Threads::Threads)
+fleetcal_add_test(fault_proxy_test
+  SOURCES fault_proxy_test.cc
+  LIBS fleetcal_fault_proxy
+  TIMEOUT 120)

@@ -18,6 +18,7 @@
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include "common/curve.h"
 #include "common/job.h"
 #include "common/logging.h"
 #include "tools/child_process.h"
@@ -127,8 +128,16 @@ int main(int argc, char** argv) {
   app.add_option("--sleep-ms", g_sleep_ms, "how long a sleep job sleeps");
   std::vector<std::string> kinds = {"sleep"};
   app.add_option("--kinds", kinds, "kinds the sleep handler takes (default: sleep)")->delimiter(',');
+  fleetcal::curve::KeyFiles keys;
+  app.add_option("--keys", keys.dir, "CURVE keys folder (fleetcal keygen), as the real worker's --keys");
   CLI11_PARSE(app, argc, argv);
   (void)fleetcal::InitLogging("info", false, "test-worker");
+  auto loaded = fleetcal::curve::LoadClientKeys(keys, "worker");
+  if (!loaded.ok()) {
+    spdlog::error("{}", loaded.status().ToString());
+    return 2;
+  }
+  o.curve_keys = std::move(*loaded);
   fleetcal::HandlerRegistry registry;
   for (const auto& kind : kinds) registry.Register(kind, Sleep);
   fleetcal::worker::Worker w(o, &registry);
