@@ -97,3 +97,11 @@ fleetcal_add_test(fault_proxy_test
   SOURCES fault_proxy_test.cc
   LIBS fleetcal_fault_proxy
   TIMEOUT 120)
+fleetcal_add_test(lossy_network_test
+  SOURCES lossy_network_test.cc
+  LIBS fleetcal_fault_proxy fleetcal_storage
+  TIMEOUT 600)
+target_compile_definitions(lossy_network_test PRIVATE
+  FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
+  TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
+add_dependencies(lossy_network_test fleetcal fleetcal_test_worker)

@@ -14,6 +14,7 @@
 
 #include "common/ids.h"
 #include "storage/store.h"
+#include "tests/cluster_test_fixture.h"
 #include "tests/process.h"
 
 namespace fleetcal {
@@ -21,141 +22,8 @@ namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+using testing::ClusterTest;
 using testing::Process;
-
-class ClusterTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fleetcal-it-" + RandomHex(4));
-    fs::create_directories(dir_);
-    db_ = (dir_ / "fleetcal.db").string();
-    port_ = testing::FreePort();
-    endpoint_ = "tcp://127.0.0.1:" + std::to_string(port_);
-  }
-  void TearDown() override {
-    workers_.clear();
-    scheduler_.reset();
-    if (!HasFailure()) {
-      std::error_code ec;
-      fs::remove_all(dir_, ec);
-    } else {
-      std::cerr << "logs kept in " << dir_ << "\n";
-    }
-  }
-
-  std::unique_ptr<Process> StartScheduler(int64_t lease_ms) {
-    auto p = std::make_unique<Process>();
-    EXPECT_TRUE(p->Start({FLEETCAL_BIN, "--log-level", "warn", "scheduler", "--db", db_,
-                          "--bind", endpoint_, "--heartbeat-ms", "200", "--lease-ms",
-                          std::to_string(lease_ms), "--backoff-ms", "100"},
-                         (dir_ / "scheduler.log").string()));
-    return p;
-  }
-  void StartWorker(const std::string& id, int slots, int sleep_ms) {
-    auto p = std::make_unique<Process>();
-    EXPECT_TRUE(p->Start({TEST_WORKER_BIN, "--connect", endpoint_, "--id", id, "--slots",
-                          std::to_string(slots), "--heartbeat-ms", "200", "--liveness", "4",
-                          "--result-retry-ms", "1000", "--reconnect-max-ms", "1000",
-                          "--scratch", (dir_ / "scratch" / id).string(), "--sleep-ms",
-                          std::to_string(sleep_ms)},
-                         (dir_ / (id + ".log")).string()));
-    workers_[id] = std::move(p);
-  }
-  // A segment list of `n` existing folders.
-  std::string MakeSegments(int n) {
-    std::string list = (dir_ / "segments.txt").string();
-    std::ofstream out(list);
-    out << "# test segments\n";
-    for (int i = 0; i < n; ++i) {
-      std::string name = "seg" + std::to_string(i);
-      fs::create_directories(dir_ / "segs" / name);
-      out << "segs/" << name << "\n";
-    }
-    return list;
-  }
-  int Cli(std::vector<std::string> args, std::string* out) {
-    args.insert(args.begin(), {FLEETCAL_BIN, "--log-level", "error"});
-    return testing::RunCommand(args, (dir_ / "cli.out").string(), out);
-  }
-  // The sleep length is the workers' (--sleep-ms): the run config stays the
-  // product's.
-  std::string Submit(int segments, const std::string& kinds) {
-    std::string out;
-    int rc = -1;
-    // The scheduler may still be starting: wait until `status` answers, then
-    // submit once (a retried submit whose reply was slow would queue twice).
-    for (int i = 0; i < 50; ++i) {
-      std::string ignored;
-      if (Cli({"status", "--json", "--connect", endpoint_}, &ignored) == 0) break;
-      std::this_thread::sleep_for(std::chrono::milliseconds(200));
-    }
-    rc = Cli({"submit", MakeSegments(segments), "--job-kinds", kinds, "--connect", endpoint_}, &out);
-    EXPECT_EQ(rc, 0) << out;
-    while (!out.empty() && (out.back() == '\n' || out.back() == ' ')) out.pop_back();
-    return out;
-  }
-  json Status(const std::string& run) {
-    std::string out;
-    int rc = Cli({"status", run, "--json", "--connect", endpoint_}, &out);
-    if (rc != 0 && rc != 1) return json();
-    auto j = json::parse(out, nullptr, false);
-    return j.is_discarded() ? json() : j;
-  }
-  // Polls until the run leaves "active" or `timeout_s` passes.
-  json WaitRun(const std::string& run, int timeout_s) {
-    auto end = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
-    json s;
-    while (std::chrono::steady_clock::now() < end) {
-      s = Status(run);
-      if (s.is_object() && s["state"] != "active") return s;
-      std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    }
-    return s;
-  }
-  void ExpectStoreCheckPasses() {
-    std::string out;
-    EXPECT_EQ(Cli({"store", "check", "--db", db_}, &out), 0) << out;
-  }
-  // Opens the stored run after the scheduler stopped: one artifact and one
-  // metric per job, every job succeeded.
-  void ExpectExactlyOneResultPerJob(const std::string& run, size_t jobs) {
-    storage::StoreOptions so;
-    so.path = db_;
-    so.read_only = true;
-    auto store = storage::Store::Open(so);
-    ASSERT_TRUE(store.ok()) << store.status();
-    auto list = (*store)->ListJobs(run);
-    ASSERT_TRUE(list.ok()) << list.status();
-    EXPECT_EQ(list->size(), jobs);
-    for (const auto& j : *list) {
-      EXPECT_EQ(j.state, storage::JobState::kSucceeded) << j.id << ": " << j.error;
-      auto arts = (*store)->ListArtifacts(j.id);
-      ASSERT_TRUE(arts.ok());
-      EXPECT_EQ(arts->size(), 1u) << j.id;
-      if (arts->size() == 1) {
-        // The stored bytes are those of the attempt that succeeded.
-        auto bytes = (*store)->ReadBlob((*arts)[0].sha256);
-        ASSERT_TRUE(bytes.ok()) << bytes.status();
-        EXPECT_EQ(bytes->rfind("job=" + j.id + " attempt=" + std::to_string(j.attempt) + "\n", 0),
-                  0u);
-      }
-    }
-    auto metrics = (*store)->ListMetrics(run);
-    ASSERT_TRUE(metrics.ok());
-    EXPECT_EQ(metrics->size(), jobs);
-  }
-  void StopScheduler() {
-    scheduler_->Signal(SIGTERM);
-    EXPECT_EQ(scheduler_->Wait(10'000), 0);
-  }
-
-  fs::path dir_;
-  std::string db_;
-  int port_ = 0;
-  std::string endpoint_;
-  std::unique_ptr<Process> scheduler_;
-  std::map<std::string, std::unique_ptr<Process>> workers_;
-};
 
 TEST_F(ClusterTest, ThreeWorkersRunTwoHundredJobs) {
   scheduler_ = StartScheduler(3000);

@@ -68,14 +68,15 @@ void AddCalibration(const fleetcal::JobSpec& spec, fleetcal::JobResult* r) {
 }
 
 std::atomic<bool> g_stop{false};
-int64_t g_sleep_ms = 50;  // --sleep-ms; spec.config.sleep_ms wins when present
+int64_t g_sleep_ms = 50;    // --sleep-ms; spec.config.sleep_ms wins when present
+int64_t g_blob_bytes = 0;   // --blob-bytes; spec.config.blob_bytes wins when present
 void OnSignal(int) { g_stop = true; }
 
 fleetcal::StatusOr<fleetcal::JobResult> Sleep(const fleetcal::JobSpec& spec,
                                               fleetcal::JobContext& ctx) {
   const nlohmann::json config = spec.spec.value("config", nlohmann::json::object());
   const int64_t ms = config.value("sleep_ms", g_sleep_ms);
-  const int64_t pad = config.value("blob_bytes", 0);
+  const int64_t pad = config.value("blob_bytes", g_blob_bytes);
   ctx.Log("sleeping " + std::to_string(ms) + " ms, attempt " + std::to_string(spec.attempt));
   // spec.config.fail_attempts: the first N attempts fail (retryable), for
   // tests of retries and of the logs of failed attempts.
@@ -126,6 +127,7 @@ int main(int argc, char** argv) {
   app.add_option("--scratch", o.scratch_root);
   app.add_option("--drain-timeout-ms", o.drain_timeout_ms, "on SIGTERM: wait this long for jobs");
   app.add_option("--sleep-ms", g_sleep_ms, "how long a sleep job sleeps");
+  app.add_option("--blob-bytes", g_blob_bytes, "pad each job's adapter to about this size (chunked uploads)");
   std::vector<std::string> kinds = {"sleep"};
   app.add_option("--kinds", kinds, "kinds the sleep handler takes (default: sleep)")->delimiter(',');
   fleetcal::curve::KeyFiles keys;
