@@ -101,6 +101,7 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
     a.Field("exclude_below", &c.align.exclude_below);
     a.Field("conf_transform", &c.align.conf_transform);
     a.Field("robust", &c.align.robust);
+    a.Field("focal", &c.align.focal);
     return a.Finish();
   });
   r.Object("pseudo", [&](const json& o, const std::string& w) {
@@ -181,6 +182,8 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(align.exclude_below >= 0, "align.exclude_below must be >= 0"));
   RETURN_IF_ERROR(Require(align.conf_transform == "log" || align.conf_transform == "none",
                           "align.conf_transform must be \"log\" or \"none\""));
+  RETURN_IF_ERROR(Require(align.focal == "fit" || align.focal == "known",
+                          "align.focal must be \"fit\" or \"known\", got \"" + align.focal + "\""));
   RETURN_IF_ERROR(Require(pseudo.cutoff >= 0, "pseudo.cutoff must be >= 0"));
   RETURN_IF_ERROR(Require(pseudo.select == "calibrated" || pseudo.select == "raw",
                           "pseudo.select must be \"calibrated\" or \"raw\""));
@@ -223,6 +226,7 @@ nlohmann::json RunConfig::ToJson() const {
                 {"reweight_every", align.reweight_every}, {"mu", align.mu},
                 {"exclude_below", align.exclude_below}, {"conf_transform", align.conf_transform},
                 {"robust", align.robust}};
+  if (align.focal != "fit") j["align"]["focal"] = align.focal;  // as calib_sampling
   j["pseudo"] = {{"cutoff", pseudo.cutoff}, {"select", pseudo.select}, {"keep_fraction", pseudo.keep_fraction}};
   if (pseudo.source != "alignment") j["pseudo"]["source"] = pseudo.source;  // as calib_sampling
   if (pseudo.keep_by != "scene") j["pseudo"]["keep_by"] = pseudo.keep_by;

@@ -29,6 +29,12 @@ struct AlignConfig {
   double exclude_below = 0.5;  // weight 0 below this (transformed) confidence
   std::string conf_transform = "log";  // "log" (official conf_trf) or "none"
   bool robust = true;          // false: the plain aligner (weights = confidence)
+  // "fit": every view's focal is estimated (Eq. 2) and refined, the paper's
+  // self-calibration. "known": fixed to the segment's intrinsics (fx scaled to
+  // the model's image size), as DUSt3R's preset_focal, for calibrated rigs;
+  // a segment without intrinsics is then an error, and the evaluate job
+  // reports no AFE (the focal is an input, not a result).
+  std::string focal = "fit";
 };
 
 struct PseudoLabelConfig {

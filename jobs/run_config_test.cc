@@ -94,5 +94,29 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
   EXPECT_EQ(RunConfig::FromFile("no/such/run.json").status().code(), StatusCode::kNotFound);
 }
 
+TEST(RunConfigTest, AlignFocalIsFitOrKnownAndKnownChangesTheLineage) {
+  auto def = RunConfig::FromJson(json::object());
+  ASSERT_TRUE(def.ok());
+  EXPECT_EQ(def->align.focal, "fit");
+  EXPECT_FALSE(def->ToJson()["align"].contains("focal")) << "the hash of configs without it stays";
+  auto fit = RunConfig::FromJson(json::parse(R"({"align":{"focal":"fit"}})"));
+  ASSERT_TRUE(fit.ok()) << fit.status();
+  EXPECT_EQ(fit->Hash(), def->Hash());
+  auto known = RunConfig::FromJson(json::parse(R"({"align":{"focal":"known"}})"));
+  ASSERT_TRUE(known.ok()) << known.status();
+  EXPECT_NE(known->Hash(), def->Hash());
+  auto again = RunConfig::FromJson(known->ToJson());
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_EQ(again->align.focal, "known");
+  EXPECT_EQ(again->Hash(), known->Hash());
+  for (const char* text : {R"({"align":{"focal":"preset"}})", R"({"align":{"focal":true}})",
+                           R"({"align":{"focal":500}})", R"({"align":{"focals":"known"}})"}) {
+    auto r = RunConfig::FromJson(json::parse(text));
+    ASSERT_FALSE(r.ok()) << text;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find("align.focal"), std::string::npos) << r.status();
+  }
+}
+
 }  // namespace
 }  // namespace fleetcal::jobs

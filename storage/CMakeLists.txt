@@ -6,6 +6,7 @@ add_library(fleetcal_storage STATIC
   store_results.cc
   store_aliases.cc
   adapter_lineage.cc
+  fault_pause.cc
 )
 target_link_libraries(fleetcal_storage
   PUBLIC fleetcal_common

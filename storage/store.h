@@ -149,6 +149,9 @@ struct StoreOptions {
   int checkpoint_interval_ms = 200;
   // Tests only: called at named points inside writes (see kFaultResultBlobsDurable);
   // a non-ok Status aborts the write there, as a crash at that point would.
+  // Without a hook, FLEETCAL_STORE_PAUSE_AT=<point> in the environment stops
+  // the process at that point (storage/fault_pause.h), for tests that SIGKILL
+  // a real scheduler mid-transaction.
   std::function<Status(const std::string& point)> fault_hook;
   Status Check() const;
 };
@@ -159,6 +162,8 @@ inline constexpr const char* kFaultResultBlobsDurable = "result.blobs_durable";
 inline constexpr const char* kFaultJobsUpdate = "jobs.update";
 // Promote: every champion row of the batch written, the transaction not committed.
 inline constexpr const char* kFaultPromoteWritten = "promote.written";
+// Promote: the first champion row of the batch written, the others not yet.
+inline constexpr const char* kFaultPromoteFirstWritten = "promote.first_written";
 
 struct CheckReport {
   bool integrity_ok = false;

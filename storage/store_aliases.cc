@@ -210,6 +210,7 @@ Status Store::Promote(const std::vector<Promotion>& promotions, const std::strin
   // leaves every scene's champion as it was.
   Transaction txn(&db);
   RETURN_IF_ERROR(txn.Begin());
+  bool first = true;
   for (const Promotion& p : promotions) {
     ASSIGN_OR_RETURN(PromotedAdapter adapter, CheckPromotable(db, p));
     ASSIGN_OR_RETURN(int64_t champion, CurrentAlias(db, p.scene, adapter.base_sha256, kChampion));
@@ -219,6 +220,8 @@ Status Store::Promote(const std::vector<Promotion>& promotions, const std::strin
                                 AliasEvent(kChampion, p.scene, adapter.base_sha256, p.artifact,
                                            champion, by),
                                 now));
+    if (first) RETURN_IF_ERROR(impl_->Fault(kFaultPromoteFirstWritten));
+    first = false;
   }
   RETURN_IF_ERROR(impl_->Fault(kFaultPromoteWritten));
   return txn.Commit();

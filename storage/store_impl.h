@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "storage/blobs.h"
+#include "storage/fault_pause.h"
 #include "storage/sqlite_db.h"
 #include "storage/store.h"
 
@@ -42,7 +43,9 @@ struct Store::Impl {
     return Status::Ok();
   }
   Status Fault(const char* point) const {
-    return options.fault_hook ? options.fault_hook(point) : Status::Ok();
+    if (options.fault_hook) return options.fault_hook(point);
+    PauseIfAsked(point);
+    return Status::Ok();
   }
 };
 

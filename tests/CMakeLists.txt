@@ -68,6 +68,17 @@ set_tests_properties(e2e_nightly PROPERTIES TIMEOUT 600 LABELS e2e)
 add_test(NAME e2e_promote COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_promote.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_promote PROPERTIES TIMEOUT 600 LABELS e2e)
 
+# Issue 16: a scheduler SIGKILLed inside a promotion's transaction leaves every
+# old champion (all or nothing), over real processes.
+fleetcal_add_test(promote_kill_test
+  SOURCES promote_kill_test.cc
+  LIBS fleetcal_scheduler fleetcal_storage
+  TIMEOUT 300)
+target_compile_definitions(promote_kill_test PRIVATE
+  FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
+  TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
+add_dependencies(promote_kill_test fleetcal fleetcal_test_worker)
+
 add_test(NAME e2e_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_study.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_study PROPERTIES TIMEOUT 600 LABELS e2e)
 

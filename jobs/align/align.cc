@@ -82,6 +82,10 @@ Status AlignOptions::Check() const {
   if (threads < 1) return InvalidArgument("align options: threads must be >= 1");
   if (!std::isfinite(exclusion_threshold) || !std::isfinite(pseudo_label_cutoff))
     return InvalidArgument("align options: thresholds must be finite");
+  for (size_t v = 0; v < known_focals.size(); ++v)
+    if (!(known_focals[v] > 0.0) || !std::isfinite(known_focals[v]))
+      return InvalidArgument("align options: known focal of view " + std::to_string(v) + " must be > 0, got " +
+                             std::to_string(known_focals[v]));
   if (device != "cpu" && device.rfind("cuda", 0) != 0)
     return InvalidArgument("align options: device '" + device + "' is not cpu or cuda[:N]");
   return Status::Ok();
@@ -90,6 +94,9 @@ Status AlignOptions::Check() const {
 StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOptions& options) {
   RETURN_IF_ERROR(options.Check());
   RETURN_IF_ERROR(problem.Validate());
+  if (!options.known_focals.empty() && options.known_focals.size() != static_cast<size_t>(problem.num_views))
+    return InvalidArgument("align options: " + std::to_string(options.known_focals.size()) +
+                           " known focals for " + std::to_string(problem.num_views) + " views");
   const auto t0 = std::chrono::steady_clock::now();
   ASSIGN_OR_RETURN(AlignmentState state, InitializeSpanningTree(problem, options));
   const auto t1 = std::chrono::steady_clock::now();

@@ -94,6 +94,10 @@ struct AlignOptions {
   // "cpu" or "cuda[:N]": where the libtorch solver runs.
   std::string device = "cpu";
   AlignSolver solver = AlignSolver::kAuto;
+  // Known intrinsics (DUSt3R's preset_focal): one focal per view, pixels at
+  // the problem's size, that initialization and the solver keep fixed instead
+  // of estimating (Eq. 2) and refining them. Empty: every focal is fitted.
+  std::vector<double> known_focals;
 
   Status Check() const;
 };

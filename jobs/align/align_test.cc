@@ -16,12 +16,8 @@ namespace {
 void ExpectRecovers(const testing::SyntheticScene& scene, const AlignResult& r, double centre_tol,
                     double rot_tol_deg, double focal_tol) {
   const int n = scene.problem.num_views;
-  Eigen::Matrix3Xd est(3, n), gt(3, n);
-  for (int v = 0; v < n; ++v) {
-    est.col(v) = r.views[v].world_from_cam.topRightCorner<3, 1>();
-    gt.col(v) = scene.world_from_cam[v].translation;
-  }
-  auto sim = EstimateSim3Umeyama(est, gt);
+  Eigen::Matrix3Xd est, gt;
+  auto sim = testing::CentresOntoTruth(scene, r, &est, &gt);
   ASSERT_TRUE(sim.ok()) << sim.status();
   const double path = (gt.col(n - 1) - gt.col(0)).norm();
   for (int v = 0; v < n; ++v) {

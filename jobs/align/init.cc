@@ -39,6 +39,38 @@ std::vector<double> Transform(const Sim3d& t, const std::vector<float>& pts) {
   return out;
 }
 
+// Focal of every view from its own-frame point maps (Eq. 2): the median over
+// the edges (v, *) is robust to one bad pair. A view that is only ever the
+// second of its pairs (the last frame of a time-ordered graph) has no
+// own-frame map and starts at the median focal of the others; the solver
+// refines it like every focal.
+StatusOr<std::vector<double>> EstimateFocals(const AlignProblem& problem, const std::vector<bool>& has_own_map,
+                                             const AlignOptions& options) {
+  const int n_views = problem.num_views;
+  std::vector<double> focal(n_views, 0.0);
+  std::vector<double> all_focals;
+  for (int v = 0; v < n_views; ++v) {
+    if (!has_own_map[v]) continue;
+    std::vector<double> estimates;
+    for (const auto& e : problem.edges) {
+      if (e.i != v) continue;
+      auto f = EstimateFocalWeiszfeld(e.pts_i, e.conf_i, problem.height, problem.width, options.focal_iterations);
+      if (f.ok()) estimates.push_back(*f);
+    }
+    if (estimates.empty())
+      return InvalidArgument("alignment init: no usable point map of view " + std::to_string(v) +
+                             " in its own frame to estimate its focal");
+    std::nth_element(estimates.begin(), estimates.begin() + estimates.size() / 2, estimates.end());
+    focal[v] = estimates[estimates.size() / 2];
+    all_focals.push_back(focal[v]);
+  }
+  if (all_focals.empty()) return InvalidArgument("alignment init: no view is the first of any edge");
+  std::nth_element(all_focals.begin(), all_focals.begin() + all_focals.size() / 2, all_focals.end());
+  for (int v = 0; v < n_views; ++v)
+    if (!has_own_map[v]) focal[v] = all_focals[all_focals.size() / 2];
+  return focal;
+}
+
 }  // namespace
 
 double EdgeScore(const PairPrediction& edge) { return Mean(edge.conf_i) * Mean(edge.conf_j); }
@@ -58,33 +90,15 @@ StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
   state.depth.assign(n_views, std::vector<double>(P, 1.0));
   state.world_from_pair.resize(n_edges);
 
-  // Focal of every view from its own-frame point maps (Eq. 2): the median over
-  // the edges (v, *) is robust to one bad pair. A view that is only ever the
-  // second of its pairs (the last frame of a time-ordered graph) has no
-  // own-frame map and starts at the median focal of the others; the solver
-  // refines it like every focal.
+  // Which views have a map in their own frame (are the first of some edge):
+  // those are placed along the spanning tree, the others from their rays.
   std::vector<bool> has_own_map(n_views, false);
-  std::vector<double> all_focals;
-  for (int v = 0; v < n_views; ++v) {
-    std::vector<double> estimates;
-    for (const auto& e : problem.edges) {
-      if (e.i != v) continue;
-      has_own_map[v] = true;
-      auto f = EstimateFocalWeiszfeld(e.pts_i, e.conf_i, H, W, options.focal_iterations);
-      if (f.ok()) estimates.push_back(*f);
-    }
-    if (!has_own_map[v]) continue;
-    if (estimates.empty())
-      return InvalidArgument("alignment init: no usable point map of view " + std::to_string(v) +
-                             " in its own frame to estimate its focal");
-    std::nth_element(estimates.begin(), estimates.begin() + estimates.size() / 2, estimates.end());
-    state.focal[v] = estimates[estimates.size() / 2];
-    all_focals.push_back(state.focal[v]);
+  for (const auto& e : problem.edges) has_own_map[e.i] = true;
+  if (!options.known_focals.empty()) {
+    state.focal = options.known_focals;  // preset (known intrinsics): nothing to estimate
+  } else {
+    ASSIGN_OR_RETURN(state.focal, EstimateFocals(problem, has_own_map, options));
   }
-  if (all_focals.empty()) return InvalidArgument("alignment init: no view is the first of any edge");
-  std::nth_element(all_focals.begin(), all_focals.begin() + all_focals.size() / 2, all_focals.end());
-  for (int v = 0; v < n_views; ++v)
-    if (!has_own_map[v]) state.focal[v] = all_focals[all_focals.size() / 2];
 
   // Global points of each view, placed along the maximum spanning tree (Prim).
   std::vector<std::vector<double>> pts3d(n_views);

@@ -42,9 +42,11 @@ using Mat7 = Eigen::Matrix<double, 7, 7>;
 // One view's pose, focal and depths given per-pixel targets (weighted mean of
 // all pairs' aligned predictions) and their total weights: Gauss-Newton on
 // (rotation, centre, log focal) with the depths eliminated (Schur), then the
-// depths in closed form (the point on the ray nearest the target).
+// depths in closed form (the point on the ray nearest the target). A known
+// focal (`focal_fixed`) drops out of the step: its Jacobian column is zero, so
+// the pose is solved on its own and the focal stays exactly as given.
 void SolveView(const std::vector<double>& target, const std::vector<double>& wsum, int H, int W,
-               int gn_iterations, Rigid3d* T, double* focal, std::vector<double>* depth) {
+               int gn_iterations, bool focal_fixed, Rigid3d* T, double* focal, std::vector<double>* depth) {
   const size_t P = static_cast<size_t>(H) * W;
   for (int it = 0; it < gn_iterations; ++it) {
     Mat7 A = Mat7::Zero();
@@ -64,7 +66,8 @@ void SolveView(const std::vector<double>& target, const std::vector<double>& wsu
         Eigen::Matrix<double, 3, 7> J;
         J.leftCols<3>() = -Skew(d * c);  // left rotation increment about the centre
         J.middleCols<3>(3).setIdentity();
-        J.col(6) = d * (R * Eigen::Vector3d(-a.x(), -a.y(), 0.0));  // f <- f exp(dphi)
+        J.col(6) = focal_fixed ? Eigen::Vector3d::Zero()
+                               : Eigen::Vector3d(d * (R * Eigen::Vector3d(-a.x(), -a.y(), 0.0)));  // f <- f exp(dphi)
         const double hdd = wk * c.squaredNorm();
         const Eigen::Matrix<double, 1, 7> hdc = wk * c.transpose() * J;
         const double gd = wk * c.dot(r);
@@ -77,7 +80,7 @@ void SolveView(const std::vector<double>& target, const std::vector<double>& wsu
     if (!delta.allFinite()) break;
     T->rotation = ExpSO3(delta.head<3>()) * T->rotation;
     T->translation += delta.segment<3>(3);
-    *focal *= std::exp(std::clamp(delta(6), -0.5, 0.5));
+    if (!focal_fixed) *focal *= std::exp(std::clamp(delta(6), -0.5, 0.5));
     // Depths in closed form for the new pose and focal.
     double mean_depth = 0.0;
     for (double d : *depth) mean_depth += d;
@@ -278,7 +281,7 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
       for (size_t k = 0; k < P; ++k)
         if (wsum[k] > 0.0)
           for (int q = 0; q < 3; ++q) target[3 * k + q] /= wsum[k];
-      SolveView(target, wsum, H, W, /*gn_iterations=*/1, &state->world_from_cam[v],
+      SolveView(target, wsum, H, W, /*gn_iterations=*/1, !options.known_focals.empty(), &state->world_from_cam[v],
                 &state->focal[v], &state->depth[v]);
     });
 

@@ -85,6 +85,7 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
 
     // State tensors.
     auto R = torch::empty({N, 3, 3}, f64), t = torch::empty({N, 3}, torch::kFloat64);
+    const bool focal_fixed = !options.known_focals.empty();
     auto focal = torch::empty({N}, torch::kFloat64), D_h = torch::empty({N, P}, torch::kFloat64);
     for (int64_t v = 0; v < N; ++v) {
       R[v] = ToTensor(state->world_from_cam[v].rotation, f64);
@@ -178,7 +179,9 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
       auto dc = D.unsqueeze(-1) * c;
       auto r = dc + t.unsqueeze(1) - target;
       auto a_f = torch::stack({-a.select(-1, 0), -a.select(-1, 1), torch::zeros({N, P}, f64)}, -1);
-      auto j_f = D.unsqueeze(-1) * torch::einsum("nij,npj->npi", {R, a_f});
+      // A known focal: its Jacobian column is zero and it is never updated.
+      auto j_f = focal_fixed ? torch::zeros({N, P, 3}, f64)
+                             : D.unsqueeze(-1) * torch::einsum("nij,npj->npi", {R, a_f});
       auto J = torch::cat({-SkewBatch(dc), eye3.expand({N, P, 3, 3}), j_f.unsqueeze(-1)}, -1);  // [N,P,3,7]
       auto Wp = torch::where(has, wsum, torch::zeros_like(wsum));
       auto hdd = (Wp * c.pow(2).sum(-1)).clamp_min(1e-300);
@@ -192,7 +195,7 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
       delta = torch::nan_to_num(delta, 0.0, 0.0, 0.0);
       R = ExpSO3Batch(delta.index({F::Slice(), F::Slice(0, 3)})).matmul(R);
       t = t + delta.index({F::Slice(), F::Slice(3, 6)});
-      focal = focal * torch::exp(delta.index({F::Slice(), 6}).clamp(-0.5, 0.5));
+      if (!focal_fixed) focal = focal * torch::exp(delta.index({F::Slice(), 6}).clamp(-0.5, 0.5));
       auto a2 = rays(focal);
       auto q = torch::einsum("nji,npj->npi", {R, target - t.unsqueeze(1)});  // R^T (target - t)
       auto min_depth = (1e-4 * D.mean(1, true)).expand({N, P});

@@ -88,4 +88,18 @@ inline SyntheticScene MakeSyntheticScene(int n_views, int height, int width, dou
   return s;
 }
 
+// The similarity that best maps the estimated camera centres of `r` onto the
+// scene's true ones (gauge-free comparison), and both sets of centres.
+inline StatusOr<Sim3d> CentresOntoTruth(const SyntheticScene& scene, const AlignResult& r, Eigen::Matrix3Xd* est,
+                                        Eigen::Matrix3Xd* gt) {
+  const int n = scene.problem.num_views;
+  est->resize(3, n);
+  gt->resize(3, n);
+  for (int v = 0; v < n; ++v) {
+    est->col(v) = r.views[v].world_from_cam.topRightCorner<3, 1>();
+    gt->col(v) = scene.world_from_cam[v].translation;
+  }
+  return EstimateSim3Umeyama(*est, *gt);
+}
+
 }  // namespace fleetcal::align::testing

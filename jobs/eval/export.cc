@@ -69,10 +69,16 @@ StatusOr<std::vector<TimedPose>> ReadTumTrajectory(const std::string& path) {
   return poses;
 }
 
+namespace {
+std::string PlyHeader(size_t vertices) {
+  return "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(vertices) +
+         "\nproperty float x\nproperty float y\nproperty float z\n"
+         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+}
+}  // namespace
+
 std::string FormatPly(const std::vector<ColoredPoint>& points) {
-  std::string out = "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(points.size()) +
-                    "\nproperty float x\nproperty float y\nproperty float z\n"
-                    "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+  std::string out = PlyHeader(points.size());
   const size_t header = out.size();
   out.resize(header + 15 * points.size());
   char* dst = out.data() + header;
@@ -83,6 +89,31 @@ std::string FormatPly(const std::vector<ColoredPoint>& points) {
     dst += 15;
   }
   return out;
+}
+
+StatusOr<std::vector<ColoredPoint>> ParsePly(const std::string& bytes) {
+  const std::string end = "end_header\n";
+  const size_t header_end = bytes.find(end);
+  if (bytes.rfind("ply\nformat binary_little_endian 1.0\nelement vertex ", 0) != 0 || header_end == std::string::npos)
+    return InvalidArgument("PLY: not a binary little-endian PLY with a vertex element");
+  const std::string header = bytes.substr(0, header_end + end.size());
+  std::istringstream in(header.substr(header.find("element vertex ") + 15));
+  size_t n = 0;
+  if (!(in >> n)) return InvalidArgument("PLY: bad vertex count");
+  if (header != PlyHeader(n))
+    return InvalidArgument("PLY: properties are not float x y z, uchar red green blue");
+  const size_t body = header.size();
+  if (bytes.size() != body + 15 * n)
+    return InvalidArgument("PLY: " + std::to_string(n) + " vertices need " + std::to_string(15 * n) +
+                           " bytes after the header, got " + std::to_string(bytes.size() - body));
+  std::vector<ColoredPoint> points(n);
+  const char* src = bytes.data() + body;
+  for (auto& p : points) {
+    std::memcpy(p.position.data(), src, 12);
+    std::memcpy(p.rgb.data(), src + 12, 3);
+    src += 15;
+  }
+  return points;
 }
 
 Status WritePly(const std::string& path, const std::vector<ColoredPoint>& points) {

@@ -33,5 +33,7 @@ struct ColoredPoint {
 // binary_little_endian PLY: float x y z, uchar red green blue.
 std::string FormatPly(const std::vector<ColoredPoint>& points);
 Status WritePly(const std::string& path, const std::vector<ColoredPoint>& points);
+// Reads back that format (exactly that header); errors say what differs.
+StatusOr<std::vector<ColoredPoint>> ParsePly(const std::string& bytes);
 
 }  // namespace fleetcal::eval

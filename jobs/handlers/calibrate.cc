@@ -104,7 +104,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
 
     auto t2 = Clock::now();
     ctx.Progress("align" + stage_suffix, 0);
-    auto aligned = align::GlobalAlign(problem, MakeAlignOptions(cfg));
+    ASSIGN_OR_RETURN(align::AlignOptions align_options, AlignOptionsForViews(cfg, views, ref));
+    auto aligned = align::GlobalAlign(problem, align_options);
     if (!aligned.ok()) return aligned.status().WithContext("scene " + ref.scene + ": global alignment");
     d.seconds_align = Seconds(t2);
     d.align_loss = aligned->final_loss;

@@ -1,9 +1,10 @@
 // The evaluate job (paper Sec. 4.1): every k-th frame of the test split, the
 // pretrained and the self-calibrated model each through pairs and global
 // alignment; ATE, AFE, relative rotation error and, with ground-truth depth,
-// the pairwise point error (Eq. 11-12). Trajectories (TUM) and a PLY are the
-// artifacts. The pretrained result is cached on the worker per (segment
-// content, base model hash, config hash), so a rerun does not redo it.
+// the pairwise point error (Eq. 11-12). Trajectories (TUM), a PLY and the
+// calibrated cameras (focal, pose, image per frame) are the artifacts. The
+// pretrained result is cached on the worker per (segment content, base model
+// hash, config hash), so a rerun does not redo it.
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -14,6 +15,7 @@
 #include "common/sha256.h"
 #include "jobs/eval/export.h"
 #include "jobs/eval/metrics.h"
+#include "jobs/eval/reconstruction.h"
 #include "jobs/handlers/handlers.h"
 #include "jobs/handlers/pipeline.h"
 #include "jobs/model/lora.h"
@@ -29,21 +31,22 @@ struct VariantResult {
   std::map<std::string, double> metrics;
   std::vector<eval::TimedPose> trajectory;  // estimated camera-to-world, as aligned
   std::vector<eval::ColoredPoint> cloud;
+  std::vector<double> focals;  // as aligned (fitted or known), pixels at the views' size
 };
 
 StatusOr<VariantResult> EvaluateModel(model::Dust3rImpl& net, const ViewSet& views,
-                                      const std::vector<std::pair<int, int>>& edges, const RunConfig& cfg,
-                                      const std::string& device, JobContext& ctx, const std::string& variant) {
+                                      const std::vector<std::pair<int, int>>& edges,
+                                      const align::AlignOptions& align_options, const std::string& device,
+                                      JobContext& ctx, const std::string& variant) {
   ASSIGN_OR_RETURN(align::AlignProblem problem, PredictPairs(net, views, edges, device, &ctx, "predict " + variant));
   ctx.Progress("align " + variant, 0);
-  auto aligned = align::GlobalAlign(problem, MakeAlignOptions(cfg));
+  auto aligned = align::GlobalAlign(problem, align_options);
   if (!aligned.ok()) return aligned.status().WithContext("scene " + views.scene + ": " + variant + " global alignment");
   VariantResult r;
   std::vector<Eigen::Matrix4d> est;
-  std::vector<double> focals;
   for (size_t k = 0; k < aligned->views.size(); ++k) {
     est.push_back(aligned->views[k].world_from_cam);
-    focals.push_back(aligned->views[k].focal);
+    r.focals.push_back(aligned->views[k].focal);
     r.trajectory.push_back({views.timestamps[k], aligned->views[k].world_from_cam});
   }
   if (views.gt_world_from_cam.size() == views.images.size()) {
@@ -52,8 +55,10 @@ StatusOr<VariantResult> EvaluateModel(model::Dust3rImpl& net, const ViewSet& vie
     ASSIGN_OR_RETURN(eval::RotationErrorStats rre, eval::RelativeRotationError(est, views.gt_world_from_cam));
     r.metrics["rre_deg"] = rre.mean_deg;
   }
-  if (views.gt_focal.size() == views.images.size()) {
-    ASSIGN_OR_RETURN(double afe, eval::MeanRelativeFocalError(focals, views.gt_focal));
+  // A known focal is the truth by construction: AFE would measure nothing of
+  // the method, so it is not reported.
+  if (views.gt_focal.size() == views.images.size() && align_options.known_focals.empty()) {
+    ASSIGN_OR_RETURN(double afe, eval::MeanRelativeFocalError(r.focals, views.gt_focal));
     r.metrics["afe_pct"] = 100.0 * afe;
   }
   if (!views.gt_depth.empty() && views.gt_world_from_cam.size() == views.images.size() &&
@@ -147,6 +152,25 @@ std::optional<VariantResult> FromJson(const json& j) {
   return r;
 }
 
+// The calibrated cameras for `fleetcal export --format colmap`: the PLY has
+// the points, this the images, focals and poses they were aligned with.
+std::string ReconstructionOf(const std::string& scene, const data::Segment& seg, const ViewSet& views,
+                             const VariantResult& r) {
+  eval::Reconstruction rec;
+  rec.scene = scene;
+  rec.width = views.width;
+  rec.height = views.height;
+  for (size_t k = 0; k < r.trajectory.size(); ++k) {
+    eval::ReconstructionView v;
+    v.image_name = fs::path(seg.frames[views.positions[k]].image_path).filename().string();
+    v.timestamp = r.trajectory[k].timestamp;
+    v.focal = r.focals[k];
+    v.world_from_cam = r.trajectory[k].world_from_cam;
+    rec.views.push_back(v);
+  }
+  return eval::FormatReconstruction(rec);
+}
+
 }  // namespace
 
 StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
@@ -182,6 +206,7 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
   const int size = ModelImageSize(cfg, mc);
   ASSIGN_OR_RETURN(ViewSet views, LoadViews(*seg, positions, size, mc.patch_size));
   ASSIGN_OR_RETURN(auto edges, PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
+  ASSIGN_OR_RETURN(align::AlignOptions align_options, AlignOptionsForViews(cfg, views, ref));
 
   // Pretrained: from the cache when this exact evaluation ran before.
   ASSIGN_OR_RETURN(std::string key, PretrainedCacheKey(*seg, views, base, cfg));
@@ -194,7 +219,8 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
     cached = pretrained.has_value();
   }
   if (!pretrained) {
-    ASSIGN_OR_RETURN(VariantResult r, EvaluateModel(*base.net, views, edges, cfg, device, ctx, "pretrained"));
+    ASSIGN_OR_RETURN(VariantResult r,
+                     EvaluateModel(*base.net, views, edges, align_options, device, ctx, "pretrained"));
     pretrained = std::move(r);
     if (MakeDirs(CacheDir() + "/pretrained").ok()) {
       Status st = WriteFileAtomic(cache_file, ToJson(*pretrained).dump());
@@ -209,7 +235,8 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
   auto loaded = model::LoadAdapter(*base.net, adapter_path, base.sha256);
   if (!loaded.ok()) return loaded.status().WithContext("adapter of job " + spec.spec.value("calibrate_job", std::string("?")));
   model::MergeLora(*base.net);
-  ASSIGN_OR_RETURN(VariantResult calibrated, EvaluateModel(*base.net, views, edges, cfg, device, ctx, "calibrated"));
+  ASSIGN_OR_RETURN(VariantResult calibrated,
+                   EvaluateModel(*base.net, views, edges, align_options, device, ctx, "calibrated"));
 
   JobResult result;
   for (const auto& [variant, r] : {std::pair<std::string, const VariantResult*>{"pretrained", &*pretrained},
@@ -228,6 +255,8 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
   const std::string ply_path = ctx.scratch_dir() + "/calibrated.ply";
   RETURN_IF_ERROR(eval::WritePly(ply_path, calibrated.cloud));
   result.artifacts.push_back({"ply", "calibrated.ply", "", ply_path, {ref.scene}});
+  result.artifacts.push_back(
+      {"cameras", "cameras_calibrated.json", ReconstructionOf(ref.scene, *seg, views, calibrated), "", {ref.scene}});
   json diag = {{"job", spec.job},
                {"scene", ref.scene},
                {"frames", positions},
@@ -236,6 +265,7 @@ StatusOr<JobResult> RunEvaluate(const JobSpec& spec, JobContext& ctx) {
                {"base_model_sha256", base.sha256},
                {"adapter_scenes", loaded->scenes},
                {"run_config_sha256", cfg.Hash()},
+               {"focal", cfg.align.focal},
                {"pretrained", pretrained->metrics},
                {"calibrated", calibrated.metrics}};
   result.artifacts.push_back({"diagnostics", "evaluate_diagnostics.json", diag.dump(2), "", {ref.scene}});

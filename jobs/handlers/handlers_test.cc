@@ -16,6 +16,7 @@
 #include "jobs/data/synth.h"
 #include "jobs/eval/export.h"
 #include "jobs/eval/metrics.h"
+#include "jobs/eval/reconstruction.h"
 #include "jobs/handlers/handlers.h"
 #include "jobs/handlers/handlers_test_util.h"
 #include "jobs/run_config.h"
@@ -126,6 +127,20 @@ class HandlersTest : public testing::Test {
     s.scenes = {"seg"};
     s.spec = {{"run", "r1"}, {"segments", {{{"scene", "seg"}, {"path", root_ + "/seg"}}}}, {"config", Config()}};
     return s;
+  }
+
+  // Spec(kind, id) with `config` merged into its run config.
+  JobSpec SpecWith(const std::string& kind, const std::string& id, const nlohmann::json& config) const {
+    JobSpec s = Spec(kind, id);
+    s.spec["config"].merge_patch(config);
+    return s;
+  }
+
+  // `spec` on another segment.
+  static JobSpec OnSegment(JobSpec spec, const std::string& scene, const std::string& path) {
+    spec.spec["segments"] = {{{"scene", scene}, {"path", path}}};
+    spec.scenes = {scene};
+    return spec;
   }
 
   static std::string root_;
@@ -257,8 +272,7 @@ TEST_F(HandlersTest, KeepByViewKeepsTheFractionOfEachViewsPixels) {
 
 TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   // The research upper bound trains on the segment's own geometry.
-  JobSpec spec = Spec("calibrate", "j.gt");
-  spec.spec["config"]["pseudo"] = {{"source", "ground_truth"}};
+  JobSpec spec = SpecWith("calibrate", "j.gt", {{"pseudo", {{"source", "ground_truth"}}}});
   TestContext ctx(root_ + "/scratch_gt");
   auto cal = RunCalibrate(spec, ctx);
   ASSERT_TRUE(cal.ok()) << cal.status();
@@ -266,9 +280,7 @@ TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   // Without depth it is a clear error naming the scene, not labels from nothing.
   fs::copy(root_ + "/seg", root_ + "/seg_nodepth", fs::copy_options::recursive);
   fs::remove_all(root_ + "/seg_nodepth/depth");
-  spec.spec["segments"] = {{{"scene", "nodepth"}, {"path", root_ + "/seg_nodepth"}}};
-  spec.scenes = {"nodepth"};
-  auto refused = RunCalibrate(spec, ctx);
+  auto refused = RunCalibrate(OnSegment(spec, "nodepth", root_ + "/seg_nodepth"), ctx);
   ASSERT_FALSE(refused.ok());
   EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(refused.status().message().find("nodepth"), std::string::npos) << refused.status();
@@ -346,6 +358,56 @@ TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {
   auto rx = RunCalibrate(Spec("calibrate", "j.x"), cancelled);
   ASSERT_FALSE(rx.ok());
   EXPECT_EQ(rx.status().code(), StatusCode::kCancelled);
+}
+
+TEST_F(HandlersTest, KnownFocalIsTheSegmentsIntrinsicsAndEvaluateReportsAteButNoAfe) {
+  const nlohmann::json known = {{"align", {{"focal", "known"}}}};
+  JobSpec cal_spec = SpecWith("calibrate", "j.known.c", known);
+  TestContext cctx(root_ + "/scratch_known_cal");
+  auto cal = RunCalibrate(cal_spec, cctx);
+  ASSERT_TRUE(cal.ok()) << cal.status();
+  const JobArtifact* adapter = Find(*cal, "adapter.safetensors");
+  ASSERT_NE(adapter, nullptr);
+  JobSpec ev = SpecWith("evaluate", "j.known.e", known);
+  ev.spec["calibrate_job"] = "j.known.c";
+  ev.spec["inputs"] = {{"adapter", {{"path", adapter->path}}}};
+  TestContext ectx(root_ + "/scratch_known_ev");
+  auto res = RunEvaluate(ev, ectx);
+  ASSERT_TRUE(res.ok()) << res.status();
+  // The aligned focal of every test frame is the segment's fx at the model's size.
+  auto seg = data::ReadSegment(root_ + "/seg");
+  ASSERT_TRUE(seg.ok() && seg->intrinsics);
+  auto cfg = RunConfig::FromJson(ev.spec["config"]);
+  ASSERT_TRUE(cfg.ok()) << cfg.status();
+  auto views = LoadViews(*seg, TestPositions(seg->frames.size(), *cfg), 64, 16);
+  ASSERT_TRUE(views.ok()) << views.status();
+  const JobArtifact* cameras = Find(*res, "cameras_calibrated.json");
+  ASSERT_NE(cameras, nullptr);
+  auto rec = eval::ParseReconstruction(cameras->bytes);
+  ASSERT_TRUE(rec.ok()) << rec.status();
+  ASSERT_EQ(rec->views.size(), views->gt_focal.size());
+  for (size_t k = 0; k < rec->views.size(); ++k) {
+    EXPECT_EQ(rec->views[k].focal, views->gt_focal[k]) << "view " << k;
+    EXPECT_EQ(rec->views[k].image_name, fs::path(seg->frames[views->positions[k]].image_path).filename().string());
+  }
+  std::map<std::string, std::map<std::string, double>> m;
+  for (const auto& x : res->metrics) m[x.variant][x.name] = x.value;
+  for (const char* variant : {"pretrained", "calibrated"}) {
+    EXPECT_TRUE(m[variant].count("ate_m")) << variant;
+    EXPECT_FALSE(m[variant].count("afe_pct")) << variant << ": a known focal's AFE is no result";
+  }
+  EXPECT_EQ(nlohmann::json::parse(Find(*res, "evaluate_diagnostics.json")->bytes)["focal"], "known");
+
+  // A segment without intrinsics: a clear error naming the scene and segment.
+  fs::copy(root_ + "/seg", root_ + "/seg_nointr", fs::copy_options::recursive);
+  auto meta = nlohmann::json::parse(*ReadFile(root_ + "/seg_nointr/meta.json"));
+  meta.erase("intrinsics");
+  ASSERT_TRUE(WriteFileAtomic(root_ + "/seg_nointr/meta.json", meta.dump()).ok());
+  auto refused = RunCalibrate(OnSegment(cal_spec, "nointr", root_ + "/seg_nointr"), cctx);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), StatusCode::kInvalidArgument);
+  for (const std::string& name : {std::string("scene nointr"), root_ + "/seg_nointr", std::string("intrinsics")})
+    EXPECT_NE(refused.status().message().find(name), std::string::npos) << refused.status();
 }
 
 }  // namespace

@@ -219,6 +219,17 @@ align::AlignOptions MakeAlignOptions(const RunConfig& c) {
   return o;
 }
 
+StatusOr<align::AlignOptions> AlignOptionsForViews(const RunConfig& config, const ViewSet& views,
+                                                   const SegmentRef& segment) {
+  align::AlignOptions o = MakeAlignOptions(config);
+  if (config.align.focal != "known") return o;
+  if (views.gt_focal.size() != views.images.size())
+    return InvalidArgument("scene " + segment.scene + ": align.focal is \"known\" but segment " + segment.path +
+                           " has no intrinsics (meta.json \"intrinsics\"); use align.focal \"fit\"");
+  o.known_focals = views.gt_focal;
+  return o;
+}
+
 std::string ResolveDevice(const std::string& device) {
   if (device == "auto" || device.empty()) return torch::cuda::is_available() ? "cuda:0" : "cpu";
   return device;

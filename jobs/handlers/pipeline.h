@@ -107,4 +107,11 @@ struct SegmentRef {
 };
 StatusOr<std::vector<SegmentRef>> SegmentsOfSpec(const JobSpec& spec);
 
+// MakeAlignOptions for these views: with align.focal "known", each view's
+// focal fixed to the segment's intrinsics at the views' size (views.gt_focal);
+// a segment without intrinsics is an InvalidArgument naming the scene and
+// segment.
+StatusOr<align::AlignOptions> AlignOptionsForViews(const RunConfig& config, const ViewSet& views,
+                                                   const SegmentRef& segment);
+
 }  // namespace fleetcal::jobs
