@@ -1,3 +1,9 @@
+# fleetcal_web_render: the HTML that the web pages and the nightly report
+# (tools/) both draw, the trajectory view first; common only, so a report
+# needs neither the store nor ZeroMQ.
+add_library(fleetcal_web_render STATIC html_text.cc trajectory_view.cc trajectory_svg.cc)
+target_link_libraries(fleetcal_web_render PUBLIC fleetcal_common)
+
 # fleetcal_scheduler: the broker (state machine, ROUTER loop, client helper).
 # Never links libtorch: common + storage + ZeroMQ, and of jobs/ only the
 # torch-free run config, which SUBMIT validates.
@@ -32,8 +38,11 @@ find_package(prometheus-cpp CONFIG REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # GLOBAL: tests/ link it too
 target_sources(fleetcal_scheduler PRIVATE
   snapshot.cc metrics.cc ops.cc http_server.cc web_api.cc web_page.cc
-  live_script.cc scene_metrics_html.cc trajectory_view.cc trajectory_svg.cc)
-target_link_libraries(fleetcal_scheduler PRIVATE prometheus-cpp::core PkgConfig::HTTPLIB)
+  live_script.cc scene_metrics_html.cc web_artifacts.cc point_cloud_view.cc point_cloud_html.cc
+  point_cloud_script.cc compare_view.cc compare_html.cc)
+# The compare page runs the CLI's own comparison (tools/run_comparison, torch-free).
+target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_web_render
+  PRIVATE prometheus-cpp::core PkgConfig::HTTPLIB fleetcal_tools_report)
 fleetcal_add_test(http_server_test
-  SOURCES http_server_test.cc
+  SOURCES http_server_test.cc point_cloud_view_test.cc
   LIBS fleetcal_scheduler PkgConfig::HTTPLIB)

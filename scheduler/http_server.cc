@@ -10,6 +10,7 @@
 
 #include "scheduler/metrics.h"
 #include "scheduler/snapshot.h"
+#include "scheduler/web_artifacts.h"
 #include "scheduler/web_page.h"
 #include "storage/store.h"
 
@@ -222,10 +223,27 @@ void HttpServer::Impl::Routes() {
     std::lock_guard<std::mutex> l(store_mu);
     Json(res, web::JobView(*store, *live, req.matches[1], options.log_lines));
   });
+  server.Get(R"(/api/jobs/([^/]+)/cloud)", [this](const httplib::Request& req,
+                                                httplib::Response& res) {
+    auto max_points = web::ParseMaxPoints(req.get_param_value("max_points"));
+    if (!max_points.ok()) return Json(res, max_points.status());
+    std::lock_guard<std::mutex> l(store_mu);
+    Json(res, web::PointCloudView(*store, req.matches[1], *max_points));
+  });
   server.Get(R"(/api/scenes/([^/]+))", [this](const httplib::Request& req,
                                               httplib::Response& res) {
     std::lock_guard<std::mutex> l(store_mu);
     Json(res, web::SceneView(*store, req.matches[1]));
+  });
+  server.Get("/compare", [this](const httplib::Request& req, httplib::Response& res) {
+    std::lock_guard<std::mutex> l(store_mu);
+    auto c = web::CompareView(*store, req.get_param_value("a"), req.get_param_value("b"));
+    if (!c.ok()) return Html(res, c.status());
+    Html(res, web::RenderCompareHtml(*c));
+  });
+  server.Get("/api/compare", [this](const httplib::Request& req, httplib::Response& res) {
+    std::lock_guard<std::mutex> l(store_mu);
+    Json(res, web::CompareView(*store, req.get_param_value("a"), req.get_param_value("b")));
   });
   server.Get("/api/trends", [this](const httplib::Request&, httplib::Response& res) {
     std::lock_guard<std::mutex> l(store_mu);

@@ -9,8 +9,11 @@
 //   /runs/ID          a run's jobs with state, attempt, worker, stage and progress
 //   /jobs/ID          a job's events, artifacts and log lines
 //   /scenes/ID        pretrained vs calibrated metrics, adapter download link
+//   /compare?a=RUN_A&b=RUN_B   two runs' metrics per scene against the nightly tolerances
 //   /artifacts/ID     the artifact's bytes, sent only after its SHA-256 checks out
 //   /api/runs, /api/runs/ID, /api/jobs/ID, /api/scenes/ID, /api/trends   JSON
+//   /api/jobs/ID/cloud?max_points=N   the job's point cloud, at most N points (point_cloud_view.h)
+//   /api/compare?a=RUN_A&b=RUN_B   the compare page's JSON
 //   /metrics          Prometheus text exposition
 //   /healthz          "ok"
 #pragma once

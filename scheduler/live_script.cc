@@ -1,8 +1,8 @@
 // The inline script that keeps the index and run pages current: it polls the
 // JSON API the page was rendered from (body data-api, every data-refresh
 // seconds) and rewrites the live parts in place (counts, progress, job states
-// and workers, the running jobs), so the reader keeps their scroll position
-// and nothing reloads. The page is complete without it; <noscript> keeps the
+// and workers, the running jobs, on the index the rows of new runs), so the
+// reader keeps their scroll position and nothing reloads. The page is complete without it; <noscript> keeps the
 // old reload for browsers with scripts off. Text goes in through
 // textContent, never as markup, so nothing from the API is interpreted.
 #include "scheduler/web_page.h"
@@ -71,16 +71,40 @@ const char kScript[] = R"JS(
     });
     return d.state === "active";
   }
+  function utc(ms) { return ms > 0 ? new Date(ms).toISOString().slice(0, 19).replace("T", " ") + " UTC" : ""; }
+  // A run's row as the server renders it; the live cells are filled by updateIndex.
+  function runRow(r) {
+    var tr = el("tr", "run"), a = el("a", "", r.run), first = el("td");
+    tr.dataset.run = r.run;
+    a.href = "/runs/" + encodeURIComponent(r.run);
+    first.appendChild(a);
+    [first, el("td", "", r.tag), el("td", "", utc(r.created)), el("td", "state"), el("td", "progress"),
+     el("td", "counts")].forEach(function (td) { tr.appendChild(td); });
+    return tr;
+  }
+  // The rows follow the API's list (newest first): existing rows are updated
+  // where they stand, rows of new runs are inserted, and only rows that fell
+  // off the list are removed, so a reader's selection survives.
   function updateIndex(d) {
-    var table = document.getElementById("runs");
-    d.runs.forEach(function (r) {
-      var row = table && table.querySelector('tr.run[data-run="' + CSS.escape(r.run) + '"]');
-      if (!row) return;
+    var rows = document.getElementById("run-rows"), keep = {};
+    d.runs.forEach(function (r, i) {
+      var row = rows && rows.querySelector('tr.run[data-run="' + CSS.escape(r.run) + '"]');
+      if (!rows) return;
+      if (!row) row = runRow(r);
+      if (rows.children[i] !== row) rows.insertBefore(row, rows.children[i] || null);
+      keep[r.run] = true;
       var c = r.counts, done = (c.succeeded || 0) + (c.failed || 0) + (c.cancelled || 0);
       setChildren(cell(row, "state"), [badge(r.state)]);
       setChildren(cell(row, "progress"), [countsBar(c), el("small", "", done + "/" + r.jobs_total)]);
       setChildren(cell(row, "counts"), countsText(c));
     });
+    if (rows) {
+      Array.prototype.slice.call(rows.children).forEach(function (row) {
+        if (!keep[row.dataset.run]) rows.removeChild(row);
+      });
+    }
+    var none = document.getElementById("no-runs");
+    if (none) none.hidden = d.runs.length > 0;
     var summary = document.getElementById("live-summary");
     if (summary) summary.textContent = d.running.length + " jobs running, " + d.ready + " ready to dispatch";
     var running = document.getElementById("running-jobs");

@@ -12,9 +12,11 @@
 #include <cstdio>
 
 #include "scheduler/trajectory_view.h"
-#include "scheduler/web_page.h"
+#include "scheduler/html_text.h"
 
 namespace fleetcal::scheduler::web {
+
+using nlohmann::json;
 
 namespace {
 
@@ -170,14 +172,15 @@ std::string ErrorSvg(const json& view) {
 
 }  // namespace
 
-std::string RenderTrajectorySection(const json& view) {
+std::string RenderTrajectorySection(const json& view, bool job_link) {
   if (!view.is_object()) return "";
   std::string h = "<h2>Trajectory</h2>";
   if (view.contains("error")) return h + "<p>" + EscapeHtml(Str(view["error"])) + "</p>";
+  const std::string job = EscapeHtml(Str(view["job"]));
   h += "<p>Camera centres seen from above, " + std::to_string(view.value("frames", 0)) +
-       " frames of evaluate job <a href=\"/jobs/" + EscapeHtml(Str(view["job"])) + "\">" +
-       EscapeHtml(Str(view["job"])) + "</a>; each estimate is put onto the ground truth by the "
-       "similarity (Umeyama, with scale) that the ATE is measured under.</p>";
+       " frames of evaluate job " +
+       (job_link ? "<a href=\"/jobs/" + job + "\">" + job + "</a>" : "<code>" + job + "</code>") +
+       "; each estimate is put onto the ground truth by the similarity (Umeyama, with scale) that the ATE is measured under.</p>";
   return h + "<div>" + PlanSvg(view) + "</div><div>" + ErrorSvg(view) + "</div>";
 }
 

@@ -35,22 +35,10 @@ json AlignedVariant(const std::vector<Eigen::Vector3d>& est, const std::vector<E
           {"ate_m", std::sqrt(sq / static_cast<double>(est.size()))}};
 }
 
-// The job's trajectory artifacts by name, read and verified.
-StatusOr<std::map<std::string, std::string>> ReadTrajectories(storage::Store& store,
-                                                               const std::string& job) {
-  ASSIGN_OR_RETURN(auto artifacts, store.ListArtifacts(job));
-  std::map<std::string, std::string> texts;
-  for (const auto& a : artifacts) {
-    if (a.kind != "trajectory") continue;
-    ASSIGN_OR_RETURN(texts[a.name], store.ReadBlob(a.sha256));
-  }
-  return texts;
-}
-
 }  // namespace
 
-StatusOr<std::vector<Eigen::Vector3d>> ParseTumCentres(const std::string& text) {
-  std::vector<Eigen::Vector3d> centres;
+StatusOr<std::vector<TumPose>> ParseTumPoses(const std::string& text) {
+  std::vector<TumPose> poses;
   std::istringstream in(text);
   std::string line;
   for (int number = 1; std::getline(in, line); ++number) {
@@ -64,24 +52,28 @@ StatusOr<std::vector<Eigen::Vector3d>> ParseTumCentres(const std::string& text) 
                                ": expected 8 finite numbers 'timestamp tx ty tz qx qy qz qw'");
       }
     }
-    centres.emplace_back(v[1], v[2], v[3]);
+    poses.push_back({Eigen::Vector3d(v[1], v[2], v[3]), Eigen::Quaterniond(v[7], v[4], v[5], v[6])});
   }
+  return poses;
+}
+
+StatusOr<std::vector<Eigen::Vector3d>> ParseTumCentres(const std::string& text) {
+  ASSIGN_OR_RETURN(auto poses, ParseTumPoses(text));
+  std::vector<Eigen::Vector3d> centres;
+  for (const auto& p : poses) centres.push_back(p.centre);
   return centres;
 }
 
-StatusOr<json> TrajectoryView(storage::Store& store, const std::string& job) {
-  // A damaged artifact is shown as such; the rest of the page still renders.
-  auto texts = ReadTrajectories(store, job);
-  if (!texts.ok()) return json{{"job", job}, {"error", texts.status().message()}};
-  auto gt_text = texts->find("trajectory_gt.txt");
-  if (gt_text == texts->end()) return json(nullptr);
+json TrajectoryViewOfTexts(const std::string& job, const std::map<std::string, std::string>& texts) {
+  auto gt_text = texts.find("trajectory_gt.txt");
+  if (gt_text == texts.end()) return json(nullptr);
   auto gt = ParseTumCentres(gt_text->second);
   if (!gt.ok()) return json{{"job", job}, {"error", "trajectory_gt.txt: " + gt.status().message()}};
   json variants = json::object();
   for (const char* variant : kTrajectoryVariants) {
     const std::string name = std::string("trajectory_") + variant + ".txt";
-    auto text = texts->find(name);
-    if (text == texts->end()) continue;
+    auto text = texts.find(name);
+    if (text == texts.end()) continue;
     auto est = ParseTumCentres(text->second);
     variants[variant] = est.ok() ? AlignedVariant(*est, *gt)
                                  : json{{"error", name + ": " + est.status().message()}};

@@ -4,7 +4,7 @@
 #include <map>
 
 #include "scheduler/job_worker.h"
-#include "scheduler/trajectory_view.h"
+#include "scheduler/web_artifacts.h"
 #include "scheduler/web_page.h"
 
 namespace fleetcal::scheduler::web {
@@ -40,6 +40,15 @@ json ArtifactJson(const storage::ArtifactRecord& a) {
 }
 
 }  // namespace
+
+json MetricsJson(const std::vector<storage::MetricRecord>& metrics) {
+  json out = json::array();
+  for (const auto& m : metrics) {
+    out.push_back({{"run", m.run},         {"job", m.job},   {"scene", m.scene},
+                   {"variant", m.variant}, {"name", m.name}, {"value", m.value}});
+  }
+  return out;
+}
 
 json CountsOf(const std::vector<storage::JobRecord>& jobs) {
   json c = json::object();
@@ -141,6 +150,8 @@ StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::s
       break;
     }
   }
+  ASSIGN_OR_RETURN(json cloud, CloudLink(store, id));
+  if (!cloud.is_null()) o["cloud"] = cloud;
   ASSIGN_OR_RETURN(auto lines, store.GetLogs(id, -1, 0));
   const size_t first =
       lines.size() > static_cast<size_t>(max_log_lines) ? lines.size() - max_log_lines : 0;
@@ -214,14 +225,10 @@ std::string NewestEvaluation(const std::vector<storage::MetricRecord>& metrics) 
 StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
   ASSIGN_OR_RETURN(auto scene, store.GetScene(id));
   ASSIGN_OR_RETURN(auto metrics, store.ListMetricsForScene(id));
-  json mj = json::array();
-  for (const auto& m : metrics) {
-    mj.push_back({{"run", m.run}, {"job", m.job}, {"variant", m.variant}, {"name", m.name},
-                  {"value", m.value}});
-  }
-  json trajectories = nullptr;
+  json trajectories = nullptr, cloud = nullptr;
   if (const std::string job = NewestEvaluation(metrics); !job.empty()) {
     ASSIGN_OR_RETURN(trajectories, TrajectoryView(store, job));
+    ASSIGN_OR_RETURN(cloud, CloudLink(store, job));
   }
   json adapter = nullptr;
   auto a = store.LatestAdapterForScene(id);
@@ -233,11 +240,12 @@ StatusOr<json> SceneView(storage::Store& store, const std::string& id) {
   return json{{"scene", scene.id},
               {"path", scene.path},
               {"meta", scene.meta},
-              {"metrics", mj},
+              {"metrics", MetricsJson(metrics)},
               {"compare", CompareRows(metrics)},
               {"calibration", CalibrationOf(metrics)},
               {"other", OtherMetrics(metrics)},
               {"trajectories", trajectories},
+              {"cloud", cloud},
               {"adapter", adapter}};
 }
 

@@ -10,6 +10,8 @@
 #include <ctime>
 #include <set>
 
+#include "scheduler/point_cloud_html.h"
+#include "scheduler/trajectory_view.h"
 #include "scheduler/web_page.h"
 
 namespace fleetcal::scheduler::web {
@@ -58,7 +60,7 @@ std::string Head(const std::string& title, int refresh_s, const std::string& liv
        ".st{padding:1px 6px;border-radius:3px;color:#fff;font-size:12px}"
        ".st.pending{color:#333}pre{background:#f7f7f7;padding:.5em;overflow:auto;max-height:40em}"
        "nav a{margin-right:1em}</style></head>";
-  h += "<body" + live_attrs + ">";
+  h += "<body" + live_attrs + ">"
        "<nav><a href=\"/\">fleetcal</a><a href=\"/metrics\">/metrics</a>"
        "<a href=\"/api/runs\">/api/runs</a></nav>\n";
   return h;
@@ -149,33 +151,7 @@ std::string StageCell(const json& j) {
 
 }  // namespace
 
-std::string EscapeHtml(const std::string& s) {
-  std::string out;
-  out.reserve(s.size());
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      case '\'': out += "&#39;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
-
-std::string Str(const json& v) {
-  if (v.is_string()) return v.get<std::string>();
-  if (v.is_null()) return "";
-  return v.dump();
-}
-
-std::string Fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), f, v);
-  return buf;
-}
+std::string PageHead(const std::string& title) { return Head(title, 0); }
 
 std::string JobLink(const std::string& id) {
   return "<a href=\"/jobs/" + EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a>";
@@ -246,27 +222,24 @@ std::string RenderIndexHtml(const json& runs, const json& trends, const Snapshot
        "</code>; <span id=\"live-summary\">" + std::to_string(runs["running"].size()) +
        " jobs running, " + std::to_string(runs.value("ready", int64_t{0})) +
        " ready to dispatch</span></p>";
-  h += "<h2>Runs</h2>";
-  if (runs["runs"].empty()) {
-    h += "<p>No runs yet: <code>fleetcal submit segments.txt</code>.</p>";
-  } else {
-    h += "<table id=\"runs\"><tr><th>run</th><th>tag</th><th>created</th><th>state</th>"
-         "<th>progress</th><th>jobs by state</th></tr>";
-    for (const auto& r : runs["runs"]) {
-      const std::string id = Str(r["run"]);
-      const json& counts = r["counts"];
-      int done = counts.value("succeeded", 0) + counts.value("failed", 0) +
-                 counts.value("cancelled", 0);
-      int total = r.value("jobs_total", 0);
-      h += "<tr class=\"run\" data-run=\"" + EscapeHtml(id) + "\"><td><a href=\"/runs/" +
-           EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a></td><td>" + EscapeHtml(Str(r["tag"])) +
-           "</td><td>" + Time(r.value("created", int64_t{0})) + "</td><td class=\"state\">" +
-           StateBadge(Str(r["state"])) + "</td><td class=\"progress\">" + CountsBar(counts) +
-           "<small>" + std::to_string(done) + "/" + std::to_string(total) +
-           "</small></td><td class=\"counts\">" + CountsText(counts) + "</td></tr>";
-    }
-    h += "</table>";
+  // The table is always there (the script adds the rows of new runs to it).
+  h += "<h2>Runs</h2><p id=\"no-runs\"" + std::string(runs["runs"].empty() ? "" : " hidden") +
+       ">No runs yet: <code>fleetcal submit segments.txt</code>.</p>"
+       "<table id=\"runs\"><thead><tr><th>run</th><th>tag</th><th>created</th><th>state</th>"
+       "<th>progress</th><th>jobs by state</th></tr></thead><tbody id=\"run-rows\">";
+  for (const auto& r : runs["runs"]) {
+    const std::string id = Str(r["run"]);
+    const json& counts = r["counts"];
+    int done = counts.value("succeeded", 0) + counts.value("failed", 0) + counts.value("cancelled", 0);
+    int total = r.value("jobs_total", 0);
+    h += "<tr class=\"run\" data-run=\"" + EscapeHtml(id) + "\"><td><a href=\"/runs/" +
+         EscapeHtml(id) + "\">" + EscapeHtml(id) + "</a></td><td>" + EscapeHtml(Str(r["tag"])) +
+         "</td><td>" + Time(r.value("created", int64_t{0})) + "</td><td class=\"state\">" +
+         StateBadge(Str(r["state"])) + "</td><td class=\"progress\">" + CountsBar(counts) +
+         "<small>" + std::to_string(done) + "/" + std::to_string(total) +
+         "</small></td><td class=\"counts\">" + CountsText(counts) + "</td></tr>";
   }
+  h += "</tbody></table>" + RenderCompareForm(runs["runs"]);
   // Always present, so that the script can fill it when jobs start.
   h += "<h2>Running jobs</h2><table id=\"running\"><thead><tr><th>job</th><th>kind</th>"
        "<th>worker</th><th>attempt</th><th>stage</th></tr></thead><tbody id=\"running-jobs\">";
@@ -335,6 +308,7 @@ std::string RenderJobHtml(const json& j, int refresh_s) {
     h += "</table>";
   }
   if (j.contains("trajectories")) h += RenderTrajectorySection(j["trajectories"]);
+  if (j.contains("cloud")) h += RenderPointCloudSection(j["cloud"]);
   h += "<h2>Events</h2><table id=\"events\">";
   for (const auto& e : j["events"]) {
     h += "<tr><td>" + Time(e.value("time", int64_t{0})) + "</td><td>" + EscapeHtml(Str(e["what"])) +
@@ -359,6 +333,7 @@ std::string RenderSceneHtml(const json& s) {
        "</code> &middot; <a href=\"/api/scenes/" + EscapeHtml(id) + "\">JSON</a></p>";
   h += RenderEvaluationTable(s["compare"]);
   h += RenderTrajectorySection(s["trajectories"]);
+  h += RenderPointCloudSection(s["cloud"]);
   h += RenderCalibrationTable(s["calibration"]);
   if (s.contains("other") && !s["other"].empty()) {
     h += "<h2>Other metrics</h2><table id=\"other-metrics\"><tr><th>variant</th><th>metric</th>"

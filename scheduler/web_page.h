@@ -12,13 +12,18 @@
 //   /api/jobs/ID    {id, run, kind, scenes, state, attempt, max_attempts, priority, worker,
 //                    error, depends_on, timings, [stage, progress], events, artifacts, logs,
 //                    [trajectories] (trajectory_view.h, when the job stored them)}
-//   /api/scenes/ID  {scene, path, meta, metrics:[...],
+//   /api/scenes/ID  {scene, path, meta, metrics:[{run, job, scene, variant, name, value}],
 //                    compare:[{name, pretrained, calibrated}] (evaluation metrics),
 //                    calibration:{job, metrics:[{name, value}]} | null (the newest
 //                    calibrate job's diagnostics, variant "calibration"),
 //                    other:[{variant, name, value}], trajectories (of the newest
 //                    evaluation, trajectory_view.h) | null,
 //                    adapter:{id, job, sha256, bytes, url} | null}
+//   /api/jobs/ID/cloud  point_cloud_view.h; the job's {cloud:{job, name, bytes, url, api}}
+//                    and the scene's cloud (of its newest evaluation) link to it
+//   /api/compare?a=RUN_A&b=RUN_B  tools::RunComparisonJson ({run_a, run_b, passes,
+//                    metrics:[{scene, variant, metric, a, b, delta, passes}], only_in_a,
+//                    only_in_b}) plus tag_a, tag_b and the tolerances applied
 //   worker: the lease holder, or once the job ended the worker that ran it last.
 //   workers: [{id, host, device, slots, running, draining, last_heartbeat_ms,
 //              last_heartbeat_age_s, jobs}]
@@ -32,6 +37,7 @@
 #include <nlohmann/json.hpp>
 
 #include "common/status.h"
+#include "scheduler/html_text.h"
 #include "scheduler/snapshot.h"
 #include "storage/store.h"
 
@@ -61,10 +67,14 @@ StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::s
 StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& job,
                        int max_log_lines);
 StatusOr<json> SceneView(storage::Store& store, const std::string& scene);
+// Two runs' per-scene metrics against the nightly tolerances (compare_view.cc).
+StatusOr<json> CompareView(storage::Store& store, const std::string& run_a, const std::string& run_b);
 // Nightly trends: runs tagged "nightly..." oldest first, each with the mean
 // of every (variant, metric) over its scenes: {runs:[{run, created, tag,
 // means:{"calibrated/ate_m": v, ...}}]}.
 StatusOr<json> TrendsView(storage::Store& store, int limit);
+// Metric rows as the API lists them: {run, job, scene, variant, name, value}.
+json MetricsJson(const std::vector<storage::MetricRecord>& metrics);
 // The counts of one run's jobs by state, all six states present.
 json CountsOf(const std::vector<storage::JobRecord>& jobs);
 
@@ -76,11 +86,12 @@ std::string RenderRunHtml(const json& run, int refresh_s);
 std::string RenderJobHtml(const json& job, int refresh_s);
 std::string RenderSceneHtml(const json& scene);
 std::string RenderErrorHtml(int http_status, const std::string& message);
+// The compare page of a CompareView, and the index's form that opens it for
+// two of `runs` (RunsView's list; empty with fewer than two) (compare_html.cc).
+std::string RenderCompareHtml(const json& comparison);
+std::string RenderCompareForm(const json& runs);
 // An inline SVG line plot of the trend series whose key ends in "/<metric>".
 std::string RenderTrendSvg(const json& trends, const std::string& metric);
-// The trajectory plot and per-frame error of a TrajectoryView
-// (trajectory_svg.cc); empty for null.
-std::string RenderTrajectorySection(const json& trajectories);
 // The scene page's metric tables (scene_metrics_html.cc): SceneView's
 // compare and calibration.
 std::string RenderEvaluationTable(const json& compare);
@@ -89,9 +100,7 @@ std::string RenderCalibrationTable(const json& calibration);
 std::string LiveScript();
 
 // Shared by the page's parts.
-std::string EscapeHtml(const std::string& s);
-std::string Str(const json& v);               // a string as is, null as "", else JSON
-std::string Fmt(const char* format, double v);  // printf of one number
+std::string PageHead(const std::string& title);  // doctype, style, navigation; the body opened
 std::string MetricCell(const json& v);        // "%.4g", or "-" when not a number
 std::string JobLink(const std::string& id);
 

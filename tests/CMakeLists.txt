@@ -22,7 +22,7 @@ add_dependencies(integration_test fleetcal fleetcal_test_worker)
 # The web page (headless Chromium), /metrics and `fleetcal logs` (issue 8).
 if(TARGET fleetcal_test_worker)
   fleetcal_add_test(web_test
-    SOURCES web_test.cc
+    SOURCES web_test.cc web_views_test.cc
     LIBS fleetcal_scheduler fleetcal_jobs_eval PkgConfig::HTTPLIB
     TIMEOUT 180)
   target_compile_definitions(web_test PRIVATE

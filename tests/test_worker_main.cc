@@ -7,7 +7,9 @@
 // handlers, for the web page's tests: a job of an evaluate node (its spec
 // names the calibrate job) stores ground-truth, pretrained and calibrated TUM
 // trajectories of N frames plus pretrained/calibrated metrics, any other job
-// calibration diagnostics.
+// calibration diagnostics. With spec.config.cloud_points = M as well, the
+// evaluation also stores calibrated.ply: M points of a street (grey road,
+// red left wall, green right wall) in the calibrated trajectory's frame.
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -25,26 +27,63 @@
 
 namespace {
 
+// The frame of an estimate: the truth turned about y, scaled and moved (what
+// the similarity alignment undoes).
+struct Frame {
+  double x, y, z;
+};
+Frame InEstimateFrame(double scale, double x, double y, double z) {
+  const double c = std::cos(0.3), s = std::sin(0.3);
+  return {scale * (c * x + s * z) + 3.0, scale * y - 1.0, scale * (-s * x + c * z) + 0.5};
+}
+
 // A curving drive along +z; the estimates are the truth in another frame and
-// scale (what the similarity alignment undoes) plus a wobble of `noise`
-// metres (what it cannot).
+// scale plus a wobble of `noise` metres (what the alignment cannot undo).
 std::string TumTrajectory(int frames, double scale, double noise) {
   std::string out = "# timestamp tx ty tz qx qy qz qw\n";
-  const double c = std::cos(0.3), s = std::sin(0.3);
   for (int k = 0; k < frames; ++k) {
     const double x = 2.0 * std::sin(0.25 * k) + noise * std::sin(1.7 * k);
     const double y = 0.1 * k * noise;
     const double z = 1.5 * k + noise * std::cos(2.3 * k);
+    const Frame f = InEstimateFrame(scale, x, y, z);
     char line[256];
-    std::snprintf(line, sizeof(line), "%.3f %.9g %.9g %.9g 0 0 0 1\n", 0.1 * k,
-                  scale * (c * x + s * z) + 3.0, scale * y - 1.0, scale * (-s * x + c * z) + 0.5);
+    std::snprintf(line, sizeof(line), "%.3f %.9g %.9g %.9g 0 0 0 1\n", 0.1 * k, f.x, f.y, f.z);
     out += line;
   }
   return out;
 }
 
-void AddEvaluation(const fleetcal::JobSpec& spec, int frames, fleetcal::JobResult* r) {
+// A street along the drive, as the evaluate handler's binary PLY (float x y
+// z, uchar red green blue): road below the cameras (y down), walls 5 m to
+// either side.
+std::string StreetPly(int frames, int points, double scale) {
+  std::string out = "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(points) +
+                    "\nproperty float x\nproperty float y\nproperty float z\n"
+                    "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+  const double length = 1.5 * frames;
+  for (int i = 0; i < points; ++i) {
+    const double u = std::fmod(i * 0.618034, 1.0), v = std::fmod(i * 0.414214, 1.0), z = length * u;
+    const double bend = 2.0 * std::sin(0.25 * z / 1.5);
+    double x = 0, y = 0;
+    unsigned char rgb[3];
+    switch (i % 3) {
+      case 0: x = bend - 5 + 10 * v, y = 1.5, rgb[0] = rgb[1] = rgb[2] = 128; break;
+      case 1: x = bend - 5, y = 1.5 - 4 * v, rgb[0] = 220, rgb[1] = 40, rgb[2] = 40; break;
+      default: x = bend + 5, y = 1.5 - 4 * v, rgb[0] = 40, rgb[1] = 200, rgb[2] = 60; break;
+    }
+    const Frame f = InEstimateFrame(scale, x, y, z);
+    const float xyz[3] = {static_cast<float>(f.x), static_cast<float>(f.y), static_cast<float>(f.z)};
+    out.append(reinterpret_cast<const char*>(xyz), sizeof(xyz));
+    out.append(reinterpret_cast<const char*>(rgb), 3);
+  }
+  return out;
+}
+
+// config.regress_scene names a scene whose calibrated ATE is planted 4x
+// worse (the compare page's tests).
+void AddEvaluation(const fleetcal::JobSpec& spec, const nlohmann::json& config, fleetcal::JobResult* r) {
   const std::string scene = spec.scenes.empty() ? "" : spec.scenes[0];
+  const int frames = config.value("trajectory_frames", 0), cloud_points = config.value("cloud_points", 0);
   const std::pair<const char*, std::string> trajectories[] = {
       {"gt", TumTrajectory(frames, 1.0, 0.0)},
       {"pretrained", TumTrajectory(frames, 0.2, 0.8)},
@@ -52,8 +91,11 @@ void AddEvaluation(const fleetcal::JobSpec& spec, int frames, fleetcal::JobResul
   for (const auto& [name, text] : trajectories) {
     r->artifacts.push_back({"trajectory", std::string("trajectory_") + name + ".txt", text, "", {scene}});
   }
+  if (cloud_points > 0) {
+    r->artifacts.push_back({"ply", "calibrated.ply", StreetPly(frames, cloud_points, 0.5), "", {scene}});
+  }
   r->metrics.push_back({scene, "pretrained", "ate_m", 0.8});
-  r->metrics.push_back({scene, "calibrated", "ate_m", 0.15});
+  r->metrics.push_back({scene, "calibrated", "ate_m", scene == config.value("regress_scene", "") ? 0.6 : 0.15});
   r->metrics.push_back({scene, "pretrained", "afe_pct", 12.0});
   r->metrics.push_back({scene, "calibrated", "afe_pct", 3.0});
 }
@@ -100,7 +142,7 @@ fleetcal::StatusOr<fleetcal::JobResult> Sleep(const fleetcal::JobSpec& spec,
                        static_cast<double>(ms)});
   if (const int frames = config.value("trajectory_frames", 0); frames > 0) {
     if (spec.spec.contains("calibrate_job")) {
-      AddEvaluation(spec, frames, &r);
+      AddEvaluation(spec, config, &r);
     } else {
       AddCalibration(spec, &r);
     }

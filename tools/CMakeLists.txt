@@ -35,7 +35,7 @@ add_dependencies(fleetcal fleetcal_build_info)
 add_library(fleetcal_tools_report STATIC nightly_report.cc nightly_promotion.cc run_comparison.cc)
 # Run-driving helpers of demo, nightly and artifacts.
 target_sources(fleetcal PRIVATE run_client.cc local_cluster.cc)
-target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common)
+target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common fleetcal_web_render)
 target_link_libraries(fleetcal PRIVATE fleetcal_tools_report)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)
 # The training and probe pairs of `pretrain` and `probe`.

@@ -9,12 +9,12 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <set>
 
 #include "common/fs.h"
 #include "common/segment_list.h"
-#include "jobs/eval/export.h"
-#include "jobs/eval/metrics.h"
+#include "scheduler/trajectory_view.h"
 #include "tools/client_cli.h"
 #include "tools/command.h"
 #include "tools/nightly_promotion.h"
@@ -66,8 +66,8 @@ StatusOr<std::vector<ScenePromotion>> PromotePassingScenes(scheduler::Client& cl
   return decisions;
 }
 
-// Ground-plane (x, z) trajectories of a scene's evaluate job: the calibrated
-// estimate put onto the ground truth by the ATE similarity.
+// The trajectories of each scene's evaluate job, aligned as the scene page
+// aligns them (the report draws them for the regressed scenes).
 void AttachTrajectories(scheduler::Client& client, const json& status, NightlySnapshot* snap) {
   for (const auto& j : status["jobs"]) {
     if (j["kind"] != "evaluate" || j["state"] != "succeeded" || j["scenes"].empty()) continue;
@@ -78,28 +78,13 @@ void AttachTrajectories(scheduler::Client& client, const json& status, NightlySn
     if (!sr) continue;
     auto arts = ListJobArtifacts(client, j["id"].get<std::string>());
     if (!arts.ok()) continue;
-    std::vector<eval::TimedPose> est, gt;
+    std::map<std::string, std::string> texts;
     for (const auto& a : *arts) {
-      std::string name = a["name"].get<std::string>();
-      if (name != "trajectory_calibrated.txt" && name != "trajectory_gt.txt") continue;
+      if (a["kind"] != "trajectory") continue;
       auto bytes = PullBytes(client, {{"job", j["id"]}, {"artifact", a["id"]}}, nullptr);
-      if (!bytes.ok()) continue;
-      auto t = eval::ParseTumTrajectory(*bytes);
-      if (t.ok()) (name == "trajectory_gt.txt" ? gt : est) = *t;
+      if (bytes.ok()) texts[a["name"].get<std::string>()] = std::move(*bytes);
     }
-    if (est.size() != gt.size() || est.size() < 3) continue;
-    std::vector<Eigen::Vector3d> e, g;
-    for (size_t k = 0; k < est.size(); ++k) {
-      e.push_back(est[k].world_from_cam.topRightCorner<3, 1>());
-      g.push_back(gt[k].world_from_cam.topRightCorner<3, 1>());
-    }
-    auto ate = eval::ComputeAte(e, g);
-    if (!ate.ok()) continue;
-    for (size_t k = 0; k < e.size(); ++k) {
-      Eigen::Vector3d p = ate->gt_from_est * e[k];
-      sr->trajectory_est.push_back({p.x(), p.z()});
-      sr->trajectory_gt.push_back({g[k].x(), g[k].z()});
-    }
+    sr->trajectories = scheduler::web::TrajectoryViewOfTexts(j["id"].get<std::string>(), texts);
   }
 }
 

@@ -3,24 +3,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <set>
 #include <sstream>
+
+#include "scheduler/html_text.h"
+#include "scheduler/trajectory_view.h"
 
 namespace fleetcal::tools {
 
-std::string HtmlEscape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      case '\'': out += "&#39;"; break;
-      default: out += c;
-    }
-  }
-  return out;
-}
+std::string HtmlEscape(const std::string& s) { return scheduler::web::EscapeHtml(s); }
 
 namespace {
 
@@ -125,27 +116,25 @@ std::string TrendChart(const std::vector<NightlySnapshot>& runs) {
   return o.str();
 }
 
-std::string TrajectoryChart(const SceneResult& sc) {
-  const int w = 300, h = 300, pad = 20;
-  double xmin = 1e300, xmax = -1e300, ymin = 1e300, ymax = -1e300;
-  for (const auto* t : {&sc.trajectory_gt, &sc.trajectory_est})
-    for (const auto& p : *t) {
-      xmin = std::min(xmin, p.x), xmax = std::max(xmax, p.x);
-      ymin = std::min(ymin, p.y), ymax = std::max(ymax, p.y);
-    }
-  if (xmin > xmax) return "";
-  double span = std::max({xmax - xmin, ymax - ymin, 1e-6});
-  auto line = [&](const std::vector<ScenePoint>& t, const char* color) {
-    std::string pts;
-    for (const auto& p : t)
-      pts += Num(pad + (p.x - xmin) / span * (w - 2 * pad), 1) + "," + Num(h - pad - (p.y - ymin) / span * (h - 2 * pad), 1) + " ";
-    return std::string("<polyline fill='none' stroke-width='2' stroke='") + color + "' points='" + pts + "'/>";
-  };
+// The scene page's trajectory view of each scene with a finding: what the
+// regressed self-calibration did to the camera path.
+std::string RegressedTrajectories(const NightlySnapshot& current, const std::vector<Finding>& findings) {
+  std::set<std::string> regressed;
+  for (const auto& f : findings) regressed.insert(f.scene);
+  if (regressed.empty()) return "";
   std::ostringstream o;
-  o << "<svg xmlns='http://www.w3.org/2000/svg' width='" << w << "' height='" << h << "' role='img' aria-label='trajectory "
-    << HtmlEscape(sc.scene) << "'><text x='4' y='14' font-size='12'>" << HtmlEscape(sc.scene)
-    << " (black: ground truth, green: calibrated)</text>" << line(sc.trajectory_gt, "#000")
-    << line(sc.trajectory_est, "#2a7") << "</svg>";
+  o << "<h2>Trajectories of the regressed scenes</h2>";
+  for (const auto& sc : current.scenes) {
+    if (!regressed.count(sc.scene)) continue;
+    o << "<section class='regressed-trajectory' data-scene='" << HtmlEscape(sc.scene) << "'><h3>"
+      << HtmlEscape(sc.scene) << "</h3>";
+    if (sc.trajectories.is_object()) {
+      o << scheduler::web::RenderTrajectorySection(sc.trajectories, /*job_link=*/false);
+    } else {
+      o << "<p>No trajectories: the scene's evaluate job stored none, or they could not be read.</p>";
+    }
+    o << "</section>";
+  }
   return o.str();
 }
 
@@ -277,9 +266,7 @@ std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnaps
   std::vector<NightlySnapshot> trend = history;
   trend.push_back(current);
   o << "<h2>Trend</h2>" << TrendChart(trend);
-  o << "<h2>Trajectories</h2><div>";
-  for (const auto& sc : current.scenes) o << TrajectoryChart(sc);
-  o << "</div></body></html>\n";
+  o << RegressedTrajectories(current, findings) << "</body></html>\n";
   return o.str();
 }
 

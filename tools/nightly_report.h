@@ -12,17 +12,14 @@
 
 namespace fleetcal::tools {
 
-struct ScenePoint {
-  double x = 0, y = 0;  // a camera centre projected to the ground plane (x, z)
-};
-
 struct SceneResult {
   std::string scene;
   // metric name ("ate_m", "afe_pct", ...) -> value, per variant.
   std::map<std::string, double> pretrained;
   std::map<std::string, double> calibrated;
-  std::vector<ScenePoint> trajectory_est;  // calibrated estimate, aligned to ground truth
-  std::vector<ScenePoint> trajectory_gt;
+  // The evaluate job's trajectories as the scene page draws them
+  // (scheduler/trajectory_view.h, TrajectoryViewOfTexts); null when not read.
+  nlohmann::json trajectories;
 };
 
 struct NightlySnapshot {
@@ -79,10 +76,11 @@ int ReferenceNightly(const std::vector<NightlySnapshot>& runs, const RegressionT
 // calibrated variants; scenes with neither are left out). No trajectories.
 NightlySnapshot SnapshotFromStatus(const nlohmann::json& status);
 
-// Text made safe inside HTML elements and attributes.
+// Text made safe inside HTML elements and attributes (scheduler/html_text.h).
 std::string HtmlEscape(const std::string& text);
 
 // history: earlier nightlies, oldest first (the trend plots); may be empty.
+// Each scene with a finding gets its trajectory view (SceneResult::trajectories).
 // extra_html: a section put after the verdict (e.g. PromotionHtml).
 std::string RenderNightlyHtml(const NightlySnapshot& current, const NightlySnapshot* previous,
                               const std::vector<NightlySnapshot>& history,

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include "scheduler/trajectory_view.h"
 #include "tools/nightly_promotion.h"
 #include "tools/run_comparison.h"
 
@@ -13,8 +14,8 @@ namespace {
 NightlySnapshot Snap(const std::string& run, double ate_a, double ate_b) {
   NightlySnapshot s;
   s.run = run;
-  s.scenes.push_back({"a", {{"ate_m", 0.5}, {"afe_pct", 5}}, {{"ate_m", ate_a}, {"afe_pct", 2}}, {}, {}});
-  s.scenes.push_back({"b", {{"ate_m", 0.5}, {"afe_pct", 5}}, {{"ate_m", ate_b}, {"afe_pct", 2}}, {{0, 0}, {1, 1}}, {{0, 0}, {1, 1.1}}});
+  s.scenes.push_back({"a", {{"ate_m", 0.5}, {"afe_pct", 5}}, {{"ate_m", ate_a}, {"afe_pct", 2}}, nullptr});
+  s.scenes.push_back({"b", {{"ate_m", 0.5}, {"afe_pct", 5}}, {{"ate_m", ate_b}, {"afe_pct", 2}}, nullptr});
   return s;
 }
 
@@ -94,12 +95,52 @@ TEST(NightlyReportTest, HtmlNamesRegressionsAndEscapes) {
   EXPECT_EQ(j["findings"][0]["scene"], "a");
 }
 
+// A TUM trajectory of `frames` poses along z, the estimate `scale` times the truth.
+std::string Tum(int frames, double scale, double wobble) {
+  std::string out;
+  for (int k = 0; k < frames; ++k) {
+    out += std::to_string(0.1 * k) + " " + std::to_string(scale * (0.5 * k * k * 0.01 + wobble * (k % 2))) +
+           " 0 " + std::to_string(scale * 1.5 * k) + " 0 0 0 1\n";
+  }
+  return out;
+}
+
+// The report draws the scene page's trajectory view (the same SVG) for the
+// scenes that regressed, and only for those.
+TEST(NightlyReportTest, RegressedScenesGetTheScenePagesTrajectoryView) {
+  NightlySnapshot prev = Snap("n1", 0.2, 0.05);
+  NightlySnapshot cur = Snap("n2", 0.3, 0.05);  // scene a regresses
+  constexpr int kFrames = 9;
+  for (auto& sc : cur.scenes) {
+    sc.trajectories = scheduler::web::TrajectoryViewOfTexts(
+        "job-" + sc.scene, {{"trajectory_gt.txt", Tum(kFrames, 1, 0)},
+                            {"trajectory_pretrained.txt", Tum(kFrames, 0.3, 0.4)},
+                            {"trajectory_calibrated.txt", Tum(kFrames, 0.6, 0.1)}});
+  }
+  const std::string html = RenderNightlyHtml(cur, &prev, {prev}, FindRegressions(cur, &prev, {}));
+  const std::string page_section = scheduler::web::RenderTrajectorySection(cur.scenes[0].trajectories, false);
+  EXPECT_NE(html.find("data-scene='a'"), std::string::npos);
+  EXPECT_EQ(html.find("data-scene='b'"), std::string::npos);
+  EXPECT_NE(html.find(page_section), std::string::npos);
+  EXPECT_EQ(html.find(scheduler::web::RenderTrajectorySection(cur.scenes[1].trajectories, false)), std::string::npos);
+  size_t polylines = 0;
+  for (size_t at = page_section.find("class=\"trajectory\""); at != std::string::npos;
+       at = page_section.find("class=\"trajectory\"", at + 1)) {
+    ++polylines;
+  }
+  EXPECT_EQ(polylines, 3u);  // truth, pretrained, calibrated
+  EXPECT_NE(page_section.find("<code>job-a</code>"), std::string::npos);  // no link to a page the file cannot reach
+  // No regression, no trajectories section.
+  const std::string clean = RenderNightlyHtml(prev, nullptr, {}, {});
+  EXPECT_EQ(clean.find("regressed-trajectory"), std::string::npos);
+}
+
 // The promotion gate and the run comparison.
 TEST(NightlyPromotionTest, OnlyScenesThatPassedEveryCheckArePromoted) {
   NightlySnapshot prev = Snap("n1", 0.20, 0.05);
   NightlySnapshot cur = Snap("n2", 0.25, 0.05);  // a regressed vs n1
-  cur.scenes.push_back({"c", {{"ate_m", 0.1}}, {{"ate_m", 0.3}}, {}, {}});  // worse than pretrained
-  cur.scenes.push_back({"d", {{"ate_m", 0.1}}, {}, {}, {}});                 // never calibrated
+  cur.scenes.push_back({"c", {{"ate_m", 0.1}}, {{"ate_m", 0.3}}, nullptr});  // worse than pretrained
+  cur.scenes.push_back({"d", {{"ate_m", 0.1}}, {}, nullptr});  // never calibrated
   std::vector<Finding> findings = FindRegressions(cur, &prev, {});
   auto decisions = DecidePromotions(cur, findings, {"e"});
   ASSERT_EQ(decisions.size(), 5u);
@@ -127,8 +168,8 @@ TEST(NightlyPromotionTest, OnlyScenesThatPassedEveryCheckArePromoted) {
 TEST(RunComparisonTest, NamesTheRegressedSceneAndMetricAndTheScenesOfOneRun) {
   NightlySnapshot a = Snap("n1", 0.20, 0.05);
   NightlySnapshot b = Snap("n2", 0.25, 0.051);
-  a.scenes.push_back({"only-a", {{"ate_m", 1}}, {}, {}, {}});
-  b.scenes.push_back({"only-b", {{"ate_m", 1}}, {}, {}, {}});
+  a.scenes.push_back({"only-a", {{"ate_m", 1}}, {}, nullptr});
+  b.scenes.push_back({"only-b", {{"ate_m", 1}}, {}, nullptr});
   RunComparison c = CompareRuns(a, b, {});
   EXPECT_FALSE(c.passes());
   EXPECT_EQ(c.only_in_a, std::vector<std::string>{"only-a"});
