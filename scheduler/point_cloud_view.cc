@@ -5,6 +5,8 @@
 #include <cstdlib>
 #include <cstring>
 #include <map>
+#include <numeric>
+#include <random>
 #include <sstream>
 
 #include "scheduler/html_text.h"
@@ -48,6 +50,24 @@ struct Property {
 // A number kept to 6 significant digits, so that the JSON holds "1.23457"
 // rather than the 17 digits of a float widened to double.
 double Short(double v) { return std::strtod(Fmt("%.6g", v).c_str(), nullptr); }
+
+// `n` of the indices 0..total-1 (all when n >= total), in file order: a
+// uniform sample with a fixed seed, the same on every request. Not even
+// steps: the file lists each view's pixels row by row, and a fixed stride
+// would keep the same image columns (or, in any periodic layout, one kind of
+// point only).
+std::vector<size_t> SampleIndices(size_t total, size_t n) {
+  std::vector<size_t> idx(total);
+  std::iota(idx.begin(), idx.end(), size_t{0});
+  if (n >= total) return idx;
+  std::mt19937_64 rng(0x5eed);
+  for (size_t k = 0; k < n; ++k) {
+    std::swap(idx[k], idx[k + std::uniform_int_distribution<size_t>(0, total - k - 1)(rng)]);
+  }
+  idx.resize(n);
+  std::sort(idx.begin(), idx.end());
+  return idx;
+}
 
 }  // namespace
 
@@ -124,11 +144,10 @@ StatusOr<std::vector<CloudPoint>> ParsePly(const std::string& bytes) {
 json PointCloudViewOf(const std::string& job, const std::vector<CloudPoint>& points,
                       const std::vector<TumPose>& cameras, int max_points) {
   const size_t total = points.size();
-  const size_t shown = std::min(total, static_cast<size_t>(std::max(max_points, 0)));
   json positions = json::array(), colors = json::array();
   float lo[3] = {HUGE_VALF, HUGE_VALF, HUGE_VALF}, hi[3] = {-HUGE_VALF, -HUGE_VALF, -HUGE_VALF};
-  for (size_t k = 0; k < shown; ++k) {
-    const CloudPoint& p = points[k * total / shown];
+  for (size_t k : SampleIndices(total, static_cast<size_t>(std::max(max_points, 0)))) {
+    const CloudPoint& p = points[k];
     const float xyz[3] = {p.x, p.y, p.z};
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) continue;
     for (int a = 0; a < 3; ++a) {

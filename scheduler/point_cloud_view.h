@@ -1,5 +1,5 @@
 // The evaluate job's coloured point cloud (calibrated.ply) as the scene and
-// job pages draw it with WebGL: a bounded, evenly spread subsample of the
+// job pages draw it with WebGL: a bounded, uniformly drawn subsample of the
 // points and the cameras of the same alignment (trajectory_calibrated.txt,
 // whose world frame the cloud is in), so a browser never receives the whole
 // reconstruction of a long segment.
@@ -31,9 +31,10 @@ struct CloudPoint {
 // of the header or the data is wrong.
 StatusOr<std::vector<CloudPoint>> ParsePly(const std::string& bytes);
 
-// At most `max_points` of `points`, taken at even steps through the file
-// (which lists the views in turn, so each view keeps its share), with the
-// cameras of `cameras`; a camera whose rotation is not a rotation is left out.
+// At most `max_points` of `points`, drawn uniformly with a fixed seed (the
+// same ones on every request; each view keeps about its share) and kept in
+// file order, with the cameras of `cameras`; a camera whose rotation is not
+// a rotation is left out.
 nlohmann::json PointCloudViewOf(const std::string& job, const std::vector<CloudPoint>& points,
                                 const std::vector<TumPose>& cameras, int max_points);
 

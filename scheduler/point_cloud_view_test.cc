@@ -2,6 +2,7 @@
 #include "scheduler/point_cloud_view.h"
 
 #include <cstring>
+#include <vector>
 
 #include "scheduler/web_artifacts.h"
 
@@ -67,10 +68,19 @@ TEST(PointCloudViewTest, SendsAtMostTheBoundSpreadOverTheWholeCloud) {
   EXPECT_EQ(v["points_shown"], 100);
   ASSERT_EQ(v["positions"].size(), 300u);
   EXPECT_EQ(v["colors"].size(), 300u);
-  // Every tenth point: the first, and one in the last tenth of the file.
-  EXPECT_EQ(v["positions"][2].get<double>(), 2.0);
-  EXPECT_GE(v["positions"][299].get<double>(), 2.0 + 900);
-  EXPECT_EQ(v["bounds"]["min"][2].get<double>(), 2.0);
+  // Distinct points of the cloud, in file order, from all over it (z = 2 + index).
+  std::vector<int> taken;
+  for (size_t k = 2; k < v["positions"].size(); k += 3) taken.push_back(static_cast<int>(v["positions"][k].get<double>()) - 2);
+  for (size_t k = 1; k < taken.size(); ++k) EXPECT_LT(taken[k - 1], taken[k]);
+  EXPECT_LT(taken.front(), 100);
+  EXPECT_GT(taken.back(), 900);
+  int first_half = 0;
+  for (int t : taken) first_half += t < 500 ? 1 : 0;
+  EXPECT_GT(first_half, 30);
+  EXPECT_LT(first_half, 70);
+  EXPECT_EQ(v["bounds"]["min"][2].get<double>(), 2.0 + taken.front());
+  // The same request gets the same points.
+  EXPECT_EQ(PointCloudViewOf("j", points, cameras, 100)["positions"], v["positions"]);
   // The zero quaternion is no rotation: that camera is left out.
   ASSERT_EQ(v["cameras"].size(), 1u);
   EXPECT_EQ(v["cameras"][0]["rotation"], json({1, 0, 0, 0, 1, 0, 0, 0, 1}));

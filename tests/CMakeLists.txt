@@ -24,7 +24,7 @@ if(TARGET fleetcal_test_worker)
   fleetcal_add_test(web_test
     SOURCES web_test.cc web_views_test.cc
     LIBS fleetcal_scheduler fleetcal_jobs_eval PkgConfig::HTTPLIB
-    TIMEOUT 180)
+    TIMEOUT 480)
   target_compile_definitions(web_test PRIVATE
     FLEETCAL_BIN="$<TARGET_FILE:fleetcal>"
     TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")

@@ -218,7 +218,11 @@ class WebTest : public ::testing::Test {
     std::string session;
     for (int i = 0; i < 100; ++i) {
       if (session.empty()) session = browser->AttachToPage();
-      if (!session.empty() && browser->Evaluate(session, "document.readyState") == "complete") return session;
+      // Until the page itself has loaded: the tab starts on about:blank, complete at once.
+      if (!session.empty() &&
+          browser->Evaluate(session, "document.readyState === 'complete' && location.protocol === 'http:'") == true) {
+        return session;
+      }
       std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
     return "";

@@ -177,7 +177,7 @@ TEST_F(WebTest, ComparePageNamesTheRegressedSceneAndMetric) {
   EXPECT_NE(HttpGet("/").find("id=\"compare-form\""), std::string::npos);
   const std::string missing = HttpGet("/compare?a=" + a, &code);
   EXPECT_EQ(code, 400);
-  EXPECT_NE(missing.find("'b'"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("query parameter &#39;b&#39;"), std::string::npos) << missing;
   HttpGet("/api/compare?a=" + a + "&b=no-such-run", &code);
   EXPECT_EQ(code, 404);
 }
