@@ -118,7 +118,10 @@ const char kViewer[] = R"JS(
     return mesh(P, C);
   }
 
-  var points = null, lines = null, view = null, yaw = Math.PI, pitch = 0.45, zoom = 2.2;
+  // The first view: from behind, right of and above the first camera (yaw
+  // turns about the up axis from +z), so the street runs away from the reader
+  // across the canvas rather than straight into it.
+  var points = null, lines = null, view = null, yaw = 2.2, pitch = 0.55, zoom = 1.7;
   function draw() {
     var dpr = window.devicePixelRatio || 1, w = canvas.clientWidth * dpr, h = canvas.clientHeight * dpr;
     if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
