@@ -32,6 +32,15 @@ const std::map<std::string, std::string>& Descriptions() {
       {"seconds_align", "stage time: global alignment (s)"},
       {"seconds_train", "stage time: LoRA training (s)"},
       {"train_loss_last", "training loss, last epoch"},
+      {"label_err_view1_all", "pseudo-label point error vs ground truth, view 1, every pixel"},
+      {"label_err_view1_selected", "pseudo-label point error vs ground truth, view 1, selected pixels"},
+      {"label_err_view2_all", "pseudo-label point error vs ground truth, view 2, every pixel"},
+      {"label_err_view2_selected", "pseudo-label point error vs ground truth, view 2, selected pixels"},
+      {"pred_err_view1_all", "pretrained prediction's point error, view 1, every pixel (compare label_err)"},
+      {"pred_err_view1_selected", "pretrained prediction's point error, view 1, selected pixels"},
+      {"pred_err_view2_all", "pretrained prediction's point error, view 2, every pixel"},
+      {"pred_err_view2_selected", "pretrained prediction's point error, view 2, selected pixels"},
+      {"align_iterations", "global alignment iterations"},
   };
   return *d;
 }
