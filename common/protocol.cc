@@ -97,12 +97,13 @@ bool IsHex64(const std::string& s) {
 
 // Each element of body[name] must be an object passing `check`.
 template <typename F>
-Status EachObject(const json& body, const char* name, const std::string& where, F check) {
+Status EachObject(const json& body, const char* name, const std::string& where, F check,
+                  int64_t first_index = 0) {
   auto it = body.find(name);
   if (it == body.end()) return Status::Ok();
   for (size_t i = 0; i < it->size(); ++i) {
     const json& e = (*it)[i];
-    std::string w = where + "." + name + "[" + std::to_string(i) + "]";
+    std::string w = where + "." + name + "[" + std::to_string(first_index + static_cast<int64_t>(i)) + "]";
     if (!e.is_object()) return InvalidArgument(w + ": must be an object");
     RETURN_IF_ERROR(check(Fields(e, w), e, w));
   }
@@ -254,11 +255,25 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.Need("segments", Kind::kArray));
       if (b["segments"].empty()) return InvalidArgument(where + ": no segments");
+      // A request in parts: part < parts, and `first` (where this part's
+      // segments start in the whole list) numbers the segments in errors.
+      RETURN_IF_ERROR(f.May("parts", Kind::kInt));
+      if (b.contains("parts")) {
+        RETURN_IF_ERROR(f.Need("part", Kind::kInt));
+        RETURN_IF_ERROR(f.Need("first", Kind::kInt));
+        if (b["parts"].get<int64_t>() < 1) return InvalidArgument(where + ": parts must be at least 1");
+        if (b["part"].get<int64_t>() < 0 || b["part"].get<int64_t>() >= b["parts"].get<int64_t>()) {
+          return InvalidArgument(where + ": part must be in [0, parts)");
+        }
+        if (b["first"].get<int64_t>() < 0) return InvalidArgument(where + ": first must be >= 0");
+      } else if (b.contains("part") || b.contains("first")) {
+        return InvalidArgument(where + ": part and first need parts");
+      }
       RETURN_IF_ERROR(EachObject(b, "segments", where,
                                  [](const Fields& g, const json&, const std::string&) {
         RETURN_IF_ERROR(g.Need("scene", Kind::kString));
         return g.Need("path", Kind::kString);
-      }));
+      }, b.contains("first") ? b["first"].get<int64_t>() : 0));
       RETURN_IF_ERROR(f.May("tag", Kind::kString));
       RETURN_IF_ERROR(f.May("priority", Kind::kInt));
       RETURN_IF_ERROR(f.May("config", Kind::kObject));

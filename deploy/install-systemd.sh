@@ -35,7 +35,12 @@ if [[ -z $destdir ]] && ! id fleetcal >/dev/null 2>&1; then
     --shell /usr/sbin/nologin fleetcal
 fi
 install -d "$destdir/etc/systemd/system" "$destdir/etc/fleetcal" "$destdir/usr/local/bin"
-if [[ -n $binary ]]; then install -m 0755 "$binary" "$destdir/usr/local/bin/fleetcal"; fi
+if [[ -n $binary ]]; then
+  install -m 0755 "$binary" "$destdir/usr/local/bin/fleetcal"
+  # The torch subcommands (worker, nightly, ...) run in fleetcal-torch beside it.
+  torch_binary=$(dirname "$binary")/fleetcal-torch
+  if [[ -x $torch_binary ]]; then install -m 0755 "$torch_binary" "$destdir/usr/local/bin/fleetcal-torch"; fi
+fi
 for unit in "$here"/systemd/*.service "$here"/systemd/*.timer; do
   install -m 0644 "$unit" "$destdir/etc/systemd/system/"
 done

@@ -10,7 +10,9 @@ add_library(fleetcal_scheduler STATIC
   scheduler_adapters.cc
   scheduler_uploads.cc
   spool_finisher.cc
+  submit_parts.cc
   client.cc
+  submit_request.cc
   security.cc
 )
 target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage cppzmq
@@ -23,7 +25,7 @@ fleetcal_add_test(scheduler_test
 # CURVE with the ZAP handler in-process on loopback; SUBMIT: idempotency and
 # the run config check.
 fleetcal_add_test(security_test
-  SOURCES security_test.cc submit_idempotency_test.cc submit_config_test.cc
+  SOURCES security_test.cc submit_idempotency_test.cc submit_config_test.cc submit_parts_test.cc
   LIBS fleetcal_scheduler fleetcal_worker fleetcal_jobs_config)
 
 # The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own

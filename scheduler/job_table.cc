@@ -38,6 +38,9 @@ void JobTable::Insert(const JobRecord& rec) {
   if (jobs_.count(rec.id)) return;
   Entry e;
   e.rec = rec;
+  // The spec (segments and a run config: kilobytes of JSON per job) stays in
+  // the store; the scheduler reads it when it dispatches the job (WithInputs).
+  e.rec.spec = nullptr;
   e.order = next_order_++;
   e.persisted_lease_ms = rec.lease_expires_ms;
   for (const auto& d : rec.depends_on) dependents_[d].push_back(rec.id);

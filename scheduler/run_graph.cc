@@ -1,7 +1,7 @@
 #include "scheduler/run_graph.h"
 
 #include <cstdio>
-#include <set>
+#include <unordered_map>
 
 #include "jobs/run_config.h"
 
@@ -47,13 +47,17 @@ StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, 
     g.run.config = config->ToJson();
   }
 
-  std::set<std::string> seen;
+  std::unordered_map<std::string, size_t> seen;  // scene -> its index in segments
+  seen.reserve(submit["segments"].size());
   for (const auto& s : submit["segments"]) {
     storage::SceneRecord scene;
     scene.id = s["scene"].get<std::string>();
     scene.path = s["path"].get<std::string>();
-    if (!seen.insert(scene.id).second) {
-      return InvalidArgument("submit: scene '" + scene.id + "' appears twice");
+    auto [it, fresh] = seen.emplace(scene.id, g.scenes.size());
+    if (!fresh) {
+      return InvalidArgument("submit: scene '" + scene.id + "' appears twice: segments[" +
+                             std::to_string(it->second) + "] and segments[" +
+                             std::to_string(g.scenes.size()) + "]");
     }
     g.scenes.push_back(std::move(scene));
   }

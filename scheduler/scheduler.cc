@@ -289,7 +289,17 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
 json Scheduler::Impl::WithInputs(const JobRecord& job) {
   // A dependent job (evaluate) gets its dependencies' artifacts (the adapter)
   // as inputs by id and checksum; the worker fetches and verifies them.
+  // The table holds no specs (JobTable::Insert): the store has it.
   json spec = job.spec;
+  if (spec.is_null()) {
+    auto stored = store->GetJob(job.id);
+    if (stored.ok()) {
+      spec = std::move(stored->spec);
+    } else {
+      spdlog::error("scheduler: spec of {}: {}", job.id, stored.status().ToString());
+      spec = json::object();
+    }
+  }
   for (const auto& dep : job.depends_on) {
     auto arts = store->ListArtifacts(dep);
     if (!arts.ok()) {

@@ -18,6 +18,7 @@
 #include "scheduler/scheduler.h"
 #include "scheduler/security.h"
 #include "scheduler/spool_finisher.h"
+#include "scheduler/submit_parts.h"
 #include "storage/blobs.h"
 #include "storage/store.h"
 
@@ -108,6 +109,11 @@ struct Scheduler::Impl {
 
   // scheduler_requests.cc
   void HandleSubmit(const protocol::Message& m);
+  // One part of a SUBMIT in parts (submit_parts.h); the last one queues the run.
+  void HandleSubmitPart(const protocol::Message& m, const std::string& run_id);
+  // Validates a whole SUBMIT body, stores and queues its run, replies.
+  void QueueSubmittedRun(const protocol::Message& m, const nlohmann::json& body,
+                         const std::string& run_id);
   void HandleStatus(const protocol::Message& m);
   void HandleLogs(const protocol::Message& m);
   void HandlePull(const protocol::Message& m);
@@ -137,6 +143,7 @@ struct Scheduler::Impl {
   std::string endpoint;
   std::vector<protocol::Message> outbox;        // sent after the iteration's writes
   std::map<std::string, PendingResult> uploads;  // job -> result being received
+  SubmitParts submit_parts;                      // SUBMITs in parts, until the last arrives
   std::vector<std::string> ready_to_commit;      // jobs in `uploads` now complete
   std::deque<std::string> upload_queue;          // chunked uploads waiting for credit
   std::unique_ptr<SpoolFinisher> finisher;

@@ -15,6 +15,7 @@
 #include "scheduler/job_worker.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
+#include "scheduler/submit_parts.h"
 
 namespace fleetcal::scheduler {
 
@@ -102,21 +103,40 @@ bool SameJobs(const std::vector<JobRecord>& a, const std::vector<JobRecord>& b) 
   return true;
 }
 
+// A SUBMIT's reply: the run, its job count, and its job ids while they fit
+// a reply well under the body limit (a run of 200,000 jobs would not).
+constexpr size_t kMaxReplyJobIds = 10'000;
+json SubmitReply(const std::string& run_id, const std::vector<JobRecord>& jobs) {
+  json reply = {{"run", run_id}, {"jobs_total", jobs.size()}};
+  if (jobs.size() <= kMaxReplyJobIds) {
+    json ids = json::array();
+    for (const auto& j : jobs) ids.push_back(j.id);
+    reply["jobs"] = std::move(ids);
+  }
+  return reply;
+}
+
+// A stored run's jobs in the order the SUBMIT made them.
+StatusOr<std::vector<JobRecord>> StoredJobsInOrder(storage::Store& store, const std::string& run) {
+  ASSIGN_OR_RETURN(auto stored, store.ListJobs(run));
+  std::sort(stored.begin(), stored.end(),
+            [](const JobRecord& a, const JobRecord& b) { return a.seq < b.seq; });
+  return stored;
+}
+
 // The reply to a SUBMIT whose idempotency key names the stored run
 // `existing`: that run again, or bad_request when the request differs.
 StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
                                    const storage::RunRecord& existing) {
-  ASSIGN_OR_RETURN(auto stored, store.ListJobs(existing.id));
-  std::sort(stored.begin(), stored.end(),
-            [](const JobRecord& a, const JobRecord& b) { return a.seq < b.seq; });
+  ASSIGN_OR_RETURN(auto stored, StoredJobsInOrder(store, existing.id));
   if (existing.tag != graph.run.tag || existing.config != graph.run.config ||
       !SameJobs(stored, graph.jobs)) {
     return InvalidArgument("submit: this idempotency_key was already used for run " +
                            existing.id + " with a different request; use a new key for a new run");
   }
-  json jobs = json::array();
-  for (const auto& j : stored) jobs.push_back(j.id);
-  return json{{"run", existing.id}, {"jobs", jobs}, {"repeated", true}};
+  json reply = SubmitReply(existing.id, stored);
+  reply["repeated"] = true;
+  return reply;
 }
 
 }  // namespace
@@ -169,12 +189,56 @@ void Scheduler::Impl::HandleSubmit(const Message& m) {
     auto id = RunIdForSubmitKey(m.body["idempotency_key"]);
     if (!id.ok()) return ReplyError(m, "bad_request", id.status().message());
     run_id = *id;
+  } else if (IsSubmitPart(m.body)) {
+    return ReplyError(m, "bad_request", "submit: a request in parts needs an idempotency_key");
   } else {
     run_id = NewId("run");
   }
-  auto graph = BuildRunGraph(m.body, run_id, clock->NowMs(), options.max_attempts);
+  if (IsSubmitPart(m.body)) return HandleSubmitPart(m, run_id);
+  QueueSubmittedRun(m, m.body, run_id);
+}
+
+void Scheduler::Impl::HandleSubmitPart(const Message& m, const std::string& run_id) {
+  const int64_t index = m.body["part"].get<int64_t>();
+  if (index > 0 && !submit_parts.Holds(run_id)) {
+    // A resent last part whose reply was lost: the run is queued already.
+    auto existing = store->GetRun(run_id);
+    if (existing.ok()) {
+      auto stored = StoredJobsInOrder(*store, run_id);
+      if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
+      json reply = SubmitReply(run_id, *stored);
+      reply["repeated"] = true;
+      return Reply(m, protocol::Make(Type::kSubmit, reply));
+    }
+  }
+  if (index == 0) {
+    // A bad config or a duplicate scene in the first part refuses the run
+    // before the rest of the list is uploaded.
+    auto first = BuildRunGraph(m.body, run_id, clock->NowMs(), options.max_attempts);
+    if (!first.ok()) {
+      submit_parts.Drop(run_id);
+      return ReplyError(m, "bad_request", first.status().message());
+    }
+  }
+  auto outcome = submit_parts.Add(run_id, m.body, clock->NowMs());
+  if (!outcome.ok()) {
+    return ReplyError(m, ErrorCodeFor(outcome.status()), outcome.status().message());
+  }
+  if (!outcome->complete) {
+    return Reply(m, protocol::Make(Type::kSubmit, {{"run", run_id},
+                                                   {"part", index},
+                                                   {"received", outcome->received}}));
+  }
+  spdlog::info("scheduler: run {}: all {} segments of a SUBMIT in {} parts arrived", run_id,
+               outcome->received, m.body["parts"].get<int64_t>());
+  QueueSubmittedRun(m, outcome->body, run_id);
+}
+
+void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
+                                        const std::string& run_id) {
+  auto graph = BuildRunGraph(body, run_id, clock->NowMs(), options.max_attempts);
   if (!graph.ok()) return ReplyError(m, "bad_request", graph.status().message());
-  if (m.body.contains("idempotency_key")) {
+  if (body.contains("idempotency_key")) {
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
       auto reply = RepeatedSubmitReply(*store, *graph, *existing);
@@ -195,13 +259,11 @@ void Scheduler::Impl::HandleSubmit(const Message& m) {
   table.AddJobs(graph->jobs);
   spdlog::info("scheduler: run {} submitted: {} scenes, {} jobs, tag '{}'", run_id,
                graph->scenes.size(), graph->jobs.size(), graph->run.tag);
-  json jobs = json::array();
-  for (const auto& j : graph->jobs) jobs.push_back(j.id);
   // At once, not after the iteration's writes: CreateRun has made the run and
   // its jobs durable already, and while the store refuses transition writes
   // (an outage the loop waits out) a held reply would time the client out
   // on a run that exists.
-  Message reply = protocol::Make(Type::kSubmit, {{"run", run_id}, {"jobs", jobs}});
+  Message reply = protocol::Make(Type::kSubmit, SubmitReply(run_id, graph->jobs));
   reply.identity = m.identity;
   SendNow(reply);
 }

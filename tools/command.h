@@ -48,6 +48,18 @@ class Command {
   }
 };
 
+// The command line main() was given, argv[0] included.
+const std::vector<std::string>& ProcessArguments();
+
+// Adds to the registry the subcommands this binary hands to another:
+// `fleetcal` registers fleetcal-torch's (forward_to_torch.cc), which exec
+// that binary with the same arguments; fleetcal-torch registers none.
+void RegisterForwardedCommands();
+// Before parsing: when the command line names a forwarded subcommand, execs
+// it (so all its arguments, --help included, are that binary's) and returns
+// only on failure, with the exit code; otherwise -1.
+int ForwardToTorchBinary();
+
 // "fleetcal <version> (<commit>[+dirty])" (build_info.cc, generated).
 std::string BuildId();
 

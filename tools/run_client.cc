@@ -12,18 +12,6 @@ namespace fleetcal::tools {
 using nlohmann::json;
 using protocol::Type;
 
-StatusOr<protocol::Message> SendSubmit(scheduler::Client& client, json body, int attempts) {
-  if (!body.contains("idempotency_key")) body["idempotency_key"] = RandomHex(16);
-  const protocol::Message request = protocol::Make(Type::kSubmit, std::move(body));
-  for (int i = 1;; ++i) {
-    auto reply = client.Request(request);
-    // Only silence is worth a resend; an answer (even an error) is final.
-    if (reply.ok() || reply.status().code() != StatusCode::kUnavailable || i >= attempts) {
-      return reply;
-    }
-  }
-}
-
 StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& r) {
   if (r.segments.empty()) return InvalidArgument("submit: the segment list is empty");
   if (r.group_size < 1) return InvalidArgument("submit: --group-size must be at least 1");

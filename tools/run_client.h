@@ -11,6 +11,7 @@
 #include "common/segment_list.h"
 #include "common/status.h"
 #include "scheduler/client.h"
+#include "scheduler/submit_request.h"
 
 namespace fleetcal::tools {
 
@@ -21,12 +22,7 @@ struct SubmitRequest {
   int group_size = 1;
   int priority = 0;
 };
-// Sends a SUBMIT body and returns the reply. The body gets an idempotency key
-// (random, unless it has one), so the request can be resent when its reply is
-// slow or lost: up to `attempts` sends in all, and the scheduler answers a
-// repeat with the same run, queuing nothing.
-StatusOr<protocol::Message> SendSubmit(scheduler::Client& client, nlohmann::json body,
-                                       int attempts = 2);
+using scheduler::SendSubmit;
 // Validates the run config (jobs::RunConfig) before anything is queued.
 StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& request);
 
