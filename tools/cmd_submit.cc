@@ -75,7 +75,11 @@ int RunSubmit(const SubmitOptions& o) {
     body["kinds"] = {{"calibrate", cal}, {"evaluate", eval}};
   }
   if (!o.idempotency_key.empty()) body["idempotency_key"] = o.idempotency_key;
-  auto client = scheduler::Client::Connect(scheduler::SchedulerEndpoint(o.connect));
+  // The last part of a long list is answered once the whole run is stored:
+  // about a second per 10,000 jobs on a loaded machine, so the wait grows
+  // with the list.
+  const int timeout_ms = 10'000 + 2 * static_cast<int>(segments->size());
+  auto client = scheduler::Client::Connect(scheduler::SchedulerEndpoint(o.connect), timeout_ms);
   if (!client.ok()) return ExitFor(client.status(), "submit");
   auto reply = SendSubmit(**client, body);
   if (!reply.ok()) return ExitFor(reply.status(), "submit");

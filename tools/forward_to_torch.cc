@@ -50,6 +50,12 @@ int ExecTorchBinary(const std::string& name) {
   return kExitFailed;
 }
 
+// The names RegisterForwardedCommands added.
+std::set<std::string>& ForwardedNames() {
+  static std::set<std::string> names;
+  return names;
+}
+
 }  // namespace
 
 void RegisterForwardedCommands() {
@@ -57,6 +63,7 @@ void RegisterForwardedCommands() {
   for (const auto& e : CommandRegistry()) own.insert(e.name);
   for (const auto& c : TorchCommands()) {
     if (own.count(c.name)) continue;
+    ForwardedNames().insert(c.name);
     std::string name = c.name;
     CommandRegistry().push_back(
         {c.name, c.help,
@@ -85,14 +92,10 @@ int ForwardToTorchBinary() {
     }
   }
   if (words.empty()) return -1;
-  std::set<std::string> own;
-  for (const auto& e : CommandRegistry()) own.insert(e.name);
   std::vector<std::string> names = {words[0]};
   if (words.size() > 1) names.push_back(words[0] + " " + words[1]);
-  for (const auto& c : TorchCommands()) {
-    for (const auto& n : names) {
-      if (c.name == n && !own.count(n)) return ExecTorchBinary(n);
-    }
+  for (const auto& n : names) {
+    if (ForwardedNames().count(n)) return ExecTorchBinary(n);
   }
   return -1;
 }

@@ -11,8 +11,9 @@ endpoint=tcp://127.0.0.1:$port
 "$fleetcal" scheduler --db "$tmp/fleetcal.db" --bind "$endpoint" --log-level warn &
 sched=$!
 trap 'kill $sched 2>/dev/null; wait $sched 2>/dev/null; rm -rf "$tmp"' EXIT
-mkdir "$tmp/segment"
-for i in $(seq 20001); do printf 'scene-%05d\t%s\n' "$i" "$tmp/segment"; done >"$tmp/list.txt"
+segment=$tmp/archive/2026/fleet-segments/drive-0001  # as long as an archive's paths
+mkdir -p "$segment"
+for i in $(seq 20001); do printf 'scene-%05d\t%s\n' "$i" "$segment"; done >"$tmp/list.txt"
 (($(stat -c %s "$tmp/list.txt") > 1048576)) || fail "the list fits one message"
 runs() { "$fleetcal" status --json --connect "$endpoint" | python3 -c 'import json,sys; print(len(json.load(sys.stdin)["runs"]))'; }
 for _ in $(seq 50); do runs >/dev/null 2>&1 && break; sleep 0.1; done
