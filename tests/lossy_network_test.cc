@@ -99,29 +99,38 @@ TEST_F(LossyNetworkTest, AWorkerPartitionedPastItsLeaseLosesItsJobAndItsLateResu
   json s = WaitRun(run, 120);
   ASSERT_TRUE(s.is_object());
   EXPECT_EQ(s["state"], "succeeded") << s.dump();
-  // Give the healed victim time to deliver its late result before the check.
-  std::this_thread::sleep_for(std::chrono::milliseconds(2000));
-  StopScheduler();
-  // One success and one artifact per job, the bytes of the attempt that
-  // counted: the victim's attempt-1 result was dropped.
-  ExpectExactlyOneResultPerJob(run, 3);
-  ExpectStoreCheckPasses();
-  // The victim came back, and each of its attempt-1 jobs ended one of the
-  // two ways a stale attempt does: its late result dropped by the scheduler,
-  // or the attempt cancelled when the victim joined again.
+  // The victim comes back, and each of its attempt-1 jobs ends one of the two
+  // ways a stale attempt does: its late result dropped by the scheduler, or
+  // the attempt cancelled when the victim joins again. Both are logged (a
+  // line at a time); wait for them as long as a loaded machine needs.
   auto read = [&](const std::string& name) {
     std::ifstream in(dir_ / name);
     return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   };
-  const std::string scheduler_log = read("scheduler.log"), victim_log = read("victim.log");
+  auto ended = [&](const std::string& job, const std::string& scheduler_log, const std::string& victim_log) {
+    return scheduler_log.find("stale result for " + job + " attempt 1 ") != std::string::npos ||
+           victim_log.find(job + " attempt 1 cancelled by the scheduler") != std::string::npos;
+  };
+  std::string scheduler_log, victim_log;
+  for (int i = 0; i < 300; ++i) {
+    scheduler_log = read("scheduler.log");
+    victim_log = read("victim.log");
+    bool all = true;
+    for (const std::string& job : held) all = all && ended(job, scheduler_log, victim_log);
+    if (all) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  StopScheduler();
+  // One success and one artifact per job, the bytes of the attempt that
+  // counted, not the victim's.
+  ExpectExactlyOneResultPerJob(run, 3);
+  ExpectStoreCheckPasses();
   const size_t first_join = scheduler_log.find("worker victim joined");
   ASSERT_NE(first_join, std::string::npos);
   EXPECT_NE(scheduler_log.find("worker victim joined", first_join + 1), std::string::npos)
       << "the healed victim never joined again, so the test proved nothing";
   for (const std::string& job : held)
-    EXPECT_TRUE(scheduler_log.find("stale result for " + job + " attempt 1 ") != std::string::npos ||
-                victim_log.find(job + " attempt 1 cancelled by the scheduler") != std::string::npos)
-        << job << ": its stale attempt was neither dropped nor cancelled";
+    EXPECT_TRUE(ended(job, scheduler_log, victim_log)) << job << ": its stale attempt was neither dropped nor cancelled";
 }
 
 TEST_F(LossyNetworkTest, ConnectionsResetMidRunAndASchedulerRestartBehindSlowLinksLoseNothing) {
