@@ -19,7 +19,7 @@ TEST(DeployConfigTest, SampleRunConfigIsAValidRunConfig) {
   ASSERT_TRUE(config.ok()) << config.status();
   // The sample spells out the paper's defaults (DESIGN.md "The method").
   EXPECT_EQ(config->calib_images, 10);
-  EXPECT_EQ(config->align.iterations, 300);
+  EXPECT_EQ(config->align.iterations, 200);
   EXPECT_EQ(config->lora.rank, 16);
   EXPECT_EQ(config->train.epochs, 10);
   EXPECT_TRUE(config->Check().ok());

@@ -76,6 +76,29 @@ Status Require(bool ok, const std::string& what) {
   return ok ? Status::Ok() : InvalidArgument("run config: " + what);
 }
 
+// Configs of hash version 1 carry align.lr: then align.iterations, lr and
+// reweight_every named the official Adam schedule and reached no solver, so
+// every such job ran the solver's defaults. A config with the values version 1
+// wrote by default (300, 0.01, 10) reads as those defaults, what it ran;
+// other values of them are refused, as they would now mean something else.
+StatusOr<json> WithoutAdamSchedule(const json& align) {
+  if (!align.contains("lr")) return align;
+  auto is = [&](const char* key, double old_default) {
+    return !align.contains(key) || (align.at(key).is_number() && align.at(key).get<double>() == old_default);
+  };
+  if (!is("lr", 0.01) || !is("iterations", 300) || !is("reweight_every", 10))
+    return InvalidArgument(
+        "run config: 'align.lr' is no setting: the aligner is a Gauss-Newton block solver without a learning "
+        "rate, and align.iterations and align.reweight_every count its outer iterations (defaults 200 and 1). "
+        "Remove align.lr and give those two in solver iterations (a config with lr 0.01, iterations 300 and "
+        "reweight_every 10, the old Adam-schedule defaults, still reads, as the solver defaults it ran)");
+  json out = align;
+  out.erase("lr");
+  out.erase("iterations");
+  out.erase("reweight_every");
+  return out;
+}
+
 }  // namespace
 
 StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
@@ -92,10 +115,10 @@ StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
   r.Field("pair_graph", &c.pair_graph);
   r.Field("device", &c.device);
   r.Field("threads", &c.threads);
-  r.Object("align", [&](const json& o, const std::string& w) {
+  r.Object("align", [&](const json& given, const std::string& w) {
+    ASSIGN_OR_RETURN(const json o, WithoutAdamSchedule(given));
     ObjectReader a(o, w);
     a.Field("iterations", &c.align.iterations);
-    a.Field("lr", &c.align.lr);
     a.Field("reweight_every", &c.align.reweight_every);
     a.Field("mu", &c.align.mu);
     a.Field("exclude_below", &c.align.exclude_below);
@@ -174,8 +197,7 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(device == "auto" || device == "cpu" || device.rfind("cuda", 0) == 0,
                           "device must be auto, cpu or cuda[:N], got \"" + device + "\""));
   RETURN_IF_ERROR(Require(threads >= 0 && threads <= 256, "threads must be in [0, 256]"));
-  RETURN_IF_ERROR(Require(align.iterations >= 0 && align.iterations <= 100000, "align.iterations must be in [0, 100000]"));
-  RETURN_IF_ERROR(Require(align.lr > 0 && align.lr < 10, "align.lr must be in (0, 10)"));
+  RETURN_IF_ERROR(Require(align.iterations >= 1 && align.iterations <= 100000, "align.iterations must be in [1, 100000]"));
   RETURN_IF_ERROR(Require(align.reweight_every >= 1, "align.reweight_every must be >= 1"));
   RETURN_IF_ERROR(Require(align.mu > 0, "align.mu must be > 0"));
   RETURN_IF_ERROR(Require(align.exclude_below >= 0, "align.exclude_below must be >= 0"));
@@ -219,7 +241,7 @@ nlohmann::json RunConfig::ToJson() const {
   j["pair_graph"] = pair_graph;
   j["device"] = device;
   j["threads"] = threads;
-  j["align"] = {{"iterations", align.iterations}, {"lr", align.lr},
+  j["align"] = {{"iterations", align.iterations},
                 {"reweight_every", align.reweight_every}, {"mu", align.mu},
                 {"exclude_below", align.exclude_below}, {"conf_transform", align.conf_transform},
                 {"robust", align.robust}};
@@ -234,6 +256,8 @@ nlohmann::json RunConfig::ToJson() const {
   return j;
 }
 
-std::string RunConfig::Hash() const { return Sha256Hex(ToJson().dump()); }
+std::string RunConfig::Hash() const {
+  return Sha256Hex("fleetcal run config v" + std::to_string(kHashVersion) + "\n" + ToJson().dump());
+}
 
 }  // namespace fleetcal::jobs

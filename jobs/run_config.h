@@ -17,9 +17,14 @@
 namespace fleetcal::jobs {
 
 struct AlignConfig {
-  int iterations = 300;        // Adam steps of the official schedule (or solver iterations)
-  double lr = 0.01;
-  int reweight_every = 10;     // Eq. 9 weights replaced every k-th step
+  // The block solver's schedule (jobs/align/optimizer.h), in outer iterations:
+  // one is a full update of every pair similarity and every view. At most
+  // `iterations` of them (it stops earlier once the loss settles), and Eq. 9
+  // replaces the weights every `reweight_every`-th of its robust phase. (The
+  // paper's 300 Adam steps with re-weighting every 10th do not translate: the
+  // solver is Gauss-Newton, has no learning rate and converges in tens.)
+  int iterations = 200;
+  int reweight_every = 1;
   // Eq. 9 robustness scale, relative to each pair's own size (residuals are
   // divided by pair scale x mean point distance, Eq. 12). The paper's 0.01 is
   // in the official optimizer's units (pair scales averaging ~0.5), about 0.02
@@ -109,8 +114,14 @@ struct RunConfig {
   Status Check() const;
   // Every field, defaults filled, keys sorted.
   nlohmann::json ToJson() const;
-  // SHA-256 of ToJson().dump(): the config part of an artifact's lineage.
+  // SHA-256 of kHashVersion's tag and ToJson().dump(): the config part of an
+  // artifact's lineage.
   std::string Hash() const;
+  // Bumped whenever the canonical JSON of a config that behaves the same
+  // changes, so that a hash of one scheme never stands for a config of
+  // another. 2: align.lr removed, align.iterations and align.reweight_every
+  // count solver iterations (version 1 hashed the bare dump).
+  static constexpr int kHashVersion = 2;
 };
 
 }  // namespace fleetcal::jobs

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "common/sha256.h"
+
 namespace fleetcal::jobs {
 namespace {
 
@@ -11,7 +13,9 @@ TEST(RunConfigTest, DefaultsAreThePapers) {
   auto c = RunConfig::FromJson(json::object());
   ASSERT_TRUE(c.ok()) << c.status();
   EXPECT_EQ(c->calib_images, 10);
-  EXPECT_EQ(c->align.iterations, 300);
+  // The aligner's schedule is the block solver's, in outer iterations.
+  EXPECT_EQ(c->align.iterations, 200);
+  EXPECT_EQ(c->align.reweight_every, 1);
   EXPECT_DOUBLE_EQ(c->align.mu, 0.04);
   EXPECT_DOUBLE_EQ(c->pseudo.cutoff, 1.5);
   EXPECT_EQ(c->lora.rank, 16);
@@ -62,12 +66,53 @@ TEST(RunConfigTest, CalibSamplingKeepsTheHashOfConfigsWithoutIt) {
   EXPECT_EQ(RunConfig::FromJson(view->ToJson())->Hash(), view->Hash());
 }
 
+TEST(RunConfigTest, ConfigsOfTheAdamScheduleReadAsTheSolverDefaultsTheyRan) {
+  // Hash version 1 wrote align.lr and the Adam-schedule defaults into every
+  // canonical config; none of the three reached the solver.
+  auto def = RunConfig::FromJson(json::object());
+  ASSERT_TRUE(def.ok());
+  json v1 = def->ToJson();
+  v1["align"]["lr"] = 0.01;
+  v1["align"]["iterations"] = 300;
+  v1["align"]["reweight_every"] = 10;
+  auto old = RunConfig::FromJson(v1);
+  ASSERT_TRUE(old.ok()) << old.status();
+  EXPECT_EQ(old->align.iterations, def->align.iterations);
+  EXPECT_EQ(old->align.reweight_every, def->align.reweight_every);
+  EXPECT_EQ(old->Hash(), def->Hash());
+  EXPECT_FALSE(old->ToJson()["align"].contains("lr"));
+  // Other values would now mean something else: refused, naming the key.
+  for (const char* text : {R"({"align":{"lr":0.05}})", R"({"align":{"lr":0.01,"iterations":50}})",
+                           R"({"align":{"lr":"fast"}})"}) {
+    auto r = RunConfig::FromJson(json::parse(text));
+    ASSERT_FALSE(r.ok()) << text;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find("align.lr"), std::string::npos) << r.status();
+  }
+  // Without lr the two keys count solver iterations.
+  auto set = RunConfig::FromJson(json::parse(R"({"align":{"iterations":300,"reweight_every":10}})"));
+  ASSERT_TRUE(set.ok()) << set.status();
+  EXPECT_EQ(set->align.iterations, 300);
+  EXPECT_NE(set->Hash(), def->Hash());
+}
+
+TEST(RunConfigTest, TheHashIsOfItsVersionAndTheCanonicalJson) {
+  // Version 1 hashed the bare dump; version 2 tags it, so no hash of one
+  // scheme can stand for a config of the other.
+  auto def = RunConfig::FromJson(json::object());
+  ASSERT_TRUE(def.ok());
+  EXPECT_EQ(def->Hash(), Sha256Hex("fleetcal run config v2\n" + def->ToJson().dump()));
+  EXPECT_NE(def->Hash(), Sha256Hex(def->ToJson().dump()));
+}
+
 TEST(RunConfigTest, BadValuesNameTheKey) {
   struct Case {
     const char* text;
     const char* key;
   } cases[] = {
       {R"({"align":{"iteratons":3}})", "align.iteratons"},
+      {R"({"align":{"iterations":0}})", "align.iterations"},
+      {R"({"align":{"reweight_every":0}})", "align.reweight_every"},
       {R"({"lora":{"rank":"16"}})", "lora.rank"},
       {R"({"lora":{"rank":0}})", "lora.rank"},
       {R"({"train":{"lr":-1}})", "train.lr"},

@@ -42,6 +42,7 @@ struct SceneDiag {
   std::vector<int> frames;
   int pairs = 0;
   double align_loss = 0;
+  int align_iterations = 0;     // the solver's outer iterations
   double pseudo_coverage = 0;   // fraction of predicted pixels kept
   // The same per view of a pair: view 1 is the pair's reference image (its
   // own depth), view 2 the other image in view 1's frame (the pair's motion).
@@ -108,6 +109,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     if (!aligned.ok()) return aligned.status().WithContext("scene " + ref.scene + ": global alignment");
     d.seconds_align = Seconds(t2);
     d.align_loss = aligned->final_loss;
+    d.align_iterations = aligned->iterations;
     if (views.gt_world_from_cam.size() == aligned->views.size()) {
       std::vector<Eigen::Matrix4d> est;
       for (const auto& v : aligned->views) est.push_back(v.world_from_cam);
@@ -272,7 +274,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
   diag["scenes"] = nlohmann::json::array();
   for (const auto& d : diags) {
     diag["scenes"].push_back({{"scene", d.scene}, {"frames", d.frames}, {"pairs", d.pairs},
-                              {"align_loss", d.align_loss}, {"pseudo_coverage", d.pseudo_coverage},
+                              {"align_loss", d.align_loss}, {"align_iterations", d.align_iterations},
+                              {"pseudo_coverage", d.pseudo_coverage},
                               {"pseudo_coverage_view1", d.pseudo_coverage_view1},
                               {"pseudo_coverage_view2", d.pseudo_coverage_view2},
                               {"conf_mean_before", d.conf_mean_raw}, {"weight_mean_after", d.weight_mean},

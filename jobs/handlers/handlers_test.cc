@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <fstream>
 #include <mutex>
+#include <thread>
 
 #include "common/fs.h"
 #include "common/safetensors.h"
@@ -319,6 +320,54 @@ TEST_F(HandlersTest, FineTuningUsesTheBaseModelsOwnAlphaUnlessTheConfigSetsOne) 
   auto refused = RunCalibrate(bad, ctx);
   ASSERT_FALSE(refused.ok());
   EXPECT_NE(refused.status().message().find("fleetcal_conf_alpha"), std::string::npos) << refused.status();
+}
+
+TEST_F(HandlersTest, TheAlignConfigIsWhatTheJobsAlignerRuns) {
+  // Each align field of the run config reaches the solver: the same job with
+  // one field changed aligns differently (one short epoch of training: it is not
+  // what is looked at).
+  auto scene_diag = [&](const nlohmann::json& align, const std::string& tag) {
+    JobSpec spec = Spec("calibrate", "j.align." + tag);
+    spec.spec["config"]["align"] = align;
+    spec.spec["config"]["train"] = {{"epochs", 1}};
+    TestContext ctx(root_ + "/scratch_align_" + tag);
+    auto cal = RunCalibrate(spec, ctx);
+    EXPECT_TRUE(cal.ok()) << cal.status();
+    const JobArtifact* diag = cal.ok() ? Find(*cal, "calibrate_diagnostics.json") : nullptr;
+    return diag ? nlohmann::json::parse(diag->bytes)["scenes"][0] : nlohmann::json::object();
+  };
+  const auto def = scene_diag(nlohmann::json::object(), "default");
+  ASSERT_TRUE(def.contains("align_iterations")) << def.dump();
+  ASSERT_GT(def["align_iterations"].get<int>(), 2);
+  // align.iterations caps the solver's outer iterations.
+  const auto one = scene_diag({{"iterations", 1}}, "iterations");
+  EXPECT_EQ(one["align_iterations"].get<int>(), 1);
+  EXPECT_NE(one["align_loss"].get<double>(), def["align_loss"].get<double>());
+  // align.reweight_every: Eq. 9 once at the start of the robust phase (and
+  // after the solve) instead of every iteration gives other weights.
+  const auto rare = scene_diag({{"reweight_every", 1000}}, "reweight");
+  EXPECT_NE(rare["weight_mean_after"].get<double>(), def["weight_mean_after"].get<double>());
+}
+
+TEST(MakeAlignOptionsTest, TheJobsAlignerRunsOnTheConfigsDeviceAndThreads) {
+  RunConfig c;
+  c.threads = 3;
+  c.device = "cpu";
+  c.align.iterations = 17;
+  c.align.reweight_every = 4;
+  align::AlignOptions o = MakeAlignOptions(c);
+  EXPECT_EQ(o.threads, 3);
+  EXPECT_EQ(o.device, "cpu");
+  EXPECT_EQ(o.max_iterations, 17);
+  EXPECT_EQ(o.reweight_period, 4);
+  // threads 0 is every core, device auto what torch sees: what the job's
+  // torch work uses too (SetTorchThreads, ResolveDevice).
+  c.threads = 0;
+  c.device = "auto";
+  o = MakeAlignOptions(c);
+  EXPECT_EQ(o.threads, static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  EXPECT_EQ(o.device, ResolveDevice("auto"));
+  EXPECT_TRUE(o.Check().ok()) << o.Check();
 }
 
 TEST_F(HandlersTest, BadInputsArePermanentErrorsNamingTheThing) {

@@ -214,8 +214,13 @@ align::AlignOptions MakeAlignOptions(const RunConfig& c) {
   o.robust = c.align.robust;
   o.mu = c.align.mu;
   o.exclusion_threshold = c.align.exclude_below;
+  o.max_iterations = c.align.iterations;
+  o.reweight_period = c.align.reweight_every;
   o.pseudo_label_cutoff = c.pseudo.cutoff;
-  o.threads = 1;
+  // The job's own device and threads: the libtorch solver on a CUDA device,
+  // the Eigen one (results independent of the thread count) on the CPU.
+  o.device = ResolveDevice(c.device);
+  o.threads = ResolveThreads(c.threads);
   return o;
 }
 
@@ -224,10 +229,11 @@ std::string ResolveDevice(const std::string& device) {
   return device;
 }
 
-void SetTorchThreads(int threads) {
-  int n = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  torch::set_num_threads(n);
+int ResolveThreads(int threads) {
+  return threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 }
+
+void SetTorchThreads(int threads) { torch::set_num_threads(ResolveThreads(threads)); }
 
 namespace {
 // The shipped tiny model: jobs/model/weights/*.safetensors, looked up from the

@@ -79,6 +79,8 @@ StatusOr<align::AlignProblem> PredictPairs(model::Dust3rImpl& model, const ViewS
                                            const std::string& device, JobContext* context,
                                            const std::string& stage);
 
+// The aligner and pseudo-label selection of a run config, on the config's
+// device (ResolveDevice) with its threads (ResolveThreads).
 align::AlignOptions MakeAlignOptions(const RunConfig& config);
 
 // The base model of a run config: config.model, or the shipped tiny model
@@ -95,6 +97,8 @@ StatusOr<BaseModel> LoadBaseModel(const RunConfig& config, const std::string& de
 
 // "auto" -> "cuda:0" when torch sees CUDA, else "cpu"; anything else as is.
 std::string ResolveDevice(const std::string& device);
+// A run config's thread count: 0 = all cores.
+int ResolveThreads(int threads);
 // Sets torch's intra-op threads (0 = all cores): it starts at 1 otherwise.
 void SetTorchThreads(int threads);
 
