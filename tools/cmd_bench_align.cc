@@ -22,6 +22,11 @@ struct BenchAlignOptions {
   int repeat = 3;
   std::string device = "cpu";
   std::string solver = "auto";
+  // The pseudo-label selection (the run config's pseudo.*), as the calibrate job runs it.
+  double cutoff = 1.5;
+  double keep_fraction = 0.0;
+  std::string keep_by = "scene";
+  std::string select = "calibrated";
   bool json = false;
 };
 
@@ -52,13 +57,20 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   align::AlignSolver solver = align::AlignSolver::kAuto;
   if (opt.solver == "eigen") solver = align::AlignSolver::kEigen;
   if (opt.solver == "torch") solver = align::AlignSolver::kTorch;
+  align::PseudoLabelOptions labels;
+  labels.cutoff = opt.cutoff;
+  labels.keep_fraction = opt.keep_fraction;
+  labels.keep_by = opt.keep_by == "view" ? align::KeepBy::kView : align::KeepBy::kScene;
+  labels.score = opt.select == "raw" ? align::PseudoLabelScore::kRaw : align::PseudoLabelScore::kCalibrated;
   align::AlignOptions plain_opt;
+  plain_opt.pseudo_labels = labels;
   plain_opt.solver = solver;
   plain_opt.robust = false;
   plain_opt.threads = opt.threads;
   plain_opt.device = opt.device;
   align::AlignOptions robust_opt;
   robust_opt.robust = true;
+  robust_opt.pseudo_labels = labels;
   robust_opt.solver = solver;
   robust_opt.threads = opt.threads;
   robust_opt.device = opt.device;
@@ -90,6 +102,10 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   std::printf("input %s: %d views, %zu pairs, %dx%d, %s, %d thread(s), best of %d\n", opt.input.c_str(),
               bench->problem.num_views, bench->problem.edges.size(), bench->problem.width,
               bench->problem.height, opt.device.c_str(), opt.threads, opt.repeat);
+  const std::string rule = opt.keep_fraction > 0
+                               ? "the top " + std::to_string(opt.keep_fraction) + " by " + opt.keep_by
+                               : "above " + std::to_string(opt.cutoff);
+  std::printf("pseudo-labels: %s score, %s\n", opt.select.c_str(), rule.c_str());
   if (official->present)
     std::printf("official  ATE %.4f m  AFE %.3f %%\n", official->ate_m, official->afe_pct);
   auto row = [](const char* name, const eval::AlignerFigures& f) {
@@ -120,6 +136,16 @@ const Command kBenchAlign(
       app->add_option("--solver", o->solver, "auto (Eigen on cpu, libtorch elsewhere), eigen or torch")
           ->capture_default_str()
           ->check(CLI::IsMember({"auto", "eigen", "torch"}));
+      app->add_option("--cutoff", o->cutoff, "pseudo-label cutoff (pseudo.cutoff)")->capture_default_str();
+      app->add_option("--keep-fraction", o->keep_fraction, "keep this top fraction instead (pseudo.keep_fraction)")
+          ->capture_default_str()
+          ->check(CLI::Range(0.0, 1.0));
+      app->add_option("--keep-by", o->keep_by, "scene or view (pseudo.keep_by)")
+          ->capture_default_str()
+          ->check(CLI::IsMember({"scene", "view"}));
+      app->add_option("--select", o->select, "calibrated or raw (pseudo.select)")
+          ->capture_default_str()
+          ->check(CLI::IsMember({"calibrated", "raw"}));
       app->add_flag("--json", o->json, "print one JSON object");
       return [o] { return RunBenchAlign(*o); };
     });

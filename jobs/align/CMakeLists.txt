@@ -11,13 +11,14 @@ add_library(fleetcal_jobs_align STATIC
   focal.cc
   init.cc
   optimizer.cc
+  pseudo_labels.cc
   benchmark_io.cc
 )
 target_link_libraries(fleetcal_jobs_align PUBLIC fleetcal_common Eigen3::Eigen
   PRIVATE fleetcal_jobs_align_torch)
 
 fleetcal_add_test(jobs_align_test
-  SOURCES focal_test.cc align_test.cc optimizer_test.cc
+  SOURCES focal_test.cc align_test.cc optimizer_test.cc pseudo_labels_test.cc
   LIBS fleetcal_jobs_align)
 # The solver's hot loops carry `omp simd` (vectorized reductions without
 # -ffast-math); no OpenMP runtime is used.

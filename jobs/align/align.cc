@@ -80,8 +80,8 @@ Status AlignOptions::Check() const {
   if (!(tolerance >= 0.0)) return InvalidArgument("align options: tolerance must be >= 0");
   if (focal_iterations < 0) return InvalidArgument("align options: focal_iterations < 0");
   if (threads < 1) return InvalidArgument("align options: threads must be >= 1");
-  if (!std::isfinite(exclusion_threshold) || !std::isfinite(pseudo_label_cutoff))
-    return InvalidArgument("align options: thresholds must be finite");
+  if (!std::isfinite(exclusion_threshold)) return InvalidArgument("align options: thresholds must be finite");
+  RETURN_IF_ERROR(pseudo_labels.Check());
   if (device != "cpu" && device.rfind("cuda", 0) != 0)
     return InvalidArgument("align options: device '" + device + "' is not cpu or cuda[:N]");
   return Status::Ok();
@@ -116,7 +116,6 @@ StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOption
     out.focal = state.focal[v];
     out.depth.assign(state.depth[v].begin(), state.depth[v].end());
   }
-  size_t kept = 0;
   result.pairs.resize(problem.edges.size());
   for (size_t e = 0; e < problem.edges.size(); ++e) {
     const PairPrediction& ed = problem.edges[e];
@@ -126,28 +125,30 @@ StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOption
     out.world_from_pair = state.world_from_pair[e];
     out.weight_i = std::move(weights[e].weight_i);
     out.weight_j = std::move(weights[e].weight_j);
-    // Eq. 10: X~^{v,i} = T_i^{-1} T_v D_v / f_v (u', v', 1), kept where w > cutoff.
+    // Eq. 10: X~^{v,i} = T_i^{-1} T_v D_v / f_v (u', v', 1).
     const Rigid3d cam_i_from_world = state.world_from_cam[ed.i].Inverse();
     for (int s = 0; s < 2; ++s) {
       const int v = s == 0 ? ed.i : ed.j;
       const Rigid3d cam_i_from_cam_v = cam_i_from_world * state.world_from_cam[v];
       std::vector<float>& label = s == 0 ? out.label_i : out.label_j;
-      std::vector<uint8_t>& valid = s == 0 ? out.valid_i : out.valid_j;
-      const std::vector<float>& w = s == 0 ? out.weight_i : out.weight_j;
       label.resize(3 * P);
-      valid.resize(P);
       for (int y = 0; y < H; ++y)
         for (int x = 0; x < W; ++x) {
           const size_t k = static_cast<size_t>(y) * W + x;
           const Eigen::Vector3d p =
               cam_i_from_cam_v * BackProject(x, y, state.depth[v][k], state.focal[v], W, H);
           for (int q = 0; q < 3; ++q) label[3 * k + q] = static_cast<float>(p(q));
-          valid[k] = w[k] > options.pseudo_label_cutoff ? 1 : 0;
-          kept += valid[k];
         }
     }
   }
-  result.pseudo_label_fraction = static_cast<double>(kept) / (2.0 * P * problem.edges.size());
+  // ... kept where the selection (by default: w > cutoff) says so.
+  ASSIGN_OR_RETURN(PseudoLabelSelection selected,
+                   SelectPseudoLabels(problem, result.pairs, options.pseudo_labels, options.conf_transform));
+  for (size_t e = 0; e < result.pairs.size(); ++e) {
+    result.pairs[e].valid_i = std::move(selected.valid_i[e]);
+    result.pairs[e].valid_j = std::move(selected.valid_j[e]);
+  }
+  result.pseudo_labels = selected.summary;
   return result;
 }
 

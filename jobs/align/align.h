@@ -17,6 +17,8 @@
 // in libtorch on a CUDA device (see optimizer.h).
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -25,6 +27,7 @@
 
 #include "common/geometry.h"
 #include "common/status.h"
+#include "jobs/align/pseudo_labels.h"
 
 namespace fleetcal::align {
 
@@ -50,6 +53,13 @@ struct AlignProblem {
 };
 
 enum class ConfTransform { kLog, kNone };
+
+// The confidence on the aligner's scale: log C_raw (kLog, the official
+// conf_trf) or C_raw itself. The one transform of the project: the aligner's
+// Eq. 9 base weight (optimizer.h) and the raw pseudo-label score both use it.
+inline float ScaleConfidence(float raw, ConfTransform transform) {
+  return transform == ConfTransform::kLog ? std::log(std::max(raw, 1e-30f)) : raw;
+}
 // kAuto: the Eigen solver on "cpu", the libtorch one on any other device.
 enum class AlignSolver { kAuto, kEigen, kTorch };
 
@@ -82,8 +92,8 @@ struct AlignOptions {
   int robust_warmup_iterations = 30;
   // Points whose (transformed) confidence is below this never count (App. A.3).
   double exclusion_threshold = 0.5;
-  // Pseudo-label cutoff on the calibrated weight (Sec. 3.4, Eq. 10).
-  double pseudo_label_cutoff = 1.5;
+  // Which pixels become pseudo-labels (Sec. 3.4, Eq. 10; pseudo_labels.h).
+  PseudoLabelOptions pseudo_labels;
   // Outer iterations and the relative loss decrease that counts as converged.
   int max_iterations = 200;
   double tolerance = 1e-5;
@@ -117,7 +127,9 @@ struct AlignedPair {
   // camera i's frame, the layout of the predictions pts_i / pts_j. [H, W, 3]
   std::vector<float> label_i;
   std::vector<float> label_j;
-  std::vector<uint8_t> valid_i;  // [H, W] weight > pseudo_label_cutoff
+  // [H, W] 1 = pseudo-label, as SelectPseudoLabels chose with the options'
+  // pseudo_labels.
+  std::vector<uint8_t> valid_i;
   std::vector<uint8_t> valid_j;
 };
 
@@ -131,12 +143,14 @@ struct AlignResult {
   bool converged = false;
   double init_seconds = 0.0;
   double solve_seconds = 0.0;
-  // Fraction of all predicted pixels that are pseudo-labels.
-  double pseudo_label_fraction = 0.0;
+  // The pseudo-labels' cutoffs and coverage (of all predicted pixels and of
+  // each view of the pairs).
+  PseudoLabelSummary pseudo_labels;
 };
 
 // The whole pipeline: focal (Eq. 2), pair Procrustes (Eq. 3), spanning-tree
-// init, global optimization (Eq. 6 with Eq. 9 when robust), pseudo-labels.
+// init, global optimization (Eq. 6 with Eq. 9 when robust), pseudo-labels
+// (Eq. 10, SelectPseudoLabels).
 // Errors: InvalidArgument for bad input or options, FailedPrecondition when
 // the optimization produced non-finite values.
 StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOptions& options);

@@ -94,7 +94,7 @@ TEST(GlobalAlignTest, RobustRecoversSceneWithOverconfidentOutliersAndFlagsThem) 
   EXPECT_GT(outliers, 0u);
   EXPECT_EQ(kept_outliers, 0u);
   EXPECT_GT(kept, 0u);
-  EXPECT_NEAR(r->pseudo_label_fraction, kept / (2.0 * r->pairs.size() * 12 * 16), 1e-12);
+  EXPECT_NEAR(r->pseudo_labels.coverage.all, kept / (2.0 * r->pairs.size() * 12 * 16), 1e-12);
 }
 
 TEST(GlobalAlignTest, PseudoLabelsAreTruePointsInCameraIFrame) {

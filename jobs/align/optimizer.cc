@@ -116,7 +116,7 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
       sd.pts = s == 0 ? ed.pts_i.data() : ed.pts_j.data();
       const auto& conf = s == 0 ? ed.conf_i : ed.conf_j;
       sd.base.resize(P);
-      for (size_t k = 0; k < P; ++k) sd.base[k] = TransformConfidence(conf[k], options);
+      for (size_t k = 0; k < P; ++k) sd.base[k] = BaseWeight(conf[k], options);
       sd.w = sd.base;
       sd.beta.assign(P, 0.0f);
       view_sides[sd.view].push_back(2 * e + s);

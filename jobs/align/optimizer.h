@@ -92,9 +92,9 @@ struct PairWeights {
   std::vector<float> weight_j;
 };
 
-// The transformed confidence C of Eq. 9 (0 where below the exclusion threshold).
-inline float TransformConfidence(float raw, const AlignOptions& options) {
-  const double c = options.conf_transform == ConfTransform::kLog ? std::log(std::max(raw, 1e-30f)) : raw;
+// C of Eq. 9: the scaled confidence, 0 where below the exclusion threshold.
+inline float BaseWeight(float raw, const AlignOptions& options) {
+  const double c = ScaleConfidence(raw, options.conf_transform);
   return c < options.exclusion_threshold ? 0.0f : static_cast<float>(c);
 }
 

@@ -69,8 +69,8 @@ StatusOr<OptimizerReport> OptimizeAlignmentTorch(const AlignProblem& problem, co
       float* b0 = base_h[e][0].data_ptr<float>();
       float* b1 = base_h[e][1].data_ptr<float>();
       for (int64_t k = 0; k < P; ++k) {
-        b0[k] = TransformConfidence(ed.conf_i[k], options);
-        b1[k] = TransformConfidence(ed.conf_j[k], options);
+        b0[k] = BaseWeight(ed.conf_i[k], options);
+        b1[k] = BaseWeight(ed.conf_j[k], options);
       }
       view_h[e][0] = ed.i;
       view_h[e][1] = ed.j;

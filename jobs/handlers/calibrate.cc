@@ -32,10 +32,6 @@ torch::Tensor ToMask(const std::vector<uint8_t>& v, std::vector<int64_t> shape) 
   return torch::from_blob(const_cast<uint8_t*>(v.data()), shape, torch::kUInt8).clone().to(torch::kBool);
 }
 
-double ConfTransformed(float c, const RunConfig& cfg) {
-  return cfg.align.conf_transform == "log" ? std::log(std::max(c, 1e-12f)) : c;
-}
-
 // Per-scene numbers that go to diagnostics.json and the metrics table.
 struct SceneDiag {
   std::string scene;
@@ -74,6 +70,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
   ctx.Log("calibrate: base model " + base.weights_path + " (sha256 " + base.sha256.substr(0, 12) + "), device " +
           device + ", image size " + std::to_string(size) + ", " + std::to_string(segments.size()) + " scene(s)");
 
+  const align::AlignOptions align_options = MakeAlignOptions(cfg);
   std::vector<train::PairSample> samples;
   std::vector<SceneDiag> diags;
   std::vector<std::string> scenes;
@@ -105,7 +102,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
 
     auto t2 = Clock::now();
     ctx.Progress("align" + stage_suffix, 0);
-    auto aligned = align::GlobalAlign(problem, MakeAlignOptions(cfg));
+    auto aligned = align::GlobalAlign(problem, align_options);
     if (!aligned.ok()) return aligned.status().WithContext("scene " + ref.scene + ": global alignment");
     d.seconds_align = Seconds(t2);
     d.align_loss = aligned->final_loss;
@@ -120,56 +117,30 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
     }
     ctx.Progress("align" + stage_suffix, 1);
 
-    // Eq. 10: pseudo-labels where the calibrated weight passes the cutoff (or,
-    // for the Fig. 7 ablation, where the raw confidence does). With
-    // keep_fraction, the cutoff is the score that keeps that share of pixels.
+    // Eq. 10's selection is the aligner's (MakeAlignOptions passes the
+    // run config's pseudo options); here only the labels' geometry and, for
+    // the ground-truth upper bound, the narrowing to pixels the segment has.
     const int64_t h = views.height, w = views.width, hw = h * w;
-    const bool raw = cfg.pseudo.select == "raw";
-    auto score = [&](size_t e, int which, int64_t p) -> double {
-      const auto& pred = problem.edges[e];
-      const auto& pair = aligned->pairs[e];
-      if (raw) return ConfTransformed(which ? pred.conf_j[p] : pred.conf_i[p], cfg);
-      return which ? pair.weight_j[p] : pair.weight_i[p];
-    };
-    // cutoff[which]: view 1's and view 2's (the same unless keep_by "view").
-    double cutoff[2] = {cfg.pseudo.cutoff, cfg.pseudo.cutoff};
-    if (cfg.pseudo.keep_fraction > 0) {
-      const bool by_view = cfg.pseudo.keep_by == "view";
-      for (int pass = 0; pass < (by_view ? 2 : 1); ++pass) {
-        std::vector<double> all;
-        all.reserve(problem.edges.size() * 2 * hw);
-        for (size_t e = 0; e < problem.edges.size(); ++e)
-          for (int which = 0; which < 2; ++which)
-            if (!by_view || which == pass)
-              for (int64_t p = 0; p < hw; ++p) all.push_back(score(e, which, p));
-        size_t k = std::min(all.size() - 1, static_cast<size_t>((1.0 - cfg.pseudo.keep_fraction) * all.size()));
-        std::nth_element(all.begin(), all.begin() + k, all.end());
-        if (by_view) cutoff[pass] = all[k];
-        else cutoff[0] = cutoff[1] = all[k];
-      }
-    }
     const bool gt_labels = cfg.pseudo.source == "ground_truth";
     if (gt_labels && (views.gt_depth.size() != views.images.size() ||
                       views.gt_world_from_cam.size() != views.images.size() ||
                       views.gt_focal.size() != views.images.size()))
       return InvalidArgument("scene " + ref.scene + ": pseudo.source \"ground_truth\" needs the segment's depth, "
                              "poses and intrinsics; " + ref.path + " lacks some");
-    double kept = 0, total = 0, conf_sum = 0, weight_sum = 0, kept_view2 = 0;
+    const align::ConfTransform transform = align_options.conf_transform;
+    double conf_sum = 0, weight_sum = 0;
     // ground_truth: each view's own true points, made once for all its pairs.
     std::vector<std::vector<float>> own_pts(gt_labels ? views.images.size() : 0);
     std::vector<std::vector<uint8_t>> own_valid(own_pts.size());
+    std::vector<std::vector<uint8_t>> masks_i, masks_j;
     for (size_t e = 0; e < problem.edges.size(); ++e) {
       const auto& pred = problem.edges[e];
-      const auto& pair = aligned->pairs[e];
-      std::vector<uint8_t> valid_i(hw), valid_j(hw);
+      auto& pair = aligned->pairs[e];
       for (int64_t p = 0; p < hw; ++p) {
-        conf_sum += ConfTransformed(pred.conf_i[p], cfg) + ConfTransformed(pred.conf_j[p], cfg);
+        conf_sum += static_cast<double>(align::ScaleConfidence(pred.conf_i[p], transform)) +
+                    align::ScaleConfidence(pred.conf_j[p], transform);
         weight_sum += pair.weight_i[p] + pair.weight_j[p];
-        valid_i[p] = score(e, 0, p) > cutoff[0];
-        valid_j[p] = score(e, 1, p) > cutoff[1];
-        kept += valid_i[p] + valid_j[p];
       }
-      total += 2.0 * hw;
       train::PairSample s;
       s.img1 = views.images[pred.i];
       s.img2 = views.images[pred.j];
@@ -181,9 +152,8 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
         std::vector<uint8_t> vj;
         GtPointsInCam(views, pred.i, pred.j, &gj, &vj);
         for (int64_t p = 0; p < hw; ++p) {
-          kept -= (valid_i[p] && !vi[p]) + (valid_j[p] && !vj[p]);
-          valid_i[p] = valid_i[p] && vi[p];
-          valid_j[p] = valid_j[p] && vj[p];
+          pair.valid_i[p] = pair.valid_i[p] && vi[p];
+          pair.valid_j[p] = pair.valid_j[p] && vj[p];
         }
         s.pts1 = ToTensor(gi, {h, w, 3});
         s.pts2 = ToTensor(gj, {h, w, 3});
@@ -191,16 +161,19 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
         s.pts1 = ToTensor(pair.label_i, {h, w, 3});
         s.pts2 = ToTensor(pair.label_j, {h, w, 3});
       }
-      for (int64_t p = 0; p < hw; ++p) kept_view2 += valid_j[p];
-      s.mask1 = ToMask(valid_i, {h, w});
-      s.mask2 = ToMask(valid_j, {h, w});
+      s.mask1 = ToMask(pair.valid_i, {h, w});
+      s.mask2 = ToMask(pair.valid_j, {h, w});
+      masks_i.push_back(pair.valid_i);
+      masks_j.push_back(pair.valid_j);
       samples.push_back(std::move(s));
     }
-    d.pseudo_cutoff = cutoff[0];
-    d.pseudo_cutoff_view2 = cutoff[1];
-    d.pseudo_coverage = total > 0 ? kept / total : 0;
-    d.pseudo_coverage_view1 = total > 0 ? 2 * (kept - kept_view2) / total : 0;
-    d.pseudo_coverage_view2 = total > 0 ? 2 * kept_view2 / total : 0;
+    const align::PseudoLabelCoverage coverage = align::CoverageOf(masks_i, masks_j);
+    const double total = 2.0 * hw * problem.edges.size();
+    d.pseudo_cutoff = aligned->pseudo_labels.cutoff_view1;
+    d.pseudo_cutoff_view2 = aligned->pseudo_labels.cutoff_view2;
+    d.pseudo_coverage = coverage.all;
+    d.pseudo_coverage_view1 = coverage.view1;
+    d.pseudo_coverage_view2 = coverage.view2;
     d.conf_mean_raw = total > 0 ? conf_sum / total : 0;
     d.weight_mean = total > 0 ? weight_sum / total : 0;
     ctx.Log("calibrate: scene " + ref.scene + ": " + std::to_string(d.pairs) + " pairs, align loss " +

@@ -216,7 +216,10 @@ align::AlignOptions MakeAlignOptions(const RunConfig& c) {
   o.exclusion_threshold = c.align.exclude_below;
   o.max_iterations = c.align.iterations;
   o.reweight_period = c.align.reweight_every;
-  o.pseudo_label_cutoff = c.pseudo.cutoff;
+  o.pseudo_labels.cutoff = c.pseudo.cutoff;
+  o.pseudo_labels.score = c.pseudo.select == "raw" ? align::PseudoLabelScore::kRaw : align::PseudoLabelScore::kCalibrated;
+  o.pseudo_labels.keep_fraction = c.pseudo.keep_fraction;
+  o.pseudo_labels.keep_by = c.pseudo.keep_by == "view" ? align::KeepBy::kView : align::KeepBy::kScene;
   // The job's own device and threads: the libtorch solver on a CUDA device,
   // the Eigen one (results independent of the thread count) on the CPU.
   o.device = ResolveDevice(c.device);
