@@ -214,8 +214,16 @@ align::AlignOptions MakeAlignOptions(const RunConfig& c) {
   o.robust = c.align.robust;
   o.mu = c.align.mu;
   o.exclusion_threshold = c.align.exclude_below;
-  o.pseudo_label_cutoff = c.pseudo.cutoff;
-  o.threads = 1;
+  o.max_iterations = c.align.iterations;
+  o.reweight_period = c.align.reweight_every;
+  o.pseudo_labels.cutoff = c.pseudo.cutoff;
+  o.pseudo_labels.score = c.pseudo.select == "raw" ? align::PseudoLabelScore::kRaw : align::PseudoLabelScore::kCalibrated;
+  o.pseudo_labels.keep_fraction = c.pseudo.keep_fraction;
+  o.pseudo_labels.keep_by = c.pseudo.keep_by == "view" ? align::KeepBy::kView : align::KeepBy::kScene;
+  // The job's own device and threads: the libtorch solver on a CUDA device,
+  // the Eigen one (results independent of the thread count) on the CPU.
+  o.device = ResolveDevice(c.device);
+  o.threads = ResolveThreads(c.threads);
   return o;
 }
 
@@ -235,10 +243,11 @@ std::string ResolveDevice(const std::string& device) {
   return device;
 }
 
-void SetTorchThreads(int threads) {
-  int n = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  torch::set_num_threads(n);
+int ResolveThreads(int threads) {
+  return threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 }
+
+void SetTorchThreads(int threads) { torch::set_num_threads(ResolveThreads(threads)); }
 
 namespace {
 // The shipped tiny model: jobs/model/weights/*.safetensors, looked up from the
