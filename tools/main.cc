@@ -80,13 +80,17 @@ void RestoreDefaultStopSignals() {
 
 int main(int argc, char** argv) {
   using namespace fleetcal::tools;
-  CatchStopSignals(RecordStopSignal);
   MutableProcessArguments().assign(argv, argv + argc);
   if (argc == 3 && std::strcmp(argv[1], "--write-command-table") == 0) {
     return WriteCommandTable(argv[2]);
   }
+  // Before the stop signals are caught: a process spawned with them blocked
+  // (SpawnLogged) keeps them blocked across the exec, so a SIGTERM during
+  // fleetcal-torch's library loading waits for its handler (handlers do not
+  // survive an exec; the mask and pending signals do).
   RegisterForwardedCommands();
   if (int rc = ForwardToTorchBinary(); rc >= 0) return rc;
+  CatchStopSignals(RecordStopSignal);
   CLI::App app{"fleetcal: self-calibrates DUSt3R to every driving segment of a fleet (LoRA3D)"};
   app.require_subcommand(1);
   // --log-level and --log-json may also follow the subcommand
