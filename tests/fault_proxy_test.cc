@@ -121,6 +121,9 @@ TEST(FaultProxyTest, BytesArriveIntactAndInOrderThroughLatencyJitterAndABandwidt
   EXPECT_EQ(back.size(), data.size());
   EXPECT_TRUE(back == data) << "reordered or corrupted bytes";
   EXPECT_EQ(proxy.connections_accepted(), 1);
+  // The counter moves just after the send that delivered the bytes.
+  for (int i = 0; i < 500 && proxy.bytes_forwarded() < static_cast<int64_t>(2 * data.size()); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   EXPECT_EQ(proxy.bytes_forwarded(), static_cast<int64_t>(2 * data.size()));
   ::close(fd);
 }

@@ -30,13 +30,16 @@ class LossyNetworkTest : public ClusterTest {
     proxies_.back()->SetLink(faults);
     return *proxies_.back();
   }
-  // The ids of the jobs `worker` is running now.
-  std::set<std::string> RunningOn(const std::string& run, const std::string& worker) {
+  // The ids of the jobs leased to `worker` now, and of those among them it
+  // has reported progress on (a lease whose ASSIGN is still on the wire shows
+  // as running too, but the worker has not started it).
+  std::set<std::string> LeasedTo(const std::string& run, const std::string& worker, bool started_only) {
     std::set<std::string> ids;
     json s = Status(run);
     if (s.is_object())
       for (const auto& j : s["jobs"])
-        if (j["state"] == "running" && j["worker"] == worker) ids.insert(j["id"].get<std::string>());
+        if (j["state"] == "running" && j["worker"] == worker && (!started_only || j.value("stage", "") == "sleep"))
+          ids.insert(j["id"].get<std::string>());
     return ids;
   }
   void TearDown() override {
@@ -74,14 +77,18 @@ TEST_F(LossyNetworkTest, AWorkerPartitionedPastItsLeaseLosesItsJobAndItsLateResu
   StartWorker("victim", 1, 3000, victim_link.endpoint());
   std::string run = Submit(3, "sleep,");
   ASSERT_FALSE(run.empty());
-  std::set<std::string> held;
-  for (int i = 0; i < 200 && held.empty(); ++i) {
-    held = RunningOn(run, "victim");
-    if (held.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  // Partitioned once the victim reports running a job (its heartbeats carry
+  // the job's stage), so it holds an attempt that can only end late.
+  std::set<std::string> started, held;
+  for (int i = 0; i < 400 && started.empty(); ++i) {
+    started = LeasedTo(run, "victim", /*started_only=*/true);
+    if (started.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  // (A worker may hold a lease beyond its slots: the next job, prefetched.)
-  ASSERT_FALSE(held.empty()) << "the victim never started a job";
+  ASSERT_FALSE(started.empty()) << "the victim never started a job";
   victim_link.Partition(true);
+  // (A worker may hold a lease beyond its slots: the next job, prefetched.)
+  held = LeasedTo(run, "victim", /*started_only=*/false);
+  held.insert(started.begin(), started.end());
   StartWorker("survivor", 1, 200, AddProxy(kSlowLink).endpoint());
   // Held well past the lease (1.5 s) and past the victim's job (3 s).
   std::set<std::string> released;
@@ -116,7 +123,7 @@ TEST_F(LossyNetworkTest, AWorkerPartitionedPastItsLeaseLosesItsJobAndItsLateResu
     scheduler_log = read("scheduler.log");
     victim_log = read("victim.log");
     bool all = true;
-    for (const std::string& job : held) all = all && ended(job, scheduler_log, victim_log);
+    for (const std::string& job : started) all = all && ended(job, scheduler_log, victim_log);
     if (all) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
@@ -129,7 +136,7 @@ TEST_F(LossyNetworkTest, AWorkerPartitionedPastItsLeaseLosesItsJobAndItsLateResu
   ASSERT_NE(first_join, std::string::npos);
   EXPECT_NE(scheduler_log.find("worker victim joined", first_join + 1), std::string::npos)
       << "the healed victim never joined again, so the test proved nothing";
-  for (const std::string& job : held)
+  for (const std::string& job : started)
     EXPECT_TRUE(ended(job, scheduler_log, victim_log)) << job << ": its stale attempt was neither dropped nor cancelled";
 }
 
