@@ -21,6 +21,7 @@
 
 #include "common/ids.h"
 #include "storage/store.h"
+#include "tests/cli_json.h"
 #include "tests/process.h"
 
 namespace fleetcal::testing {
@@ -124,21 +125,12 @@ class ClusterTest : public ::testing::Test {
   }
   json Status(const std::string& run) {
     std::string out;
-    int rc = Cli({"status", run, "--json", "--connect", ClientEndpoint()}, &out);
-    if (rc != 0 && rc != 1) return json();
-    auto j = json::parse(out, nullptr, false);
-    return j.is_discarded() ? json() : j;
+    const int rc = Cli({"status", run, "--json", "--connect", ClientEndpoint()}, &out);
+    return CliJsonOutput(rc, out);
   }
   // Polls until the run leaves "active" or `timeout_s` passes.
   json WaitRun(const std::string& run, int timeout_s) {
-    auto end = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
-    json s;
-    while (std::chrono::steady_clock::now() < end) {
-      s = Status(run);
-      if (s.is_object() && s["state"] != "active") return s;
-      std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    }
-    return s;
+    return WaitForRunEnd([&] { return Status(run); }, timeout_s);
   }
   void ExpectStoreCheckPasses() {
     std::string out;

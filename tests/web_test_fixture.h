@@ -25,6 +25,7 @@
 #include "jobs/eval/metrics.h"
 #include "scheduler/client.h"
 #include "scheduler/metrics.h"
+#include "tests/cli_json.h"
 #include "tests/cdp_pipe.h"
 #include "tests/process.h"
 
@@ -172,20 +173,11 @@ class WebTest : public ::testing::Test {
   }
   json CliJson(std::vector<std::string> args) {
     std::string out;
-    int rc = Cli(std::move(args), &out);
-    if (rc != 0 && rc != 1) return json();
-    auto j = json::parse(out, nullptr, false);
-    return j.is_discarded() ? json() : j;
+    const int rc = Cli(std::move(args), &out);
+    return testing::CliJsonOutput(rc, out);
   }
   json WaitRun(const std::string& run, int timeout_s) {
-    auto end = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
-    json s;
-    while (std::chrono::steady_clock::now() < end) {
-      s = CliJson({"status", run, "--json"});
-      if (s.is_object() && s["state"] != "active") return s;
-      std::this_thread::sleep_for(std::chrono::milliseconds(300));
-    }
-    return s;
+    return testing::WaitForRunEnd([&] { return CliJson({"status", run, "--json"}); }, timeout_s);
   }
   std::string HttpGet(const std::string& path, int* status = nullptr) {
     httplib::Client c("127.0.0.1", http_port_);
