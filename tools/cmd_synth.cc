@@ -18,6 +18,7 @@ struct SynthCliOptions {
   int frames = 200;
   std::string size = "512x384";
   std::string domain = "day";
+  std::string scenery = "street";
   uint64_t seed = 0;
   int moving_cars = -1;
   int threads = 1;
@@ -38,6 +39,12 @@ int RunSynth(const SynthCliOptions& o) {
     std::cerr << "synth: " << domain.status().message() << "\n";
     return kExitUsage;
   }
+  auto scenery = data::ParseSynthScenery(o.scenery);
+  if (!scenery.ok()) {
+    std::cerr << "synth: " << scenery.status().message() << "\n";
+    return kExitUsage;
+  }
+  opt.scenery = *scenery;
   opt.width = w;
   opt.height = h;
   opt.frames = o.frames;
@@ -74,6 +81,8 @@ Command kSynth("synth", "Render synthetic driving segments with ground-truth dep
                  app->add_option("--frames", o->frames, "frames per segment (10 fps)")->capture_default_str();
                  app->add_option("--size", o->size, "image size WxH")->capture_default_str();
                  app->add_option("--domain", o->domain, "day, dusk, night, fog or truck")->capture_default_str();
+                 app->add_option("--scenery", o->scenery, "street, or clutter (objects of every size: depth needs both views)")
+                     ->capture_default_str();
                  app->add_option("--seed", o->seed, "seed of the set (geometry per segment)")->capture_default_str();
                  app->add_option("--moving-cars", o->moving_cars, "moving cars per segment (-1: 0-2 from the seed)")
                      ->capture_default_str();

@@ -37,6 +37,16 @@ const char* SynthDomainName(SynthDomain domain) {
   return "day";
 }
 
+StatusOr<SynthScenery> ParseSynthScenery(const std::string& name) {
+  if (name == "street") return SynthScenery::kStreet;
+  if (name == "clutter") return SynthScenery::kClutter;
+  return InvalidArgument("unknown scenery '" + name + "' (use street or clutter)");
+}
+
+const char* SynthSceneryName(SynthScenery scenery) {
+  return scenery == SynthScenery::kClutter ? "clutter" : "street";
+}
+
 Status SynthOptions::Validate() const {
   if (frames < 1 || frames > 100000) return InvalidArgument("synth: --frames must be in [1, 100000]");
   if (width < 16 || height < 16 || width > 8192 || height > 8192)
@@ -155,6 +165,7 @@ Status WriteSynthSegment(const std::string& dir, const std::string& id, uint64_t
       {"fps", options.fps},
       {"intrinsics", {{"fx", k.fx}, {"fy", k.fy}, {"cx", k.cx}, {"cy", k.cy}}},
       {"source", {{"generator", "fleetcal synth"}, {"domain", SynthDomainName(options.domain)},
+                  {"scenery", SynthSceneryName(options.scenery)},
                   {"scene_seed", std::to_string(scene_seed)}}},
   };
   Status st = WriteText((tmp / "meta.json").string(), meta.dump(2) + "\n");
@@ -176,8 +187,10 @@ StatusOr<std::vector<SynthSegmentEntry>> WriteSynthSet(const std::string& out_di
   const fs::path root = fs::absolute(out_dir, ec).lexically_normal();
   std::vector<SynthSegmentEntry> entries(static_cast<size_t>(count));
   for (int i = 0; i < count; ++i) {
-    char name[96];
-    std::snprintf(name, sizeof(name), "%s-%llu-%03d", SynthDomainName(options.domain),
+    // Street segments keep the plain "<domain>-<seed>-<NNN>"; clutter ones say so.
+    const char* prefix = options.scenery == SynthScenery::kClutter ? "clutter-" : "";
+    char name[112];
+    std::snprintf(name, sizeof(name), "%s%s-%llu-%03d", prefix, SynthDomainName(options.domain),
                   static_cast<unsigned long long>(options.seed), i);
     entries[size_t(i)] = {name, (root / name).string()};
   }
@@ -201,7 +214,7 @@ StatusOr<std::vector<SynthSegmentEntry>> WriteSynthSet(const std::string& out_di
   for (auto& t : pool) t.join();
   if (!first_error.ok()) return first_error;
   std::string list = "# fleetcal synth --domain " + std::string(SynthDomainName(options.domain)) +
-                     " --seed " + std::to_string(options.seed) + "\n";
+                     " --scenery " + SynthSceneryName(options.scenery) + " --seed " + std::to_string(options.seed) + "\n";
   for (const auto& e : entries) list += e.id + "\t" + e.path + "\n";
   RETURN_IF_ERROR(WriteText((root / "segments.txt").string(), list));
   return entries;

@@ -26,11 +26,21 @@ enum class SynthDomain { kDay, kDusk, kNight, kFog, kTruck };
 StatusOr<SynthDomain> ParseSynthDomain(const std::string& name);
 const char* SynthDomainName(SynthDomain domain);
 
+// What stands beside the road. kStreet: facades, parked cars, poles and trees,
+// whose sizes and places tell the depth from one image. kClutter: textured
+// boxes, spheres and columns of every size (0.3-8 m, log-uniform) at every
+// distance and height, with a swaying, turning camera; one image says little
+// about their depth, so a model trained on them has to use the second view.
+enum class SynthScenery { kStreet, kClutter };
+StatusOr<SynthScenery> ParseSynthScenery(const std::string& name);
+const char* SynthSceneryName(SynthScenery scenery);
+
 struct SynthOptions {
   int frames = 200;
   int width = 512;
   int height = 384;
   SynthDomain domain = SynthDomain::kDay;
+  SynthScenery scenery = SynthScenery::kStreet;
   uint64_t seed = 0;
   // Cars driving along the street; they break the static-scene assumption a
   // little, as real traffic does. -1: 0 to 2 per segment, from the seed.

@@ -15,7 +15,8 @@
 namespace fleetcal::data::synth {
 
 enum class Material : uint8_t {
-  kSidewalk, kFacade, kCarBody, kCarGlass, kChassis, kPole, kLamp, kTrunk, kFoliage
+  kSidewalk, kFacade, kCarBody, kCarGlass, kChassis, kPole, kLamp, kTrunk, kFoliage,
+  kPatterned  // clutter: two-colour noise at param[0] cycles per metre, second colour param[1..3]
 };
 
 struct Prim {

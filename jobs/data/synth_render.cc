@@ -199,6 +199,19 @@ Surface ShadePrim(const Scene& s, const Prim& p, float dz, const Vector3f& x, co
       out.albedo = p.color * (0.45f + 0.9f * h);
       break;
     }
+    case Material::kPatterned: {
+      // Noise on the two axes of the face (a sphere's dominant ones), at a
+      // per-object scale, blending two colours: texture to match between
+      // views, and no regular pattern whose size would tell the distance.
+      const Vector3f q = x * p.param[0];
+      float a = q.x(), b = q.y();
+      if (std::abs(n.x()) > 0.5f) a = q.z();
+      else if (std::abs(n.y()) > 0.5f) b = q.z();
+      const float m = 0.6f * ValueNoise(a, b, p.tex_seed) + 0.4f * ValueNoise(a * 3.7f, b * 3.7f, p.tex_seed + 1);
+      const Vector3f second(p.param[1], p.param[2], p.param[3]);
+      out.albedo = p.color + (second - p.color) * std::clamp((m - 0.5f) * 2.5f + 0.5f, 0.0f, 1.0f);
+      break;
+    }
   }
   (void)t_sec;
   return out;

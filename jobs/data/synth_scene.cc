@@ -154,6 +154,17 @@ Eigen::Matrix4d Scene::WorldFromCam(int frame) const {
   return m;
 }
 
+// Sidewalk slab on one side (-1 left, +1 right): its top is the pavement,
+// its road-facing side the kerb.
+void AddSidewalk(Rng& rng, int side, float z_begin, float z_end, Scene* s) {
+  const float x0 = side * s->road_half, x1 = side * (s->road_half + s->sidewalk + 30);
+  s->prims.push_back(MakeBox(Material::kSidewalk, {x0, -s->kerb, z_begin - 50}, {x1, 0.0f, z_end + 50},
+                             Eigen::Vector3f(0.62f, 0.60f, 0.57f), uint32_t(rng.Uniform() * 4e9)));
+}
+
+void AddStreet(Rng& rng, Scene* s);
+void AddClutter(uint64_t scene_seed, Scene* s);
+
 void SetRig(uint64_t scene_seed, SynthDomain domain, Scene* s) {
   if (domain != SynthDomain::kTruck) return;
   // A truck's camera: mounted higher, with a longer lens (a narrower field of
@@ -190,16 +201,24 @@ void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
   s->sway_freq = float(rng.Uniform(0.2, 0.5));
   s->sway_phase = float(rng.Uniform(0, 2 * kPi));
 
+  if (options.scenery == SynthScenery::kClutter) {
+    AddClutter(scene_seed, s);
+  } else {
+    AddStreet(rng, s);
+  }
+  SetLighting(scene_seed, options.domain, s);
+  SetRig(scene_seed, options.domain, s);
+}
+
+void AddStreet(Rng& rng, Scene* s) {
+  const SynthOptions& options = s->options;
   const float duration = float(options.frames / options.fps);
   const float z_begin = -40;
   const float z_end = (s->speed + s->speed_amp) * duration + 160;
   const float kerb_x = s->road_half, facade_x = s->road_half + s->sidewalk;
 
   for (int side = -1; side <= 1; side += 2) {
-    // Sidewalk slab: its top is the pavement, its road-facing side the kerb.
-    float x0 = side * kerb_x, x1 = side * (facade_x + 30);
-    s->prims.push_back(MakeBox(Material::kSidewalk, {x0, -s->kerb, z_begin - 50}, {x1, 0.0f, z_end + 50},
-                               Eigen::Vector3f(0.62f, 0.60f, 0.57f), uint32_t(rng.Uniform() * 4e9)));
+    AddSidewalk(rng, side, z_begin, z_end, s);
     // Buildings, with the odd alley between them.
     for (float z = z_begin; z < z_end;) {
       if (rng.Chance(0.15)) { z += float(rng.Uniform(3, 8)); continue; }
@@ -277,8 +296,68 @@ void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
       AddCar(s, rng, s->lane_x, float(rng.Uniform(15, 35)), len, v);
     }
   }
-  SetLighting(scene_seed, options.domain, s);
-  SetRig(scene_seed, options.domain, s);
+}
+
+void AddClutter(uint64_t scene_seed, Scene* s) {
+  // Its own stream: the camera path and intrinsics drawn before stay those of
+  // the street with the same seed, and the clutter never shifts them.
+  Rng rng(scene_seed ^ 0xC1077E4ULL);
+  const SynthOptions& options = s->options;
+  // A livelier path than a street's: lane changes and turns, so that the
+  // pairs' motion is not always straight ahead.
+  s->yaw_amp = float(rng.Uniform(0.02, 0.12));
+  s->sway_amp = float(rng.Uniform(0.1, 1.0));
+  const float duration = float(options.frames / options.fps);
+  const float z_begin = -40;
+  const float z_end = (s->speed + s->speed_amp) * duration + 160;
+  for (int side = -1; side <= 1; side += 2) AddSidewalk(rng, side, z_begin, z_end, s);
+  // The camera's corridor: its lane plus its sway, up to above its height.
+  const float corridor = 1.8f + s->sway_amp;
+  const float log_lo = std::log(0.3f), log_hi = std::log(8.0f);
+  for (float z = z_begin; z < z_end; z += float(rng.Uniform(0.4, 2.0))) {
+    Prim p;
+    const float size = std::exp(float(rng.Uniform(log_lo, log_hi)));
+    const double kind = rng.Uniform();
+    p.kind = kind < 0.55 ? Prim::kBox : kind < 0.8 ? Prim::kSphere : Prim::kCylinder;
+    p.material = Material::kPatterned;
+    p.color = Jitter(rng, {0.5f, 0.5f, 0.5f}, 0.45f);
+    const Eigen::Vector3f second = Jitter(rng, {0.5f, 0.5f, 0.5f}, 0.45f);
+    p.param[0] = std::exp(float(rng.Uniform(std::log(0.5), std::log(6.0))));
+    p.param[1] = second.x();
+    p.param[2] = second.y();
+    p.param[3] = second.z();
+    p.tex_seed = uint32_t(rng.Uniform() * 4e9);
+    const float half = size / 2;
+    // Beside the corridor at any distance out to 30 m, or one in five over it.
+    const bool overhead = rng.Chance(0.2);
+    float cx = 0, top = 0;
+    if (overhead) {
+      cx = s->lane_x + float(rng.Uniform(-4, 4));
+      top = -s->cam_height - 1.5f - size - float(rng.Uniform(0, 6));
+    } else {
+      const float side = rng.Chance(0.5) ? 1.f : -1.f;
+      cx = s->lane_x + side * (corridor + half + float(rng.Uniform(0, 28)));
+      top = -size - float(rng.Chance(0.5) ? 0.0 : rng.Uniform(0, 8));  // standing or floating
+    }
+    const float cy = top + half;
+    if (p.kind == Prim::kBox) {
+      const Eigen::Vector3f ext(half * float(rng.Uniform(0.5, 1.5)), half, half * float(rng.Uniform(0.5, 1.5)));
+      p.lo = Eigen::Vector3f(cx, cy, z) - ext;
+      p.hi = Eigen::Vector3f(cx, cy, z) + ext;
+      if (!overhead) {  // keep the corridor clear whatever the stretch
+        const float near = s->lane_x + (cx > s->lane_x ? corridor : -corridor);
+        if (cx > s->lane_x) p.lo.x() = std::max(p.lo.x(), near);
+        else p.hi.x() = std::min(p.hi.x(), near);
+      }
+    } else if (p.kind == Prim::kSphere) {
+      p.lo = {cx, cy, z};
+      p.hi = {half, 0, 0};
+    } else {  // a column from its top down to the ground or to its length
+      p.lo = {cx, top, z};
+      p.hi = {half * 0.5f, overhead ? top + size : 0.0f, 0};
+    }
+    s->prims.push_back(p);
+  }
 }
 
 }  // namespace fleetcal::data::synth

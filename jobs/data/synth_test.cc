@@ -1,5 +1,6 @@
 #include "jobs/data/synth.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -20,17 +21,66 @@ SynthOptions Tiny(SynthDomain domain = SynthDomain::kDay) {
   return o;
 }
 
+SynthOptions TinyClutter() {
+  SynthOptions o = Tiny();
+  o.scenery = SynthScenery::kClutter;
+  return o;
+}
+
 TEST(SynthTest, DeterministicPerSeed) {
-  auto a = SynthScene::Generate(5, Tiny());
-  auto b = SynthScene::Generate(5, Tiny());
-  auto c = SynthScene::Generate(6, Tiny());
-  SynthFrame fa = a->Render(7), fb = b->Render(7), fc = c->Render(7);
-  EXPECT_EQ(cv::norm(fa.rgb, fb.rgb, cv::NORM_INF), 0.0);
-  EXPECT_EQ(cv::norm(fa.depth, fb.depth, cv::NORM_INF), 0.0);
-  EXPECT_EQ(fa.world_from_cam, fb.world_from_cam);
-  EXPECT_GT(cv::norm(fa.depth, fc.depth, cv::NORM_INF), 0.0);
+  for (const SynthOptions& o : {Tiny(), TinyClutter()}) {
+    auto a = SynthScene::Generate(5, o);
+    auto b = SynthScene::Generate(5, o);
+    auto c = SynthScene::Generate(6, o);
+    SynthFrame fa = a->Render(7), fb = b->Render(7), fc = c->Render(7);
+    EXPECT_EQ(cv::norm(fa.rgb, fb.rgb, cv::NORM_INF), 0.0) << SynthSceneryName(o.scenery);
+    EXPECT_EQ(cv::norm(fa.depth, fb.depth, cv::NORM_INF), 0.0);
+    EXPECT_EQ(fa.world_from_cam, fb.world_from_cam);
+    EXPECT_GT(cv::norm(fa.depth, fc.depth, cv::NORM_INF), 0.0);
+  }
   EXPECT_NE(SynthSceneSeed(0, 0), SynthSceneSeed(0, 1));
   EXPECT_NE(SynthSceneSeed(0, 1), SynthSceneSeed(1, 0));
+}
+
+TEST(SynthTest, ClutterIsItsOwnGeometryOnTheStreetsCameraPath) {
+  auto street = SynthScene::Generate(5, Tiny());
+  auto clutter = SynthScene::Generate(5, TinyClutter());
+  SynthFrame a = clutter->Render(7), s = street->Render(7);
+  EXPECT_GT(cv::norm(a.depth, s.depth, cv::NORM_INF), 1.0);
+  // Same intrinsics and forward speed; the path itself may sway and turn more.
+  EXPECT_EQ(clutter->intrinsics().fx, street->intrinsics().fx);
+  const double dz_clutter = clutter->WorldFromCam(10)(2, 3) - clutter->WorldFromCam(0)(2, 3);
+  const double dz_street = street->WorldFromCam(10)(2, 3) - street->WorldFromCam(0)(2, 3);
+  EXPECT_NEAR(dz_clutter, dz_street, 0.05 * dz_street);
+  EXPECT_FALSE(ParseSynthScenery("forest").ok());
+  EXPECT_NE(ParseSynthScenery("forest").status().message().find("forest"), std::string::npos);
+  EXPECT_EQ(*ParseSynthScenery("clutter"), SynthScenery::kClutter);
+}
+
+TEST(SynthTest, ClutterKeepsTheCorridorClearAndSpreadsDepthOverTheImage) {
+  // The camera never drives into an object, and the upper half of a clutter
+  // image (above the road) holds near and far surfaces alike, where a street's
+  // facades sit at the few metres of the sidewalk.
+  for (uint64_t seed = 0; seed < 6; ++seed) {
+    auto clutter = SynthScene::Generate(seed, TinyClutter());
+    float nearest = 1e9f;
+    std::vector<float> upper;
+    for (int f = 0; f < TinyClutter().frames; f += 3) {
+      SynthFrame fr = clutter->Render(f);
+      for (int v = 0; v < fr.depth.rows; ++v)
+        for (int u = 0; u < fr.depth.cols; ++u) {
+          const float d = fr.depth.at<float>(v, u);
+          if (d <= 0) continue;
+          nearest = std::min(nearest, d);
+          if (v < fr.depth.rows / 2) upper.push_back(d);
+        }
+    }
+    EXPECT_GT(nearest, 0.5f) << "seed " << seed;
+    ASSERT_GT(upper.size(), 100u) << "seed " << seed;
+    std::sort(upper.begin(), upper.end());
+    const float p10 = upper[upper.size() / 10], p90 = upper[upper.size() * 9 / 10];
+    EXPECT_GT(p90 / p10, 3.0f) << "seed " << seed << ": depth 10-90 % " << p10 << " to " << p90;
+  }
 }
 
 TEST(SynthTest, CameraMovesForwardAtDrivingSpeedWithSmallRotations) {
