@@ -66,7 +66,10 @@ StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentE
   ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, size, mc.patch_size));
   ASSIGN_OR_RETURN(auto edges, jobs::PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
   ASSIGN_OR_RETURN(align::AlignProblem problem, jobs::PredictPairs(net, views, edges, device, nullptr, "probe"));
-  ASSIGN_OR_RETURN(align::AlignResult aligned, align::GlobalAlign(problem, jobs::MakeAlignOptions(cfg)));
+  // The config's align.focal too: "known" aligns with the segment's intrinsics, as the job does.
+  ASSIGN_OR_RETURN(align::AlignOptions align_options,
+                   jobs::AlignOptionsForViews(cfg, views, jobs::SegmentRef{seg.id, entry.path}));
+  ASSIGN_OR_RETURN(align::AlignResult aligned, align::GlobalAlign(problem, align_options));
   std::vector<Eigen::Matrix4d> est;
   std::vector<Eigen::Vector3d> centres;
   for (const auto& v : aligned.views) est.push_back(v.world_from_cam);
