@@ -114,7 +114,7 @@ std::string PlanSvg(const json& view) {
   const double span_z = std::max(b.z1 - b.z0, 1e-6), span_x = std::max(b.x1 - b.x0, 1e-6);
   const double scale = std::min((w - 2 * pad - legend_w) / span_z, 360.0 / span_x);
   const int h = static_cast<int>(std::max(span_x * scale, 120.0)) + 2 * pad;
-  std::string svg = "<svg id=\"trajectory\" class=\"plan\" xmlns=\"http://www.w3.org/2000/svg\" "
+  std::string svg = "<svg class=\"trajectory-plan plan\" xmlns=\"http://www.w3.org/2000/svg\" "
                     "width=\"" + std::to_string(w) + "\" height=\"" + std::to_string(h) +
                     "\" viewBox=\"0 0 " + std::to_string(w) + " " + std::to_string(h) + "\">";
   svg += PlanAxes(b, scale, pad, w - legend_w, h);
@@ -143,7 +143,7 @@ std::string ErrorSvg(const json& view) {
   const int n = std::max<int>(view.value("frames", 0) - 1, 1);
   auto X = [&](size_t k) { return pad + (w - 2 * pad - 154) * static_cast<double>(k) / n; };
   auto Y = [&](double e) { return h - pad - (h - 2 * pad) * e / hi; };
-  std::string svg = "<svg id=\"position-error\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" +
+  std::string svg = "<svg class=\"position-error\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" +
                     std::to_string(w) + "\" height=\"" + std::to_string(h) + "\">";
   svg += "<text x=\"4\" y=\"14\" font-size=\"11\">position error after alignment (m) per frame</text>"
          "<line x1=\"" + std::to_string(pad) + "\" y1=\"" + Fmt("%.1f", Y(0)) + "\" x2=\"" +

@@ -1,6 +1,8 @@
 #include "tools/nightly_report.h"
 
 #include <map>
+#include <regex>
+#include <set>
 
 #include <gtest/gtest.h>
 
@@ -133,6 +135,29 @@ TEST(NightlyReportTest, RegressedScenesGetTheScenePagesTrajectoryView) {
   // No regression, no trajectories section.
   const std::string clean = RenderNightlyHtml(prev, nullptr, {}, {});
   EXPECT_EQ(clean.find("regressed-trajectory"), std::string::npos);
+}
+
+// A report draws one trajectory view per regressed scene: the views carry
+// classes, not ids, so the page never repeats an id.
+TEST(NightlyReportTest, TrajectoryViewsOfSeveralScenesRepeatNoId) {
+  NightlySnapshot prev = Snap("n1", 0.2, 0.05);
+  NightlySnapshot cur = Snap("n2", 0.3, 0.3);  // both scenes regress
+  for (auto& sc : cur.scenes) {
+    sc.trajectories = scheduler::web::TrajectoryViewOfTexts(
+        "job-" + sc.scene, {{"trajectory_gt.txt", Tum(9, 1, 0)}, {"trajectory_calibrated.txt", Tum(9, 0.6, 0.1)}});
+  }
+  const std::string html = RenderNightlyHtml(cur, &prev, {prev}, FindRegressions(cur, &prev, {}));
+  EXPECT_NE(html.find("data-scene='a'"), std::string::npos);
+  EXPECT_NE(html.find("data-scene='b'"), std::string::npos);
+  std::set<std::string> ids;
+  const std::regex id_attr(R"re(\sid=['"]([^'"]*)['"])re");
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), id_attr); it != std::sregex_iterator(); ++it) {
+    EXPECT_TRUE(ids.insert((*it)[1].str()).second) << "id repeated: " << (*it)[1].str();
+  }
+  size_t plans = 0;
+  for (size_t at = html.find("trajectory-plan"); at != std::string::npos; at = html.find("trajectory-plan", at + 1))
+    ++plans;
+  EXPECT_EQ(plans, 2u);
 }
 
 // The promotion gate and the run comparison.
