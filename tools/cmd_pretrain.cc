@@ -76,6 +76,12 @@ struct PretrainOptions {
   std::string device = "cpu";
   int enc_dim = 192, enc_depth = 4, enc_heads = 4;
   int dec_dim = 128, dec_depth = 3, dec_heads = 4;
+  // "3d": DUSt3R's confidence-aware 3D loss (Eq. 13). "croco": cross-view
+  // completion (jobs/train/croco.h), which teaches the decoder to match before
+  // a 3D run starts from its weights.
+  std::string objective = "3d";
+  double mask_ratio = 0.9;  // croco: share of view 1's patches masked
+  bool completion() const { return objective == "croco"; }
 };
 
 std::string CommandLine(const PretrainOptions& o) {
@@ -92,6 +98,7 @@ std::string CommandLine(const PretrainOptions& o) {
   s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every << " --save-every " << o.save_every;
   if (!o.init.empty()) s << " --init " << o.init;
   if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
+  if (o.completion()) s << " --objective croco --mask-ratio " << o.mask_ratio;
   return s.str();
 }
 
@@ -120,16 +127,18 @@ double ScheduledLr(const PretrainOptions& o, int step) {
 // kill mid-save leaves the previous checkpoint whole.
 struct CheckpointFiles {
   std::string weights, config, optimizer, state, curve;
+  std::string completion_head;  // croco: the pixel head, not part of the model's state dict
   explicit CheckpointFiles(const std::string& out)
       : weights(out + ".safetensors"),
         config(out + ".json"),
         optimizer(out + ".optim.pt"),
         state(out + ".state.json"),
-        curve(out + "_curve.csv") {}
+        curve(out + "_curve.csv"),
+        completion_head(out + ".completion_head.pt") {}
 };
 
-Status SaveRun(model::Dust3rImpl& net, torch::optim::AdamW& opt, const PretrainOptions& o, int step,
-               double seconds, const torch::Device& device) {
+Status SaveRun(model::Dust3rImpl& net, train::CompletionHeadImpl* head, torch::optim::AdamW& opt,
+               const PretrainOptions& o, int step, double seconds, const torch::Device& device) {
   CheckpointFiles f(o.out);
   if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
   net.to(torch::kCPU);
@@ -144,6 +153,11 @@ Status SaveRun(model::Dust3rImpl& net, torch::optim::AdamW& opt, const PretrainO
       torch::serialize::OutputArchive archive;
       opt.save(archive);
       archive.save_to(f.optimizer + ".tmp");
+      if (head) {
+        torch::serialize::OutputArchive head_archive;
+        head->save(head_archive);
+        head_archive.save_to(f.completion_head + ".tmp");
+      }
     } catch (const c10::Error& e) {
       st = Internal("optimizer state: " + std::string(e.what_without_backtrace()));
     }
@@ -153,7 +167,9 @@ Status SaveRun(model::Dust3rImpl& net, torch::optim::AdamW& opt, const PretrainO
   json state = {{"step", step}, {"steps", o.steps}, {"seconds", seconds}, {"seed", o.seed}, {"command", CommandLine(o)}};
   RETURN_IF_ERROR(WriteFileAtomic(f.config, net.config().ToJson() + "\n"));
   std::error_code ec;
-  for (const auto& name : {f.weights, f.optimizer}) {
+  std::vector<std::string> written = {f.weights, f.optimizer};
+  if (head) written.push_back(f.completion_head);
+  for (const auto& name : written) {
     fs::rename(name + ".tmp", name, ec);
     if (ec) return Internal("checkpoint: rename " + name + ".tmp: " + ec.message());
   }
@@ -293,14 +309,49 @@ int RunPretrain(PretrainOptions o) {
     }
     if (!append) {
       curve << "step,seconds,lr,loss";
-      for (const auto& e : evals) curve << ",eval:" << e.first << ",motion:" << e.first;
+      for (const auto& e : evals)
+        curve << (o.completion() ? ",completion:" : ",eval:") << e.first
+              << (o.completion() ? ",stranger:" : ",motion:") << e.first;
       curve << "\n";
     }
+  }
+  train::FinetuneOptions fo;
+  fo.trainable = train::Trainable::kAll;
+  fo.lr = o.lr;
+  fo.weight_decay = o.weight_decay;
+  fo.grad_clip = 1.0;
+  fo.loss.alpha = o.conf_alpha;
+  fo.device = o.device;
+  std::vector<torch::Tensor> params = train::TrainableParameters(*net, train::Trainable::kAll);
+  train::CompletionHead head{nullptr};
+  if (o.completion()) {
+    head = train::CompletionHead(mc.dec_embed_dim, mc.patch_size);
+    if (o.resume) {
+      try {
+        torch::serialize::InputArchive archive;
+        archive.load_from(files.completion_head);
+        head->load(archive);
+      } catch (const c10::Error& e) {
+        spdlog::error("pretrain: --resume: completion head {}: {}", files.completion_head, e.what_without_backtrace());
+        return kExitUsage;
+      }
+    }
+    head->to(*device);
+    for (const auto& p : head->parameters()) params.push_back(p);
   }
   auto eval_all = [&](int step, double secs, double lr, double loss) {
     std::ostringstream line;
     line << step << "," << secs << "," << lr << "," << loss;
     for (const auto& [name, segs] : evals) {
+      if (head) {
+        CompletionFigures c = MeasureCompletion(*net, *head, segs, o.eval_gaps, o.eval_pairs, o.order, o.batch,
+                                                o.mask_ratio, *device);
+        spdlog::info("pretrain: step {} eval {}: completion loss {:.4f} with the partner, {:.4f} with a stranger",
+                     step, name, c.with_partner, c.with_stranger);
+        std::cout << "eval\t" << step << "\t" << name << "\t" << c.with_partner << "\t" << c.with_stranger << "\n";
+        line << "," << c.with_partner << "," << c.with_stranger;
+        continue;
+      }
       EvalFigures f = EvaluateList(*net, segs, o, *device);
       spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
                    step, name, f.error, f.motion_ratio);
@@ -310,14 +361,6 @@ int RunPretrain(PretrainOptions o) {
     if (curve.is_open()) curve << line.str() << "\n" << std::flush;
   };
 
-  train::FinetuneOptions fo;
-  fo.trainable = train::Trainable::kAll;
-  fo.lr = o.lr;
-  fo.weight_decay = o.weight_decay;
-  fo.grad_clip = 1.0;
-  fo.loss.alpha = o.conf_alpha;
-  fo.device = o.device;
-  const std::vector<torch::Tensor> params = train::TrainableParameters(*net, train::Trainable::kAll);
   auto opt_ptr = train::MakeOptimizer(params, fo);
   torch::optim::AdamW& opt = *opt_ptr;
   if (o.resume) {
@@ -351,7 +394,14 @@ int RunPretrain(PretrainOptions o) {
     for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(train, o.gaps, o.order, rng));
     PairBatch b = MakePairBatch(train, pairs, *device);
     auto ts = Clock::now();
-    auto loss = train::TrainStep(*net, opt, b.img1, b.img2, b.target, fo, params);
+    StatusOr<double> loss = 0.0;
+    if (head) {
+      const int64_t patches = (b.img1.size(2) / mc.patch_size) * (b.img1.size(3) / mc.patch_size);
+      auto visible = train::SampleVisiblePatches(b.img1.size(0), patches, o.mask_ratio, rng);
+      loss = train::CompletionStep(*net, *head, opt, b.img1, b.img2, visible, params, fo.grad_clip);
+    } else {
+      loss = train::TrainStep(*net, opt, b.img1, b.img2, b.target, fo, params);
+    }
     data_secs += std::chrono::duration<double>(ts - td).count();
     step_secs += std::chrono::duration<double>(Clock::now() - ts).count();
     if (!loss.ok()) {
@@ -371,13 +421,13 @@ int RunPretrain(PretrainOptions o) {
       acc_n = 0;
     }
     if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
-      if (auto st = SaveRun(*net, opt, o, step + 1, elapsed(), *device); !st.ok())
+      if (auto st = SaveRun(*net, head.get(), opt, o, step + 1, elapsed(), *device); !st.ok())
         spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
     }
   }
   eval_all(step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
   if (!o.out.empty() && o.steps > 0) {
-    if (auto st = SaveRun(*net, opt, o, step, elapsed(), *device); !st.ok()) {
+    if (auto st = SaveRun(*net, head.get(), opt, o, step, elapsed(), *device); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
       return kExitFailed;
     }
@@ -441,6 +491,12 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     app->add_option("--device", o->device, "cpu or cuda:N")->capture_default_str();
                     app->add_option("--enc", *enc, "encoder dim/depth/heads (a new model)")->capture_default_str();
                     app->add_option("--dec", *dec, "decoder dim/depth/heads (a new model)")->capture_default_str();
+                    app->add_option("--objective", o->objective,
+                                    "3d (DUSt3R's confidence-aware loss) or croco (cross-view completion: rebuild "
+                                    "view 1's masked patches from view 2, CroCo's pretraining)")
+                        ->capture_default_str();
+                    app->add_option("--mask-ratio", o->mask_ratio, "croco: share of view 1's patches masked")
+                        ->capture_default_str();
                     return [o, size, enc, dec]() -> int {
                       char x = 0;
                       std::istringstream in(*size);
@@ -472,6 +528,14 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                           o->eval_pairs < 1 || o->warmup < 1 || !(o->conf_alpha > 0)) {
                         std::cerr << "pretrain: --batch, --eval-every, --eval-pairs, --log-every and --warmup must "
                                      "be >= 1, --save-every >= 0, --conf-alpha > 0\n";
+                        return kExitUsage;
+                      }
+                      if (o->objective != "3d" && o->objective != "croco") {
+                        std::cerr << "pretrain: --objective must be 3d or croco, got '" << o->objective << "'\n";
+                        return kExitUsage;
+                      }
+                      if (!(o->mask_ratio >= 0 && o->mask_ratio < 1)) {
+                        std::cerr << "pretrain: --mask-ratio must be in [0, 1)\n";
                         return kExitUsage;
                       }
                       for (int g : o->eval_gaps)

@@ -204,6 +204,43 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
   return out;
 }
 
+CompletionFigures MeasureCompletion(model::Dust3rImpl& net, train::CompletionHeadImpl& head,
+                                    const std::vector<CompactSegment>& segments, const std::vector<int>& gaps,
+                                    int pairs_per_gap, PairOrder order, int batch, double mask_ratio,
+                                    const torch::Device& device) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = net.is_training();
+  net.eval();
+  head.eval();
+  std::mt19937_64 masks(777);
+  CompletionFigures f;
+  for (int gap : gaps) {
+    const std::vector<PairRef> pairs = FixedPairsAtGap(segments, gap, pairs_per_gap, order, /*seed=*/12345);
+    for (size_t first = 0; first + 1 < pairs.size(); first += static_cast<size_t>(batch)) {
+      std::vector<PairRef> chunk(pairs.begin() + static_cast<std::ptrdiff_t>(first),
+                                 pairs.begin() + static_cast<std::ptrdiff_t>(std::min(pairs.size(), first + batch)));
+      if (chunk.size() < 2) continue;  // a stranger needs another pair in the batch
+      PairBatch b = MakePairBatch(segments, chunk, device);
+      const int64_t n = b.img1.size(0);
+      const int64_t patches = (b.img1.size(2) / net.config().patch_size) * (b.img1.size(3) / net.config().patch_size);
+      auto visible = train::SampleVisiblePatches(n, patches, mask_ratio, masks);
+      auto stranger = b.img2.roll(1, 0);
+      f.with_partner += train::CompletionLoss(net, head, b.img1, b.img2, visible).item<double>() * double(n);
+      f.with_stranger += train::CompletionLoss(net, head, b.img1, stranger, visible).item<double>() * double(n);
+      f.pairs += static_cast<int>(n);
+    }
+  }
+  if (f.pairs > 0) {
+    f.with_partner /= f.pairs;
+    f.with_stranger /= f.pairs;
+  }
+  if (was_training) {
+    net.train();
+    head.train();
+  }
+  return f;
+}
+
 namespace {
 
 // [B, H, W, 3] points over their mean distance to the origin on `mask`'s pixels.

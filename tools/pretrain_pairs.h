@@ -18,6 +18,7 @@
 
 #include "common/status.h"
 #include "jobs/model/dust3r.h"
+#include "jobs/train/croco.h"
 #include "jobs/train/loss.h"
 
 namespace fleetcal::tools {
@@ -120,5 +121,20 @@ struct PartnerSpread {
 };
 PartnerSpread MeasurePartnerSpread(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
                                    int near_gap, int far_gap, int count, int batch, const torch::Device& device);
+
+// Cross-view completion (jobs/train/croco.h) on the fixed held-out pairs of
+// every gap, the same masks for every model measured: the loss with the true
+// partner, and with a stranger (view 2 taken from another pair of the batch).
+// A decoder that rebuilds masked patches from the partner scores well below
+// the stranger; one that guesses from view 1's visible patches scores the same.
+struct CompletionFigures {
+  int pairs = 0;
+  double with_partner = 0;
+  double with_stranger = 0;
+};
+CompletionFigures MeasureCompletion(model::Dust3rImpl& net, train::CompletionHeadImpl& head,
+                                    const std::vector<CompactSegment>& segments, const std::vector<int>& gaps,
+                                    int pairs_per_gap, PairOrder order, int batch, double mask_ratio,
+                                    const torch::Device& device);
 
 }  // namespace fleetcal::tools

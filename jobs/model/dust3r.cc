@@ -118,6 +118,31 @@ Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor&
                        img2.size(3), trace);
 }
 
+torch::Tensor Dust3rImpl::CompleteView1(const torch::Tensor& img1, const torch::Tensor& img2,
+                                        const torch::Tensor& visible1) {
+  auto encode = [&](torch::Tensor x, const torch::Tensor& pos) {
+    for (size_t i = 0; i < enc_blocks_->size(); ++i) x = enc_blocks_[i]->as<BlockImpl>()->forward(x, pos);
+    return enc_norm_->forward(x);
+  };
+  auto [x1, pos1] = Encode(img1);
+  auto [x2, pos2] = Encode(img2);
+  const int64_t b = x1.size(0), n = x1.size(1);
+  auto index = visible1.to(torch::kLong).unsqueeze(-1);  // [B, V, 1]
+  auto f1 = encode(x1.gather(1, index.expand({-1, -1, x1.size(2)})), pos1.gather(1, index.expand({-1, -1, 2})));
+  auto f2 = encode(x2, pos2);
+  auto visible_tokens = decoder_embed_->forward(f1);
+  auto cur1 = mask_token_.to(visible_tokens.dtype())
+                  .expand({b, n, visible_tokens.size(2)})
+                  .scatter(1, index.expand({-1, -1, visible_tokens.size(2)}), visible_tokens);
+  auto cur2 = decoder_embed_->forward(f2);
+  for (size_t i = 0; i < dec_blocks_->size(); ++i) {
+    auto n1 = dec_blocks_[i]->as<DecoderBlockImpl>()->forward(cur1, cur2, pos1, pos2);
+    auto n2 = dec_blocks2_[i]->as<DecoderBlockImpl>()->forward(cur2, cur1, pos2, pos1);
+    cur1 = n1, cur2 = n2;
+  }
+  return dec_norm_->forward(cur1);
+}
+
 Dust3rOutput Dust3rImpl::ForwardSymmetrized(const torch::Tensor& img1, const torch::Tensor& img2) {
   using torch::indexing::Slice;
   auto a = img1.index({Slice(0, torch::indexing::None, 2)});

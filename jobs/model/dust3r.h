@@ -54,6 +54,15 @@ class Dust3rImpl : public torch::nn::Module {
   // REQUIRES: an even batch laid out as above (InferPairs checks it).
   Dust3rOutput ForwardSymmetrized(const torch::Tensor& img1, const torch::Tensor& img2);
 
+  // Cross-view completion, the pretext task of CroCo (the weights DUSt3R
+  // starts from): view 1 is encoded from its visible patches alone
+  // (`visible1` [B, V] long, row-major patch indices), its other patches enter
+  // the decoder as the mask token, and view 2 is whole. Returns view 1's
+  // decoder tokens after dec_norm for every patch [B, N, dec_embed_dim]: what
+  // a masked patch holds there can only come from view 2.
+  torch::Tensor CompleteView1(const torch::Tensor& img1, const torch::Tensor& img2,
+                              const torch::Tensor& visible1);
+
   const Dust3rConfig& config() const { return config_; }
   // Every Linear of the model with its module path ("enc_blocks.0.attn.qkv").
   std::vector<std::pair<std::string, std::shared_ptr<LinearImpl>>> NamedLinears();

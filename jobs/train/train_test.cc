@@ -11,6 +11,7 @@
 #include "jobs/model/tensor_io.h"
 #include "jobs/train/finetune.h"
 #include "jobs/train/loss.h"
+#include "jobs/train/test_model.h"
 #include "tests/testdata.h"
 
 namespace fleetcal::train {
@@ -18,13 +19,7 @@ namespace {
 
 const std::string kRef = testdata::Dust3rReferenceDir();
 
-std::shared_ptr<model::Dust3rImpl> TinyModel() {
-  auto c = model::Dust3rConfig::FromJsonFile(kRef + "A_config.json");
-  EXPECT_TRUE(c.ok());
-  auto m = std::make_shared<model::Dust3rImpl>(*c);
-  EXPECT_TRUE(model::LoadCheckpoint(*m, kRef + "A_weights.safetensors").ok());
-  return m;
-}
+std::shared_ptr<model::Dust3rImpl> TinyModel() { return testing::ReferenceModelA(); }
 
 // Points of a slanted plane seen by a camera at `center` (looking down +z,
 // focal 50 px, principal point at the image centre), in the world = view 1 frame.
