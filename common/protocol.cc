@@ -297,6 +297,13 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("run", Kind::kString));
       RETURN_IF_ERROR(f.May("tag", Kind::kString));       // run list: only runs with this tag
       RETURN_IF_ERROR(f.May("metrics", Kind::kBool));     // with a run: its metrics too
+      // With a run: one page of its jobs (the scheduler checks state names).
+      RETURN_IF_ERROR(f.May("jobs_limit", Kind::kInt));
+      RETURN_IF_ERROR(f.NonNegative("jobs_limit"));
+      RETURN_IF_ERROR(f.May("jobs_offset", Kind::kInt));
+      RETURN_IF_ERROR(f.NonNegative("jobs_offset"));
+      RETURN_IF_ERROR(f.Strings("states", false));
+      RETURN_IF_ERROR(f.May("scene", Kind::kString));
       return f.May("limit", Kind::kInt);
     case Type::kPull:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));

@@ -73,6 +73,11 @@ struct HttpServer::Impl {
 
 namespace {
 
+StatusOr<web::JobPageQuery> JobPageOf(const httplib::Request& req) {
+  return web::ParseJobPageQuery(req.get_param_value("state"), req.get_param_value("scene"),
+                                req.get_param_value("page"), req.get_param_value("per_page"));
+}
+
 int HttpStatusFor(const Status& st) {
   switch (st.code()) {
     case StatusCode::kNotFound: return 404;
@@ -105,14 +110,7 @@ void HttpServer::Impl::Json(httplib::Response& res, const StatusOr<json>& body) 
 }
 
 void HttpServer::Impl::Artifact(const std::string& id, httplib::Response& res) {
-  int64_t n = 0;
-  try {
-    size_t used = 0;
-    n = std::stoll(id, &used);
-    if (used != id.size()) n = 0;
-  } catch (const std::exception&) {
-    n = 0;
-  }
+  const int64_t n = web::ParseWholeNumber(id).value_or(0);
   if (n <= 0) return Html(res, InvalidArgument("'" + id + "' is not an artifact id"));
   storage::ArtifactRecord art;
   StatusOr<std::string> bytes = NotFound("");
@@ -156,7 +154,7 @@ std::string HttpServer::Impl::ScrapeMetrics() {
     auto runs = store->ListRuns("", 0);
     if (runs.ok()) {
       for (const auto& r : *runs) {
-        auto c = run_counts.Get(*store, r);
+        auto c = run_counts.Get(*store, *live, r);
         if (!c.ok()) {
           spdlog::warn("http: /metrics: run {}: {}", r.id, c.status().ToString());
           continue;
@@ -185,9 +183,11 @@ void HttpServer::Impl::Routes() {
   });
   server.Get(R"(/runs/([^/]+))", [this, refresh](const httplib::Request& req,
                                                  httplib::Response& res) {
+    auto page = JobPageOf(req);
+    if (!page.ok()) return Html(res, page.status());
     auto live = board->Get();
     std::lock_guard<std::mutex> l(store_mu);
-    auto run = web::RunView(*store, *live, req.matches[1]);
+    auto run = web::RunView(*store, *live, req.matches[1], *page);
     if (!run.ok()) return Html(res, run.status());
     Html(res, web::RenderRunHtml(*run, refresh));
   });
@@ -214,9 +214,11 @@ void HttpServer::Impl::Routes() {
     Json(res, web::RunsView(*store, *live, options.runs_on_page, &run_counts));
   });
   server.Get(R"(/api/runs/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
+    auto page = JobPageOf(req);
+    if (!page.ok()) return Json(res, page.status());
     auto live = board->Get();
     std::lock_guard<std::mutex> l(store_mu);
-    Json(res, web::RunView(*store, *live, req.matches[1]));
+    Json(res, web::RunView(*store, *live, req.matches[1], *page));
   });
   server.Get(R"(/api/jobs/([^/]+))", [this](const httplib::Request& req, httplib::Response& res) {
     auto live = board->Get();

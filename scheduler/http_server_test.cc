@@ -12,6 +12,7 @@
 
 #include "common/ids.h"
 #include "common/sha256.h"
+#include "scheduler/http_test_fixture.h"
 #include "scheduler/metrics.h"
 #include "scheduler/snapshot.h"
 #include "scheduler/web_page.h"
@@ -46,25 +47,8 @@ TEST(ParseHttpAddressTest, LoopbackUnlessAHostIsGiven) {
   EXPECT_FALSE(ParseHttpAddress("127.0.0.1:80x").ok());
 }
 
-class HttpServerTest : public ::testing::Test {
+class HttpServerTest : public HttpTestBase {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("fleetcal_http_test_" + RandomHex(6));
-    fs::create_directories(dir_);
-    db_ = (dir_ / "fleetcal.db").string();
-    storage::StoreOptions so;
-    so.path = db_;
-    auto s = storage::Store::Open(so);
-    ASSERT_TRUE(s.ok()) << s.status();
-    store_ = std::move(*s);
-  }
-  void TearDown() override {
-    server_.reset();
-    store_.reset();
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-
   static JobRecord Job(const std::string& id, const std::string& run, const std::string& kind,
                        const std::string& scene, JobState state) {
     JobRecord j;
@@ -106,24 +90,6 @@ class HttpServerTest : public ::testing::Test {
     ASSERT_TRUE(store_->CommitResult(done, {a}, metrics).ok());
   }
 
-  void Serve(const Snapshot& s) {
-    board_.Publish(std::make_shared<Snapshot>(s));
-    HttpOptions o;
-    o.address = "127.0.0.1:0";
-    o.db = db_;
-    auto server = HttpServer::Start(o, &board_, &metrics_);
-    ASSERT_TRUE(server.ok()) << server.status();
-    server_ = std::move(*server);
-    client_ = std::make_unique<httplib::Client>("127.0.0.1", server_->port());
-  }
-
-  httplib::Result Get(const std::string& path) { return client_->Get(path.c_str()); }
-  json GetJson(const std::string& path) {
-    auto r = Get(path);
-    if (!r || r->status != 200) return json();
-    return json::parse(r->body, nullptr, false);
-  }
-
   static Snapshot LiveSnapshot(const std::string& run) {
     Snapshot s;
     s.time_ms = 1'700'000'003'000;
@@ -142,14 +108,7 @@ class HttpServerTest : public ::testing::Test {
     return s;
   }
 
-  fs::path dir_;
-  std::string db_;
-  std::unique_ptr<storage::Store> store_;
   std::string adapter_bytes_;
-  SnapshotBoard board_;
-  Metrics metrics_;
-  std::unique_ptr<HttpServer> server_;
-  std::unique_ptr<httplib::Client> client_;
 };
 
 TEST_F(HttpServerTest, ApiMirrorsTheStoreAndTheLiveSnapshot) {

@@ -45,10 +45,10 @@ void JobTable::Insert(const JobRecord& rec) {
   e.persisted_lease_ms = rec.lease_expires_ms;
   for (const auto& d : rec.depends_on) dependents_[d].push_back(rec.id);
   RunInfo& run = runs_[rec.run];
-  run.jobs.push_back(rec.id);
+  run.jobs.push_back(&jobs_.emplace(rec.id, std::move(e)).first->second);
   ++run.counts[static_cast<size_t>(rec.state)];
+  ++run.by_kind[rec.kind][static_cast<size_t>(rec.state)];
   if (!Terminal(rec.state)) ++run.unfinished;
-  jobs_.emplace(rec.id, std::move(e));
 }
 
 void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool write) {
@@ -72,6 +72,9 @@ void JobTable::SetState(Entry& e, JobState s, const std::string& event, bool wri
   RunInfo& run = runs_[e.rec.run];
   --run.counts[static_cast<size_t>(before)];
   ++run.counts[static_cast<size_t>(s)];
+  StateCounts& of_kind = run.by_kind[e.rec.kind];
+  --of_kind[static_cast<size_t>(before)];
+  ++of_kind[static_cast<size_t>(s)];
   if (Terminal(before) == Terminal(s)) return;
   if (Terminal(s)) {
     progress_.erase(e.rec.id);
@@ -111,16 +114,47 @@ std::string JobTable::RunState(const std::string& run) const {
   return it->second.unfinished > 0 ? "active" : FinalRunState(it->second);
 }
 
-const std::vector<std::string>& JobTable::JobsOfRun(const std::string& run) const {
-  static const std::vector<std::string> kNone;
+std::vector<const JobRecord*> JobTable::RunJobPage(const std::string& run,
+                                                   const storage::JobFilter& filter,
+                                                   int64_t offset, int64_t limit,
+                                                   int64_t* matched) const {
+  std::vector<const JobRecord*> page;
+  *matched = 0;
   auto it = runs_.find(run);
-  return it == runs_.end() ? kNone : it->second.jobs;
+  if (it == runs_.end()) return page;
+  const std::vector<Entry*>& jobs = it->second.jobs;
+  offset = std::max<int64_t>(offset, 0);
+  const uint64_t end = limit < 0 ? std::numeric_limits<uint64_t>::max()
+                                 : static_cast<uint64_t>(offset) + static_cast<uint64_t>(limit);
+  if (filter.empty()) {
+    *matched = static_cast<int64_t>(jobs.size());
+    for (uint64_t i = static_cast<uint64_t>(offset); i < jobs.size() && i < end; ++i) {
+      page.push_back(&jobs[i]->rec);
+    }
+    return page;
+  }
+  // With states only, the counters know the total and the walk stops at the
+  // page's end; a scene filter walks the whole run to count its matches.
+  const bool counted = filter.scene.empty();
+  if (counted) {
+    for (JobState s : filter.states) *matched += it->second.counts[static_cast<size_t>(s)];
+  }
+  uint64_t seen = 0;
+  for (const Entry* e : jobs) {
+    if (counted && seen >= end) break;
+    if (!filter.Matches(e->rec)) continue;
+    if (seen >= static_cast<uint64_t>(offset) && seen < end) page.push_back(&e->rec);
+    ++seen;
+  }
+  if (!counted) *matched = static_cast<int64_t>(seen);
+  return page;
 }
 
 bool JobTable::EvictRun(const std::string& run) {
   auto it = runs_.find(run);
   if (it == runs_.end() || it->second.unfinished > 0) return false;
-  for (const auto& id : it->second.jobs) {
+  for (const Entry* e : it->second.jobs) {
+    const std::string id = e->rec.id;  // the key goes with the entry
     progress_.erase(id);
     dependents_.erase(id);
     jobs_.erase(id);
@@ -132,6 +166,18 @@ bool JobTable::EvictRun(const std::string& run) {
 JobTable::StateCounts JobTable::RunCounts(const std::string& run) const {
   auto it = runs_.find(run);
   return it == runs_.end() ? StateCounts{} : it->second.counts;
+}
+
+JobTable::KindCounts JobTable::RunKindCounts(const std::string& run) const {
+  auto it = runs_.find(run);
+  return it == runs_.end() ? KindCounts{} : it->second.by_kind;
+}
+
+std::vector<std::string> JobTable::RunIds() const {
+  std::vector<std::string> ids;
+  ids.reserve(runs_.size());
+  for (const auto& [id, run] : runs_) ids.push_back(id);
+  return ids;
 }
 
 JobTable::ReadyKey JobTable::KeyOf(const Entry& e) const {
@@ -186,6 +232,7 @@ bool JobTable::DepFailed(const JobRecord& rec, std::string* which) const {
 }
 
 void JobTable::AddJobs(const std::vector<JobRecord>& jobs) {
+  if (!jobs.empty()) ++loads_;
   for (const auto& j : jobs) Insert(j);
   for (const auto& j : jobs) {
     Entry& e = jobs_.at(j.id);
@@ -204,6 +251,7 @@ void JobTable::AddJobs(const std::vector<JobRecord>& jobs) {
 }
 
 void JobTable::Recover(const std::vector<JobRecord>& jobs) {
+  ++loads_;
   std::set<std::string> runs;
   for (const auto& j : jobs) {
     Insert(j);
@@ -372,7 +420,7 @@ StatusOr<int> JobTable::Cancel(const std::string& id,
   size_t before = writes_.size();
   auto run = runs_.find(id);
   if (run != runs_.end()) {
-    for (const auto& j : run->second.jobs) CancelOne(jobs_.at(j), worker_cancels);
+    for (Entry* e : run->second.jobs) CancelOne(*e, worker_cancels);
   } else {
     auto it = jobs_.find(id);
     if (it == jobs_.end()) return NotFound("no run or job '" + id + "' in the scheduler");
@@ -397,8 +445,8 @@ StatusOr<int> JobTable::Retry(const std::string& id) {
   };
   auto run = runs_.find(id);
   if (run != runs_.end()) {
-    for (const auto& j : run->second.jobs) {
-      if (retriable(j)) targets.push_back(j);
+    for (const Entry* e : run->second.jobs) {
+      if (retriable(e->rec.id)) targets.push_back(e->rec.id);
     }
   } else {
     auto it = jobs_.find(id);

@@ -158,12 +158,25 @@ class JobTable {
   size_t ReadyCount() const { return ready_.size(); }
   size_t RunningCount() const { return running_.size(); }
   int64_t BackoffMs(int attempt);  // the delay after failed attempt `attempt`
-  const std::vector<std::string>& JobsOfRun(const std::string& run) const;
-  // Jobs of a run by state (indexed by storage::JobState), kept up to date by
-  // every transition, so a STATUS poll costs no walk over the run's jobs.
+  // One page of a run's jobs that pass `filter`, in submit order: from the
+  // `offset`-th match on, at most `limit` of them (< 0: all). `matched` gets
+  // how many match in all: the counters give it without a filter or with
+  // states only; a scene filter walks the run.
+  std::vector<const JobRecord*> RunJobPage(const std::string& run, const storage::JobFilter& filter,
+                                           int64_t offset, int64_t limit, int64_t* matched) const;
+  // Jobs of a run by state (indexed by storage::JobState), and by kind and
+  // state, kept up to date by every transition, so a STATUS poll, the web
+  // page and /metrics cost no walk over the run's jobs.
   using StateCounts = std::array<int, 6>;
+  using KindCounts = std::map<std::string, StateCounts>;  // kind -> counts by state
   StateCounts RunCounts(const std::string& run) const;
+  KindCounts RunKindCounts(const std::string& run) const;
+  std::vector<std::string> RunIds() const;
   bool HasRun(const std::string& run) const { return runs_.count(run) > 0; }
+  // How many times jobs were loaded (AddJobs, Recover). A run outside the
+  // table changes only after it is loaded again (RETRY), so a reader's counts
+  // of such runs hold while this stays the same.
+  int64_t loads() const { return loads_; }
   // Forgets a finished run (every job terminal) and its jobs, so a scheduler
   // that runs for months holds only unfinished work; the store keeps it all
   // and a retry loads it back. Returns false (and keeps it) if it is not
@@ -181,9 +194,10 @@ class JobTable {
     int64_t assign_seq = 0;  // of the current attempt's assignment (0: recovered)
   };
   struct RunInfo {
-    std::vector<std::string> jobs;
+    std::vector<Entry*> jobs;  // submit order; nodes of jobs_, which never move
     int unfinished = 0;
     StateCounts counts{};
+    KindCounts by_kind;
   };
   // -priority, -(jobs that depend on it), order, id
   using ReadyKey = std::tuple<int, int, int64_t, std::string>;
@@ -210,6 +224,7 @@ class JobTable {
   std::mt19937_64 rng_;
   int64_t next_order_ = 0;
   int64_t next_assign_seq_ = 0;
+  int64_t loads_ = 0;
   std::unordered_map<std::string, Entry> jobs_;
   std::unordered_map<std::string, std::vector<std::string>> dependents_;
   std::map<std::string, RunInfo> runs_;

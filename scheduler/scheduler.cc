@@ -119,7 +119,8 @@ Status Scheduler::Impl::Recover() {
   for (const auto& r : runs) {
     if (r.status != "active") continue;
     ++active;
-    ASSIGN_OR_RETURN(auto js, store->ListJobs(r.id));
+    // Without specs: the table holds none (they are read at dispatch).
+    ASSIGN_OR_RETURN(auto js, store->ListJobPage(r.id, {}, 0, -1));
     jobs.insert(jobs.end(), js.begin(), js.end());
   }
   // Oldest runs first keeps FIFO order within a priority across the restart.

@@ -107,8 +107,9 @@ struct Scheduler::Impl {
   void ReplyError(const protocol::Message& request, const std::string& code,
                   const std::string& message);
 
-  // scheduler_requests.cc
-  void HandleSubmit(const protocol::Message& m);
+  // scheduler_requests.cc (STATUS: scheduler_status.cc)
+  void HandleSubmit(const protocol::Message& m);  // HandleSubmitRequest, then malloc_trim
+  void HandleSubmitRequest(const protocol::Message& m);
   // One part of a SUBMIT in parts (submit_parts.h); the last one queues the run.
   void HandleSubmitPart(const protocol::Message& m, const std::string& run_id);
   // Validates a whole SUBMIT body, stores and queues its run, replies.

@@ -1,7 +1,8 @@
-// Client requests: SUBMIT, STATUS, LOGS, PULL, CANCEL, RETRY (PROMOTE and
-// ADAPTERS: scheduler_adapters.cc). Each is answered with a message of the
-// same type or ERROR {code, message}.
+// Client requests: SUBMIT, LOGS, PULL, CANCEL, RETRY (PROMOTE and ADAPTERS:
+// scheduler_adapters.cc; STATUS: scheduler_status.cc). Each is answered with
+// a message of the same type or ERROR {code, message}.
 #include <fcntl.h>
+#include <malloc.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -12,7 +13,6 @@
 
 #include "common/ids.h"
 #include "common/sha256.h"
-#include "scheduler/job_worker.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
 #include "scheduler/submit_parts.h"
@@ -41,15 +41,6 @@ json ArtifactJson(const storage::ArtifactRecord& a) {
 }
 
 namespace {
-
-template <typename Counts>
-json CountsJson(const Counts& by_state) {
-  json c = json::object();
-  for (size_t i = 0; i < by_state.size(); ++i) {
-    c[storage::JobStateName(static_cast<JobState>(i))] = by_state[i];
-  }
-  return c;
-}
 
 // Reads [offset, offset + len) of a file without loading the whole blob.
 StatusOr<std::string> ReadRange(const std::string& path, int64_t offset, int64_t len) {
@@ -141,45 +132,15 @@ StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
 
 }  // namespace
 
-json Scheduler::Impl::JobJson(const JobRecord& j) const {
-  json o = {{"id", j.id},
-            {"kind", j.kind},
-            {"scenes", j.scenes},
-            {"state", storage::JobStateName(j.state)},
-            {"attempt", j.attempt},
-            {"max_attempts", j.max_attempts},
-            {"priority", j.priority},
-            {"worker", WorkerOfJob(j).empty() ? json(nullptr) : json(WorkerOfJob(j))},
-            {"error", j.error.empty() ? json(nullptr) : json(j.error)},
-            {"depends_on", j.depends_on},
-            {"timings", j.timings}};
-  if (const Progress* p = table.GetProgress(j.id)) {
-    o["stage"] = p->stage;
-    o["progress"] = p->fraction;
-  }
-  return o;
-}
-
-json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
-  json o = {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag}};
-  std::array<int64_t, 6> counts{};
-  if (table.HasRun(run.id)) {
-    auto live = table.RunCounts(run.id);
-    std::copy(live.begin(), live.end(), counts.begin());
-    o["state"] = table.RunState(run.id);
-  } else {
-    auto stored = store->CountJobs(run.id);
-    if (stored.ok()) counts = *stored;
-    o["state"] = run.status;
-  }
-  o["counts"] = CountsJson(counts);
-  int64_t total = 0;
-  for (int64_t n : counts) total += n;
-  o["jobs_total"] = total;
-  return o;
-}
-
 void Scheduler::Impl::HandleSubmit(const Message& m) {
+  HandleSubmitRequest(m);
+  // A large run's graph held a spec with the run config per job (about a
+  // gigabyte for 200,000 jobs), freed by now: hand those pages back to the
+  // system rather than keep them as the scheduler's resident size.
+  malloc_trim(0);
+}
+
+void Scheduler::Impl::HandleSubmitRequest(const Message& m) {
   // Idempotency: a client resending a SUBMIT whose reply was slow or lost
   // sends the same key, and the run id is a function of that key. The runs
   // table's primary key is then the durable key -> run map: a repeat finds its
@@ -268,58 +229,6 @@ void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
   SendNow(reply);
 }
 
-void Scheduler::Impl::HandleStatus(const Message& m) {
-  json workers = json::array();
-  for (const auto& [id, w] : table.workers()) {
-    if (!w.registered) continue;
-    workers.push_back({{"id", id}, {"host", w.host}, {"device", w.device},
-                       {"gpu_mem_mb", w.gpu_mem_mb}, {"build", w.build}, {"slots", w.slots},
-                       {"running", w.jobs.size()}, {"draining", w.draining}});
-  }
-  if (!m.body.contains("run")) {
-    auto runs = store->ListRuns(m.body.value("tag", std::string()),
-                                static_cast<int>(m.body.value("limit", 20)));
-    if (!runs.ok()) return ReplyError(m, ErrorCodeFor(runs.status()), runs.status().message());
-    json list = json::array();
-    for (const auto& r : *runs) list.push_back(RunSummary(r));
-    return Reply(m, protocol::Make(Type::kStatus, {{"runs", list}, {"workers", workers}}));
-  }
-  const std::string id = m.body["run"].get<std::string>();
-  auto run = store->GetRun(id);
-  if (!run.ok()) return ReplyError(m, ErrorCodeFor(run.status()), run.status().message());
-  std::string state = run->status;
-  json list = json::array();
-  json counts;
-  if (table.HasRun(id)) {
-    for (const auto& j : table.JobsOfRun(id)) list.push_back(JobJson(*table.Find(j)));
-    state = table.RunState(id);
-    counts = CountsJson(table.RunCounts(id));
-  } else {
-    auto stored = store->ListJobs(id);
-    if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
-    std::array<int64_t, 6> by_state{};
-    for (const auto& j : *stored) {
-      list.push_back(JobJson(j));
-      ++by_state[static_cast<size_t>(j.state)];
-    }
-    counts = CountsJson(by_state);
-  }
-  json reply = {{"run", id},          {"tag", run->tag},   {"created", run->created_ms},
-                {"state", state},     {"counts", counts},  {"jobs", list},
-                {"workers", workers}};
-  if (m.body.value("metrics", false)) {
-    // Per-scene metrics of the run (nightly comparisons, the demo's table).
-    auto metrics = store->ListMetrics(id);
-    if (!metrics.ok()) return ReplyError(m, ErrorCodeFor(metrics.status()), metrics.status().message());
-    json ms = json::array();
-    for (const auto& x : *metrics)
-      ms.push_back({{"job", x.job}, {"scene", x.scene}, {"variant", x.variant}, {"name", x.name},
-                    {"value", x.value}});
-    reply["metrics"] = ms;
-  }
-  Reply(m, protocol::Make(Type::kStatus, reply));
-}
-
 void Scheduler::Impl::HandleLogs(const Message& m) {
   const std::string job = m.body["job"].get<std::string>();
   if (!table.Has(job)) {
@@ -397,7 +306,7 @@ void Scheduler::Impl::HandleCancel(const Message& m) {
 }
 
 Status Scheduler::Impl::AdoptRun(const std::string& run) {
-  ASSIGN_OR_RETURN(auto jobs, store->ListJobs(run));
+  ASSIGN_OR_RETURN(auto jobs, store->ListJobPage(run, {}, 0, -1));  // no specs: see Recover
   std::vector<JobRecord> missing;
   for (const auto& j : jobs) {
     if (!table.Has(j.id)) missing.push_back(j);

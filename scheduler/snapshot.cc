@@ -1,5 +1,7 @@
 #include "scheduler/snapshot.h"
 
+#include <algorithm>
+
 #include "scheduler/job_table.h"
 
 namespace fleetcal::scheduler {
@@ -10,6 +12,15 @@ std::shared_ptr<const Snapshot> TakeSnapshot(const JobTable& table, int64_t now_
   s->time_ms = now_ms;
   s->endpoint = endpoint;
   s->ready = static_cast<int64_t>(table.ReadyCount());
+  s->table_loads = table.loads();
+  for (const auto& run : table.RunIds()) {
+    RunTally& t = s->runs[run];
+    t.state = table.RunState(run);
+    for (const auto& [kind, counts] : table.RunKindCounts(run)) {
+      auto& out = t.by_kind[kind];
+      std::copy(counts.begin(), counts.end(), out.begin());
+    }
+  }
   for (const auto& [id, w] : table.workers()) {
     // Workers known only from leases recovered after a restart have not said
     // HELLO yet: they are not connected, so they are not shown as such.

@@ -7,6 +7,7 @@
 // artifacts) the HTTP thread reads from its own read-only Store connection.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -40,12 +41,22 @@ struct LiveWorker {
   std::vector<std::string> jobs;   // running jobs it holds the lease of
 };
 
+// A run the loop holds in memory (unfinished, or finished but not yet
+// evicted): its job counts as the loop's counters keep them.
+struct RunTally {
+  std::string state;  // active | succeeded | failed | cancelled
+  std::map<std::string, std::array<int64_t, 6>> by_kind;  // kind -> counts by storage::JobState
+};
+
 struct Snapshot {
   int64_t time_ms = 0;              // scheduler clock when taken
   std::string endpoint;             // the ZeroMQ endpoint workers connect to
   std::vector<LiveWorker> workers;  // registered workers only
   std::map<std::string, LiveJob> running;  // job id -> live state
   int64_t ready = 0;                // queued jobs whose backoff has ended
+  std::map<std::string, RunTally> runs;  // run id -> tally, every run in memory
+  int64_t table_loads = 0;          // JobTable::loads(): when it moves, a run outside
+                                    // `runs` may have been retried and changed
 };
 
 // Copies the live state out of `table`. Called on the loop thread only.

@@ -79,13 +79,44 @@ json WorkersView(const Snapshot& live) {
   return out;
 }
 
-StatusOr<RunCounts::Counts> RunCounts::Get(storage::Store& store, const storage::RunRecord& run) {
-  if (auto it = succeeded_.find(run.id); it != succeeded_.end()) return it->second;
-  ASSIGN_OR_RETURN(auto jobs, store.ListJobs(run.id));
+namespace {
+
+RunCounts::Counts CountsOfTally(const RunTally& tally) {
+  RunCounts::Counts c;
+  for (const auto& [kind, by_state] : tally.by_kind) {
+    for (size_t s = 0; s < by_state.size(); ++s) {
+      if (by_state[s] > 0) c[{kind, storage::JobStateName(static_cast<storage::JobState>(s))}] = by_state[s];
+    }
+  }
+  return c;
+}
+
+json CountsByState(const RunCounts::Counts& c, int64_t* total) {
+  json by_state = CountsOf({});
+  *total = 0;
+  for (const auto& [key, n] : c) {
+    by_state[key.second] = by_state[key.second].get<int64_t>() + n;
+    *total += n;
+  }
+  return by_state;
+}
+
+}  // namespace
+
+StatusOr<RunCounts::Counts> RunCounts::Get(storage::Store& store, const Snapshot& live,
+                                           const storage::RunRecord& run) {
+  if (auto t = live.runs.find(run.id); t != live.runs.end()) return CountsOfTally(t->second);
+  if (live.table_loads != loads_) {
+    finished_.clear();
+    loads_ = live.table_loads;
+  }
+  if (auto it = finished_.find(run.id); it != finished_.end()) return it->second;
+  ASSIGN_OR_RETURN(auto by_kind, store.CountJobsByKind(run.id));
   Counts c;
-  for (const auto& j : jobs) ++c[{j.kind, storage::JobStateName(j.state)}];
-  // The run's status turns succeeded only after its last job row is written.
-  if (run.status == "succeeded") succeeded_[run.id] = c;
+  for (const auto& [key, n] : by_kind) c[{key.first, storage::JobStateName(key.second)}] = n;
+  // An active run outside the snapshot was submitted after it was taken:
+  // read again next time.
+  if (run.status != "active") finished_[run.id] = c;
   return c;
 }
 
@@ -94,13 +125,9 @@ StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
   ASSIGN_OR_RETURN(auto runs, store.ListRuns("", limit));
   json list = json::array();
   for (const auto& r : runs) {
-    ASSIGN_OR_RETURN(auto c, counts->Get(store, r));
-    json by_state = CountsOf({});
+    ASSIGN_OR_RETURN(auto c, counts->Get(store, live, r));
     int64_t total = 0;
-    for (const auto& [key, n] : c) {
-      by_state[key.second] = by_state[key.second].get<int64_t>() + n;
-      total += n;
-    }
+    json by_state = CountsByState(c, &total);
     list.push_back({{"run", r.id},
                     {"created", r.created_ms},
                     {"tag", r.tag},
@@ -117,14 +144,35 @@ StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
               {"ready", live.ready}};
 }
 
-StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& id) {
+StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& id,
+                       const JobPageQuery& page) {
   ASSIGN_OR_RETURN(auto run, store.GetRun(id));
-  ASSIGN_OR_RETURN(auto jobs, store.ListJobs(id));
+  RunCounts fresh;  // this run only, nothing kept
+  ASSIGN_OR_RETURN(auto c, fresh.Get(store, live, run));
+  int64_t total = 0;
+  json counts = CountsByState(c, &total);
+  // One row past the page tells whether a next page exists without counting
+  // the matches of a scene filter.
+  ASSIGN_OR_RETURN(auto jobs, store.ListJobPage(id, page.filter, (page.page - 1) * page.per_page,
+                                                page.per_page + 1));
+  const bool has_next = static_cast<int64_t>(jobs.size()) > page.per_page;
+  if (has_next) jobs.pop_back();
+  json matched = nullptr;
+  if (page.filter.scene.empty()) {
+    if (page.filter.states.empty()) {
+      matched = total;
+    } else {
+      int64_t n = 0;
+      for (storage::JobState s : page.filter.states) n += counts[storage::JobStateName(s)].get<int64_t>();
+      matched = n;
+    }
+  }
   json rows = json::array();
   for (const auto& j : jobs) rows.push_back(JobRow(j, live));
   return json{{"run", run.id},         {"tag", run.tag},   {"created", run.created_ms},
-              {"state", run.status},   {"counts", CountsOf(jobs)},
-              {"jobs", rows},          {"workers", WorkersView(live)}};
+              {"state", run.status},   {"counts", counts}, {"jobs_total", total},
+              {"jobs", rows},          {"page", JobPageJson(page, matched, has_next)},
+              {"workers", WorkersView(live)}};
 }
 
 StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& id,

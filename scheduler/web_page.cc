@@ -259,15 +259,19 @@ std::string RenderIndexHtml(const json& runs, const json& trends, const Snapshot
 std::string RenderRunHtml(const json& run, int refresh_s) {
   const std::string id = Str(run["run"]);
   const bool active = Str(run["state"]) == "active";
-  std::string h = active ? Head("run " + id, refresh_s, LiveAttrs("run", "/api/runs/" + id, refresh_s))
+  // The live script polls this very page of the API (same filter and page).
+  const JobPageQuery page = JobPageQueryOf(run.value("page", json::object()));
+  const std::string query = page.QueryString(page.page);
+  std::string h = active ? Head("run " + id, refresh_s,
+                                LiveAttrs("run", "/api/runs/" + id + query, refresh_s))
                          : Head("run " + id, 0);
   h += "<h1>run <span id=\"run-id\">" + EscapeHtml(id) + "</span> <span id=\"run-state\">" +
        StateBadge(Str(run["state"])) + "</span></h1><p>tag '" + EscapeHtml(Str(run["tag"])) +
        "', created " + Time(run.value("created", int64_t{0})) + " &middot; <a href=\"/api/runs/" +
        EscapeHtml(id) + "\">JSON</a></p><div id=\"counts-bar\">" + CountsBar(run["counts"]) +
        "</div><p id=\"counts-text\">" + CountsText(run["counts"]) + "</p>";
-  h += "<h2>Jobs (" + std::to_string(run["jobs"].size()) + ")</h2>"
-       "<table id=\"jobs\"><tr><th>job</th><th>kind</th><th>scenes</th><th>state</th>"
+  h += "<h2>Jobs (" + std::to_string(run.value("jobs_total", int64_t{0})) + ")</h2>" +
+       RenderJobPageControls(id, run) + "<table id=\"jobs\"><tr><th>job</th><th>kind</th><th>scenes</th><th>state</th>"
        "<th>attempt</th><th>worker</th><th>stage / error</th></tr>";
   for (const auto& j : run["jobs"]) {
     const std::string jid = Str(j["id"]);

@@ -7,8 +7,10 @@
 // Shapes (the `fleetcal status --json` ones, plus fields the page needs):
 //   /api/runs       {runs:[{run, created, tag, state, counts, jobs_total}], workers:[...],
 //                    running:[{id, kind, worker, attempt, stage, progress}], ready}
-//   /api/runs/ID    {run, tag, created, state, counts, jobs:[{id, kind, scenes, state,
-//                    attempt, worker, error, [stage, progress]}], workers:[...]}
+//   /api/runs/ID    {run, tag, created, state, counts, jobs_total, jobs:[{id, kind, scenes,
+//                    state, attempt, worker, error, [stage, progress]}] (one page:
+//                    ?state=S1,S2&scene=ID&page=N&per_page=M, job_page.h), page:{number,
+//                    per_page, matched, has_next, states, scene}, workers:[...]}
 //   /api/jobs/ID    {id, run, kind, scenes, state, attempt, max_attempts, priority, worker,
 //                    error, depends_on, timings, [stage, progress], events, artifacts, logs,
 //                    [trajectories] (trajectory_view.h, when the job stored them)}
@@ -38,6 +40,7 @@
 
 #include "common/status.h"
 #include "scheduler/html_text.h"
+#include "scheduler/job_page.h"
 #include "scheduler/snapshot.h"
 #include "storage/store.h"
 
@@ -46,23 +49,28 @@ namespace fleetcal::scheduler::web {
 using nlohmann::json;
 
 // --- JSON views (web_api.cc) -----------------------------------------------
-// Job counts of runs by (kind, state), for the run list and /metrics. A
-// succeeded run never changes again (a retry needs a failed or cancelled
-// job), so its counts are read once; other runs are read each time. Not
-// thread-safe: used under the lock of the store it reads.
+// Job counts of runs by (kind, state), for the run list and /metrics. A run
+// the loop holds in memory is counted by the loop's counters (the
+// snapshot's tally: no read of its jobs). A run outside it is finished and
+// changes only once a RETRY loads it back, which moves the snapshot's
+// table_loads: its store count is kept until then. Not thread-safe: used
+// under the lock of the store it reads.
 class RunCounts {
  public:
   using Counts = std::map<std::pair<std::string, std::string>, int64_t>;  // (kind, state)
-  StatusOr<Counts> Get(storage::Store& store, const storage::RunRecord& run);
+  StatusOr<Counts> Get(storage::Store& store, const Snapshot& live, const storage::RunRecord& run);
 
  private:
-  std::map<std::string, Counts> succeeded_;  // run id -> counts
+  int64_t loads_ = -1;                      // the table_loads the kept counts are of
+  std::map<std::string, Counts> finished_;  // run id -> counts
 };
 
 json WorkersView(const Snapshot& live);
 StatusOr<json> RunsView(storage::Store& store, const Snapshot& live, int limit,
                         RunCounts* counts);
-StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& run);
+// One page of the run's jobs (job_page.h) with the counts of all of them.
+StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::string& run,
+                       const JobPageQuery& page);
 // Logs: the newest `max_log_lines` lines over all attempts.
 StatusOr<json> JobView(storage::Store& store, const Snapshot& live, const std::string& job,
                        int max_log_lines);

@@ -5,6 +5,7 @@ add_library(fleetcal_storage STATIC
   store.cc
   store_results.cc
   store_aliases.cc
+  store_job_pages.cc
   adapter_lineage.cc
   fault_pause.cc
 )
@@ -14,5 +15,5 @@ target_link_libraries(fleetcal_storage
 
 fleetcal_add_test(storage_test
   SOURCES store_test.cc store_results_test.cc store_aliases_test.cc
-          migrations_test.cc store_bench_test.cc
+          migrations_test.cc store_bench_test.cc store_job_pages_test.cc
   LIBS fleetcal_storage SQLite::SQLite3)

@@ -138,11 +138,19 @@ UPDATE adapter_scenes SET promoted_ms = CAST(strftime('%s', 'now') AS INTEGER) *
                 AND al.artifact = adapter_scenes.artifact AND al.scene = adapter_scenes.scene);
 )sql";
 
+// v4: a run's jobs by state in submit order, so that a page of a run's failed
+// jobs (the run page's filter, `fleetcal status RUN --state`) reads those
+// rows only, not every row of a run of 200,000 jobs.
+constexpr const char* kV4 = R"sql(
+CREATE INDEX jobs_by_run_state ON jobs (run, state, seq);
+)sql";
+
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> migrations = {
       {1, "base schema", kV1},
       {2, "backoff, retryable errors, artifact attempts, logs", kV2},
       {3, "adapter lineage, champion and candidate aliases", kV3},
+      {4, "jobs by run and state", kV4},
   };
   return migrations;
 }

@@ -26,6 +26,11 @@ void WriteRowsAtVersion(Db& db, int version) {
   ASSERT_TRUE(db.Exec("INSERT INTO adapter_scenes (artifact, scene) VALUES (1, 's')").ok());
   ASSERT_TRUE(db.Exec("INSERT INTO metrics (run, job, scene, variant, name, value) VALUES "
                       "('old-run', 'old-job', 's', 'calibrated', 'ate_m', 0.5)").ok());
+  if (version < 3) return;
+  // From v3 on, a stored adapter becomes its scene's candidate (and champion
+  // when the scene had none) as it is committed.
+  ASSERT_TRUE(db.Exec("INSERT INTO aliases (scene, base_sha256, alias, artifact, set_ms) VALUES "
+                      "('s', '', 'champion', 1, 200), ('s', '', 'candidate', 1, 200)").ok());
 }
 
 TEST_P(MigrationTest, OpensAndMigratesFromVersion) {
@@ -69,7 +74,9 @@ TEST_P(MigrationTest, OpensAndMigratesFromVersion) {
     ASSERT_TRUE(champion.ok()) << champion.status();
     EXPECT_EQ(champion->id, adapter->id);
     EXPECT_EQ(store->AliasedAdapter("s", kCandidate, "")->id, adapter->id);
-    EXPECT_NE(store->ListAdapters("s")->at(0).promoted_by.find("migration"), std::string::npos);
+    if (from < 3) {  // the aliases were made by migration 3
+      EXPECT_NE(store->ListAdapters("s")->at(0).promoted_by.find("migration"), std::string::npos);
+    }
     EXPECT_EQ(store->ListMetrics("old-run")->size(), 1u);
   }
   // Everything of the latest schema works on the migrated file.

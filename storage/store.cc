@@ -432,7 +432,6 @@ StatusOr<JobRecord> Store::GetJob(const std::string& id) {
   return ReadJobRow(stmt);
 }
 
-namespace {
 StatusOr<std::vector<JobRecord>> CollectJobs(Stmt& stmt) {
   std::vector<JobRecord> jobs;
   while (true) {
@@ -443,7 +442,6 @@ StatusOr<std::vector<JobRecord>> CollectJobs(Stmt& stmt) {
   }
   return jobs;
 }
-}  // namespace
 
 StatusOr<std::vector<JobRecord>> Store::ListJobs(const std::string& run) {
   ASSIGN_OR_RETURN(Stmt stmt, impl_->db.Prepare(std::string("SELECT ") + kJobColumns +

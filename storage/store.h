@@ -13,9 +13,11 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -63,6 +65,14 @@ struct JobRecord {
   bool error_retryable = false;
   nlohmann::json spec = nlohmann::json::object();  // what the handler needs
   int64_t seq = 0;                  // insertion order, set by the store
+};
+
+// Which of a run's jobs a listing shows; an empty field does not filter.
+struct JobFilter {
+  std::vector<JobState> states;  // any of these
+  std::string scene;             // jobs whose scenes hold this one
+  bool Matches(const JobRecord& job) const;
+  bool empty() const { return states.empty() && scene.empty(); }
 };
 
 // A result's artifact before it is stored.
@@ -199,6 +209,15 @@ class Store {
   // How many jobs of `run` are in each state (index: JobState), by one
   // aggregate query rather than reading every row.
   StatusOr<std::array<int64_t, 6>> CountJobs(const std::string& run);
+  // One page of a run's jobs that pass `filter`, in submit order: the
+  // matches from the `offset`-th on, at most `limit` of them (< 0: all).
+  // Specs are left out (an empty object): a page is for reading states, and
+  // a spec is kilobytes of JSON per job (store_job_pages.cc).
+  StatusOr<std::vector<JobRecord>> ListJobPage(const std::string& run, const JobFilter& filter,
+                                               int64_t offset, int64_t limit);
+  // How many jobs of `run` are in each (kind, state), by one aggregate query.
+  StatusOr<std::map<std::pair<std::string, JobState>, int64_t>> CountJobsByKind(
+      const std::string& run);
   // Every job in one of `states`, in (priority desc, seq asc) order.
   StatusOr<std::vector<JobRecord>> ListJobsInStates(const std::vector<JobState>& states);
 

@@ -62,6 +62,8 @@ StatusOr<std::vector<std::string>> ParseStringArray(const std::string& text,
 // The column list that ReadJobRow expects, in order.
 extern const char* const kJobColumns;
 StatusOr<JobRecord> ReadJobRow(const Stmt& stmt);
+// Every row a statement selecting kJobColumns yields, as records.
+StatusOr<std::vector<JobRecord>> CollectJobs(Stmt& stmt);
 
 // The artifact columns that ReadArtifactRow expects (from `offset` on), in order.
 extern const char* const kArtifactColumns;

@@ -11,6 +11,8 @@
 // --fleet: 500 calibrate jobs (a fixed sleep) each followed by its evaluate
 // job (a fifth of it) on 16 single-slot workers; makespan as % of the ideal
 // (total work / workers).
+// --queued N: the throughput run again, in the same process, with N jobs of a
+// lower priority queued behind the measured ones; prints both and the ratio.
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
@@ -26,6 +28,7 @@
 #include "common/job.h"
 #include "scheduler/client.h"
 #include "scheduler/scheduler.h"
+#include "scheduler/submit_request.h"
 #include "tools/command.h"
 #include "worker/worker.h"
 
@@ -45,6 +48,7 @@ struct BenchOptions {
   int fleet_workers = 16;
   int fleet_sleep_ms = 200;
   int prefetch = worker::WorkerOptions{}.prefetch;  // per worker, as `fleetcal worker --prefetch`
+  int queued = 0;  // jobs queued behind the measured ones for a second measurement
 };
 
 double Percentile(std::vector<double> v, double p) {
@@ -152,16 +156,26 @@ class Harness {
     }
     return Status::Ok();
   }
-  // Submits `segments` fake scenes with the given kinds; returns the run id.
-  StatusOr<std::string> Submit(int segments, const std::string& cal, const std::string& eval) {
-    json body = {{"segments", json::array()}, {"tag", "bench"},
+  // Submits `segments` fake scenes with the given kinds (in parts when the
+  // list is long); returns the run id.
+  StatusOr<std::string> Submit(int segments, const std::string& cal, const std::string& eval,
+                               int priority = 0) {
+    json body = {{"segments", json::array()}, {"tag", "bench"}, {"priority", priority},
+                 {"idempotency_key", "bench-" + RandomHex(8)},
                  {"kinds", {{"calibrate", cal}, {"evaluate", eval}}}};
     for (int i = 0; i < segments; ++i) {
       body["segments"].push_back({{"scene", "s" + std::to_string(i)}, {"path", "/bench/none"}});
     }
-    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000, &client_keys_));
-    ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(protocol::Type::kSubmit, body)));
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 600'000, &client_keys_));
+    ASSIGN_OR_RETURN(auto reply, scheduler::SendSubmit(*client, std::move(body)));
     return reply.body["run"].get<std::string>();
+  }
+  // Jobs of `run` still queued.
+  StatusOr<int64_t> Queued(const std::string& run) {
+    ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint_, 60'000, &client_keys_));
+    ASSIGN_OR_RETURN(auto reply, client->Request(protocol::Make(
+                                     protocol::Type::kStatus, {{"run", run}, {"jobs_limit", 0}})));
+    return reply.body["counts"].value("queued", int64_t{0});
   }
   // Polls the run summary (cheap: counts kept by the table) every 5 ms until
   // the run ends.
@@ -205,6 +219,48 @@ class Harness {
   int prefetch_;
 };
 
+struct Throughput {
+  double submit_s = 0, run_s = 0, tps = 0;
+  double p50 = 0, p99 = 0, idle50 = 0, idle99 = 0;
+  size_t samples = 0;
+};
+
+// One run of `jobs` no-op jobs from submit to its end, with the probe's
+// samples of that run only.
+StatusOr<Throughput> MeasureRun(Harness& h, LatencyProbe& probe, int jobs) {
+  const size_t dispatch_before = probe.Samples().size(), idle_before = probe.SlotIdle().size();
+  auto t0 = Clock::now();
+  ASSIGN_OR_RETURN(auto run, h.Submit(jobs, "noop", ""));
+  auto t_submitted = Clock::now();
+  RETURN_IF_ERROR(h.Wait(run, 600));
+  auto t1 = Clock::now();
+  Throughput t;
+  t.submit_s = std::chrono::duration<double>(t_submitted - t0).count();
+  t.run_s = std::chrono::duration<double>(t1 - t_submitted).count();
+  t.tps = 2.0 * jobs / t.run_s;
+  std::vector<double> latencies = probe.Samples(), idle = probe.SlotIdle();
+  latencies.erase(latencies.begin(), latencies.begin() + dispatch_before);
+  idle.erase(idle.begin(), idle.begin() + idle_before);
+  t.p50 = Percentile(latencies, 0.50);
+  t.p99 = Percentile(latencies, 0.99);
+  t.idle50 = Percentile(idle, 0.50);
+  t.idle99 = Percentile(idle, 0.99);
+  t.samples = latencies.size();
+  return t;
+}
+
+void PrintThroughput(const Throughput& t, const BenchOptions& o) {
+  std::printf("  submit (one transaction):   %.3f s\n", t.submit_s);
+  std::printf("  run:                        %.3f s\n", t.run_s);
+  std::printf("  persisted transitions/s:    %.0f  (goal >= 5000; Slurm: 500 jobs/s)\n", t.tps);
+  std::printf("  dispatch latency p50 / p99: %.3f / %.3f ms  (goal p99 <= 5 ms; %zu samples;\n"
+              "                              from a result to the worker's next ASSIGN)\n",
+              t.p50, t.p99, t.samples);
+  std::printf("  slot idle p50 / p99:        %.3f / %.3f ms  (a handler's return to the next "
+              "one's start; prefetch %d)\n",
+              t.idle50, t.idle99, o.prefetch);
+}
+
 int RunThroughput(const BenchOptions& o) {
   HandlerRegistry registry;
   registry.Register("noop", [](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
@@ -219,43 +275,51 @@ int RunThroughput(const BenchOptions& o) {
     return kExitFailed;
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(300));  // workers say HELLO
-  auto t0 = Clock::now();
-  auto run = h.Submit(o.jobs, "noop", "");
-  if (!run.ok()) {
-    std::cerr << "bench scheduler: " << run.status().ToString() << "\n";
+  auto base = MeasureRun(h, probe, o.jobs);
+  if (!base.ok()) {
+    std::cerr << "bench scheduler: " << base.status().ToString() << "\n";
     return kExitFailed;
   }
-  auto t_submitted = Clock::now();
-  st = h.Wait(*run, 600);
-  auto t1 = Clock::now();
-  if (!st.ok()) {
-    std::cerr << "bench scheduler: " << st.ToString() << "\n";
-    return kExitFailed;
+  // The same measurement again, in the same process, with a backlog of
+  // lower priority queued behind the measured jobs (a fleet's large run):
+  // dispatch must not slow down with the queue's length.
+  StatusOr<Throughput> full = Internal("not measured");
+  int64_t behind = 0;
+  if (o.queued > 0) {
+    auto parked = h.Submit(o.queued, "noop", "", /*priority=*/-1);
+    if (parked.ok()) {
+      auto q = h.Queued(*parked);
+      behind = q.ok() ? *q : 0;
+      full = MeasureRun(h, probe, o.jobs);
+    } else {
+      full = parked.status();
+    }
+    if (!full.ok()) {
+      std::cerr << "bench scheduler --queued: " << full.status().ToString() << "\n";
+      return kExitFailed;
+    }
   }
-  double secs = std::chrono::duration<double>(t1 - t_submitted).count();
-  double tps = 2.0 * o.jobs / secs;
-  std::vector<double> latencies_ms = probe.Samples();
-  double p50 = Percentile(latencies_ms, 0.50), p99 = Percentile(latencies_ms, 0.99);
-  std::vector<double> idle_ms = probe.SlotIdle();
-  double idle50 = Percentile(idle_ms, 0.50), idle99 = Percentile(idle_ms, 0.99);
   if (o.json) {
-    // Exactly the three figures; the text output has the rest.
-    std::cout << json{{"transitions_per_s", tps}, {"dispatch_p50_ms", p50}, {"dispatch_p99_ms", p99}}
-                     .dump()
-              << "\n";
+    // The three figures; with --queued the same with the backlog.
+    json out = {{"transitions_per_s", base->tps}, {"dispatch_p50_ms", base->p50},
+                {"dispatch_p99_ms", base->p99}};
+    if (o.queued > 0) {
+      out["queued_behind"] = behind;
+      out["queued_transitions_per_s"] = full->tps;
+      out["queued_dispatch_p50_ms"] = full->p50;
+      out["queued_dispatch_p99_ms"] = full->p99;
+      out["throughput_ratio"] = full->tps / base->tps;
+    }
+    std::cout << out.dump() << "\n";
   } else {
     std::printf("bench scheduler: %d no-op jobs, %d single-slot workers, persisted store\n",
                 o.jobs, o.workers);
-    std::printf("  submit (one transaction):   %.3f s\n",
-                std::chrono::duration<double>(t_submitted - t0).count());
-    std::printf("  run:                        %.3f s\n", secs);
-    std::printf("  persisted transitions/s:    %.0f  (goal >= 5000; Slurm: 500 jobs/s)\n", tps);
-    std::printf("  dispatch latency p50 / p99: %.3f / %.3f ms  (goal p99 <= 5 ms; %zu samples;\n"
-                "                              from a result to the worker's next ASSIGN)\n",
-                p50, p99, latencies_ms.size());
-    std::printf("  slot idle p50 / p99:        %.3f / %.3f ms  (a handler's return to the next "
-                "one's start; prefetch %d)\n",
-                idle50, idle99, o.prefetch);
+    PrintThroughput(*base, o);
+    if (o.queued > 0) {
+      std::printf("the same with %lld jobs queued behind them:\n", static_cast<long long>(behind));
+      PrintThroughput(*full, o);
+      std::printf("  throughput with the backlog / without: %.2f\n", full->tps / base->tps);
+    }
   }
   return kExitOk;
 }
@@ -353,6 +417,9 @@ Command kBenchScheduler("bench scheduler",
   app->add_option("--prefetch", o->prefetch, "jobs each worker holds beyond its slot")
       ->capture_default_str();
   app->add_option("--fleet-sleep-ms", o->fleet_sleep_ms, "calibrate job length for --fleet")
+      ->capture_default_str();
+  app->add_option("--queued", o->queued,
+                  "measure again with this many jobs queued behind (lower priority)")
       ->capture_default_str();
   return [o] {
     spdlog::set_level(spdlog::level::warn);

@@ -131,7 +131,7 @@ int RunDemo(const DemoOptions& o) {
                 j.value("stage", std::string("")) + " " + Fmt("%.0f%%", 100 * j.value("progress", 0.0)) + "] ";
     }
     const json& c = st["counts"];
-    line += "done " + std::to_string(c.value("succeeded", 0)) + "/" + std::to_string(st["jobs"].size());
+    line += "done " + std::to_string(c.value("succeeded", 0)) + "/" + std::to_string(st.value("jobs_total", 0));
     if (c.value("failed", 0)) line += ", failed " + std::to_string(c.value("failed", 0));
     if (line.substr(15) != last) std::cout << line << std::endl;
     last = line.substr(15);

@@ -1,4 +1,5 @@
 // `fleetcal status [RUN] [--watch] [--json] [--wait]`.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <thread>
@@ -20,7 +21,14 @@ struct StatusOptions {
   bool wait = false;
   double interval_s = 1.0;
   std::string connect;
+  // One page of the run's jobs (a run may hold 200,000).
+  int64_t limit = 1000;
+  int64_t page = 1;
+  std::vector<std::string> states;
+  std::string scene;
 };
+
+constexpr size_t kWatchRows = 20;  // jobs a --watch screen lists
 
 std::string Str(const json& v) { return v.is_string() ? v.get<std::string>() : ""; }
 
@@ -38,8 +46,31 @@ json RunJson(const json& body) {
     }
     jobs.push_back(o);
   }
-  return {{"run", body["run"]}, {"tag", body.value("tag", "")}, {"state", body["state"]},
-          {"counts", body["counts"]}, {"jobs", jobs}};
+  return {{"run", body["run"]},
+          {"tag", body.value("tag", "")},
+          {"state", body["state"]},
+          {"counts", body["counts"]},
+          {"jobs_total", body.value("jobs_total", json(nullptr))},
+          {"jobs_matched", body.value("jobs_matched", json(nullptr))},
+          {"jobs_offset", body.value("jobs_offset", 0)},
+          {"next_offset", body.value("next_offset", json(nullptr))},
+          {"jobs", jobs}};
+}
+
+// The STATUS request of `fleetcal status RUN`: one page of jobs. --watch
+// shows only the running and failed ones, at most a screen of them.
+json RunRequest(const StatusOptions& o, bool compact, size_t max_rows) {
+  json req = {{"run", o.run}};
+  if (compact) {
+    req["jobs_limit"] = static_cast<int64_t>(max_rows);
+    req["states"] = json::array({"running", "failed"});
+    return req;
+  }
+  req["jobs_limit"] = o.limit;
+  req["jobs_offset"] = (o.page - 1) * o.limit;
+  if (!o.states.empty()) req["states"] = o.states;
+  if (!o.scene.empty()) req["scene"] = o.scene;
+  return req;
 }
 
 std::string CountsLine(const json& c) {
@@ -53,10 +84,10 @@ std::string CountsLine(const json& c) {
   return out.empty() ? "-" : out;
 }
 
-// The whole table; with `compact` (the --watch view) only the jobs that run
-// or failed, at most `max_rows` of them, under a bar of the run's progress,
-// so a run of a thousand jobs redraws in one screen.
-void PrintRun(const json& b, bool compact = false, size_t max_rows = 20) {
+// The page of jobs the reply holds; with `compact` (the --watch view, which
+// asked for running and failed jobs only, kWatchRows of them) under a bar of
+// the run's progress, so a run of any size redraws in one screen.
+void PrintRun(const json& b, bool compact = false) {
   std::printf("run %s  %s  tag '%s'  %s\n", Str(b["run"]).c_str(), Str(b["state"]).c_str(),
               b.value("tag", "").c_str(), CountsLine(b["counts"]).c_str());
   std::vector<json> rows;
@@ -71,8 +102,7 @@ void PrintRun(const json& b, bool compact = false, size_t max_rows = 20) {
     const int width = 40, filled = total > 0 ? width * done / total : 0;
     std::printf("[%s%s] %d/%d done\n", std::string(filled, '#').c_str(),
                 std::string(width - filled, '.').c_str(), done, total);
-    for (const auto& j : b["jobs"])
-      if (j["state"] == "running" || j["state"] == "failed") rows.push_back(j);
+    for (const auto& j : b["jobs"]) rows.push_back(j);
   } else {
     for (const auto& j : b["jobs"]) rows.push_back(j);
   }
@@ -81,10 +111,7 @@ void PrintRun(const json& b, bool compact = false, size_t max_rows = 20) {
               "PROGRESS / ERROR");
   size_t shown = 0;
   for (const auto& j : rows) {
-    if (compact && shown++ == max_rows) {
-      std::printf("... and %zu more running or failed\n", rows.size() - max_rows);
-      break;
-    }
+    ++shown;
     std::string detail;
     if (j.contains("stage")) {
       char buf[64];
@@ -97,6 +124,20 @@ void PrintRun(const json& b, bool compact = false, size_t max_rows = 20) {
     std::printf("%-34s %-10s %-10s %3d %-24s %s\n", Str(j["id"]).c_str(), Str(j["kind"]).c_str(),
                 Str(j["state"]).c_str(), j["attempt"].get<int>(), Str(j["worker"]).c_str(),
                 detail.c_str());
+  }
+  const int64_t matched = b.value("jobs_matched", json(nullptr)).is_number()
+                              ? b["jobs_matched"].get<int64_t>()
+                              : -1;
+  if (compact) {
+    if (matched > static_cast<int64_t>(shown)) {
+      std::printf("... and %lld more running or failed\n", static_cast<long long>(matched - shown));
+    }
+  } else if (b.value("next_offset", json(nullptr)).is_number()) {
+    const int64_t first = b.value("jobs_offset", int64_t{0});
+    const std::string of = matched >= 0 ? " of " + std::to_string(matched) : "";
+    std::printf("jobs %lld-%lld%s; the next: --page %lld\n", static_cast<long long>(first + 1),
+                static_cast<long long>(first + shown), of.c_str(),
+                static_cast<long long>(b["next_offset"].get<int64_t>() / std::max<size_t>(shown, 1) + 1));
   }
 }
 
@@ -115,13 +156,24 @@ void PrintRuns(const json& b) {
 }
 
 int RunStatus(const StatusOptions& o) {
+  if (o.limit < 0 || o.limit > 10'000 || o.page < 1) {
+    std::fprintf(stderr, "fleetcal status: --limit must be 0..10000 and --page at least 1\n");
+    return kExitUsage;
+  }
   json req = json::object();
-  if (!o.run.empty()) req["run"] = o.run;
+  if (!o.run.empty()) req = RunRequest(o, o.watch && !o.json, kWatchRows);
+  // --wait polls the counts only, and asks for the jobs once the run ended.
+  json poll = req;
+  if (o.wait && !o.watch && !o.run.empty()) poll["jobs_limit"] = 0;
   while (true) {
-    auto reply = Ask(o.connect, protocol::Make(protocol::Type::kStatus, req));
+    auto reply = Ask(o.connect, protocol::Make(protocol::Type::kStatus, poll));
     if (!reply.ok()) return ExitFor(reply.status(), "status");
+    bool finished = !o.run.empty() && reply->body["state"] != "active";
+    if (finished && poll != req) {
+      reply = Ask(o.connect, protocol::Make(protocol::Type::kStatus, req));
+      if (!reply.ok()) return ExitFor(reply.status(), "status");
+    }
     const json& b = reply->body;
-    bool finished = !o.run.empty() && b["state"] != "active";
     if (!(o.wait && !finished && !o.watch)) {
       // --watch --json: one JSON object per line, for scripts (no redraw).
       if (o.watch && !o.json) std::printf("\033[H\033[2J");
@@ -151,6 +203,14 @@ Command kStatus("status", "Show runs, or one run's jobs ([RUN] --watch --json --
   app->add_flag("--watch", o->watch, "redraw until the run ends (Ctrl-C to stop)");
   app->add_flag("--wait", o->wait, "block until the run ends; exit 0 only if it succeeded");
   app->add_option("--interval", o->interval_s, "seconds between redraws")->capture_default_str();
+  app->add_option("--limit", o->limit, "jobs of the run to list, 0..10000 (0: counts only)")
+      ->capture_default_str();
+  app->add_option("--page", o->page, "which page of --limit jobs (1: the first)")
+      ->capture_default_str();
+  app->add_option("--state", o->states,
+                  "list only jobs in this state (pending, queued, running, succeeded, failed, "
+                  "cancelled); repeat for several");
+  app->add_option("--scene", o->scene, "list only the jobs of this scene");
   AddConnectOption(app, &o->connect);
   return [o] { return RunStatus(*o); };
 });

@@ -26,8 +26,25 @@ StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& 
 }
 
 StatusOr<json> RunStatus(scheduler::Client& client, const std::string& run, bool with_metrics) {
-  json req = {{"run", run}};
+  // A page at a time (a reply lists at most 10,000 jobs), the metrics with
+  // the first one.
+  constexpr int64_t kPage = 10'000;
+  json req = {{"run", run}, {"jobs_limit", kPage}, {"jobs_offset", 0}};
   if (with_metrics) req["metrics"] = true;
+  ASSIGN_OR_RETURN(auto first, client.Request(protocol::Make(Type::kStatus, req)));
+  json body = std::move(first.body);
+  req.erase("metrics");
+  while (body.contains("next_offset") && body["next_offset"].is_number_integer()) {
+    req["jobs_offset"] = body["next_offset"];
+    ASSIGN_OR_RETURN(auto next, client.Request(protocol::Make(Type::kStatus, req)));
+    for (auto& j : next.body["jobs"]) body["jobs"].push_back(std::move(j));
+    body["next_offset"] = next.body.value("next_offset", json(nullptr));
+  }
+  return body;
+}
+
+StatusOr<json> RunProgressStatus(scheduler::Client& client, const std::string& run) {
+  json req = {{"run", run}, {"jobs_limit", 100}, {"states", json::array({"running"})}};
   ASSIGN_OR_RETURN(auto reply, client.Request(protocol::Make(Type::kStatus, req)));
   return reply.body;
 }
@@ -36,7 +53,7 @@ StatusOr<json> WaitForRun(scheduler::Client& client, const std::string& run, dou
                           const std::function<void(const json&)>& on_update) {
   auto start = std::chrono::steady_clock::now();
   for (;;) {
-    auto st = RunStatus(client, run, false);
+    auto st = RunProgressStatus(client, run);
     // The scheduler may be restarting; keep asking until the deadline.
     if (st.ok()) {
       if (on_update) on_update(*st);

@@ -26,11 +26,16 @@ using scheduler::SendSubmit;
 // Validates the run config (jobs::RunConfig) before anything is queued.
 StatusOr<std::string> SubmitRun(scheduler::Client& client, const SubmitRequest& request);
 
-// STATUS of a run; with_metrics adds its metrics.
+// STATUS of a run with every job (fetched a page at a time); with_metrics
+// adds its metrics.
 StatusOr<nlohmann::json> RunStatus(scheduler::Client& client, const std::string& run, bool with_metrics);
+// STATUS of a run with its running jobs only (at most 100): state, counts,
+// jobs_total and what runs now, however large the run.
+StatusOr<nlohmann::json> RunProgressStatus(scheduler::Client& client, const std::string& run);
 
 // Polls until the run leaves "active" (every job terminal) or `timeout_s`
-// passes (DeadlineExceeded). on_update sees every status.
+// passes (DeadlineExceeded), then returns RunStatus with metrics. on_update
+// sees every poll's RunProgressStatus.
 StatusOr<nlohmann::json> WaitForRun(scheduler::Client& client, const std::string& run, double timeout_s,
                                     const std::function<void(const nlohmann::json&)>& on_update = {});
 
