@@ -108,13 +108,11 @@ struct Scheduler::Impl {
                   const std::string& message);
 
   // scheduler_requests.cc (STATUS: scheduler_status.cc)
-  void HandleSubmit(const protocol::Message& m);  // HandleSubmitRequest, then malloc_trim
-  void HandleSubmitRequest(const protocol::Message& m);
+  void HandleSubmit(const protocol::Message& m);
   // One part of a SUBMIT in parts (submit_parts.h); the last one queues the run.
   void HandleSubmitPart(const protocol::Message& m, const std::string& run_id);
   // Validates a whole SUBMIT body, stores and queues its run, replies.
-  void QueueSubmittedRun(const protocol::Message& m, const nlohmann::json& body,
-                         const std::string& run_id);
+  void QueueSubmittedRun(const protocol::Message& m, nlohmann::json body, const std::string& run_id);
   void HandleStatus(const protocol::Message& m);
   void HandleLogs(const protocol::Message& m);
   void HandlePull(const protocol::Message& m);

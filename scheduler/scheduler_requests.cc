@@ -94,6 +94,10 @@ bool SameJobs(const std::vector<JobRecord>& a, const std::vector<JobRecord>& b) 
   return true;
 }
 
+// From this many jobs on, a SUBMIT hands the memory its graph took back to
+// the system (malloc_trim walks the whole heap: not worth it for small runs).
+constexpr size_t kLargeRunJobs = 10'000;
+
 // A SUBMIT's reply: the run, its job count, and its job ids while they fit
 // a reply well under the body limit (a run of 200,000 jobs would not).
 constexpr size_t kMaxReplyJobIds = 10'000;
@@ -133,14 +137,6 @@ StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
 }  // namespace
 
 void Scheduler::Impl::HandleSubmit(const Message& m) {
-  HandleSubmitRequest(m);
-  // A large run's graph held a spec with the run config per job (about a
-  // gigabyte for 200,000 jobs), freed by now: hand those pages back to the
-  // system rather than keep them as the scheduler's resident size.
-  malloc_trim(0);
-}
-
-void Scheduler::Impl::HandleSubmitRequest(const Message& m) {
   // Idempotency: a client resending a SUBMIT whose reply was slow or lost
   // sends the same key, and the run id is a function of that key. The runs
   // table's primary key is then the durable key -> run map: a repeat finds its
@@ -165,7 +161,7 @@ void Scheduler::Impl::HandleSubmitPart(const Message& m, const std::string& run_
     // A resent last part whose reply was lost: the run is queued already.
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
-      auto stored = StoredJobsInOrder(*store, run_id);
+      auto stored = store->ListJobPage(run_id, {}, 0, -1);  // in order, no specs
       if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
       json reply = SubmitReply(run_id, *stored);
       reply["repeated"] = true;
@@ -192,14 +188,16 @@ void Scheduler::Impl::HandleSubmitPart(const Message& m, const std::string& run_
   }
   spdlog::info("scheduler: run {}: all {} segments of a SUBMIT in {} parts arrived", run_id,
                outcome->received, m.body["parts"].get<int64_t>());
-  QueueSubmittedRun(m, outcome->body, run_id);
+  QueueSubmittedRun(m, std::move(outcome->body), run_id);
 }
 
-void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
-                                        const std::string& run_id) {
-  auto graph = BuildRunGraph(body, run_id, clock->NowMs(), options.max_attempts);
-  if (!graph.ok()) return ReplyError(m, "bad_request", graph.status().message());
-  if (body.contains("idempotency_key")) {
+void Scheduler::Impl::QueueSubmittedRun(const Message& m, json body, const std::string& run_id) {
+  auto built = BuildRunGraph(body, run_id, clock->NowMs(), options.max_attempts);
+  if (!built.ok()) return ReplyError(m, "bad_request", built.status().message());
+  const bool keyed = body.contains("idempotency_key");
+  body = json();  // the segment list: the graph holds what is needed of it
+  auto graph = std::make_unique<RunGraph>(std::move(built).value());
+  if (keyed) {
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
       auto reply = RepeatedSubmitReply(*store, *graph, *existing);
@@ -226,6 +224,13 @@ void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
   // on a run that exists.
   Message reply = protocol::Make(Type::kSubmit, SubmitReply(run_id, graph->jobs));
   reply.identity = m.identity;
+  // Before the reply: a large run's graph holds a spec with the run config
+  // per job (about a gigabyte for 200,000 jobs). Freed and handed back to the
+  // system here, it is not the scheduler's resident size once the client
+  // sees its run; freed after, it would be for the seconds that takes.
+  const bool large = graph->jobs.size() >= kLargeRunJobs;
+  graph.reset();
+  if (large) malloc_trim(0);
   SendNow(reply);
 }
 

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # A run of N segments (each line pointing at one folder) submitted to a
 # scheduler on loopback with no workers: prints submit seconds, scheduler RSS
-# after submit, and the latency of /metrics, /, the run page and
-# `fleetcal status` (process start included) with the run queued.
+# after submit, and the latency of /metrics, /, the run page (its first page,
+# a state filter, a late page) and `fleetcal status` (process start
+# included) with the run queued.
 #
 #   tools/bench_scale.sh FLEETCAL [SEGMENTS]
 set -euo pipefail
@@ -31,6 +32,17 @@ ms() {  # milliseconds of a command, best of 3
   done
   echo "$best"
 }
+# The request alone, as a scraper or a browser with a connection sees it
+# (curl's time_total, best of 3): without curl's own start.
+served_ms() {
+  local best=999999999 t
+  for _ in 1 2 3; do
+    t=$(curl -sf -o /dev/null -w '%{time_total}' "$1" | awk '{printf "%d", $1 * 1000000}')
+    ((t < best)) && best=$t
+  done
+  awk -v us="$best" 'BEGIN {printf "%.1f", us / 1000}'
+}
 echo "segments $n: submit $(((t1 - t0) / 1000000)) ms, scheduler RSS ${rss0} MB before and $(rss_mb) MB after"
-echo "  /metrics $(ms curl -sf "http://127.0.0.1:$http/metrics") ms, / $(ms curl -sf "http://127.0.0.1:$http/") ms, /runs/RUN $(ms curl -sf "http://127.0.0.1:$http/runs/$run") ms"
-echo "  fleetcal status $(ms "$fleetcal" status --connect "$endpoint") ms, status RUN $(ms "$fleetcal" status "$run" --connect "$endpoint") ms"
+echo "  /metrics $(ms curl -sf "http://127.0.0.1:$http/metrics") ms, / $(ms curl -sf "http://127.0.0.1:$http/") ms, /runs/RUN $(ms curl -sf "http://127.0.0.1:$http/runs/$run") ms (curl's start included)"
+echo "  served in: /metrics $(served_ms "http://127.0.0.1:$http/metrics") ms, / $(served_ms "http://127.0.0.1:$http/") ms, /runs/RUN $(served_ms "http://127.0.0.1:$http/runs/$run") ms, /runs/RUN?state=failed $(served_ms "http://127.0.0.1:$http/runs/$run?state=failed") ms, /runs/RUN?page=1000 $(served_ms "http://127.0.0.1:$http/runs/$run?page=1000") ms"
+echo "  fleetcal status $(ms "$fleetcal" status --connect "$endpoint") ms, status RUN $(ms "$fleetcal" status "$run" --connect "$endpoint") ms, status RUN --json $(ms "$fleetcal" status "$run" --json --connect "$endpoint") ms"
