@@ -1,10 +1,12 @@
 // What the scheduler's event loop shows to the HTTP thread. The loop owns the
 // JobTable and must never be read from another thread, so a few times a second
 // it copies the live part (workers, the running jobs with their stage and
-// progress) into an immutable Snapshot and swaps it into a SnapshotBoard; the
-// HTTP thread takes the newest one under a mutex and never blocks the loop for
-// longer than a shared_ptr copy. Everything durable (runs, jobs, metrics,
-// artifacts) the HTTP thread reads from its own read-only Store connection.
+// progress, each run's job counts) into an immutable Snapshot and swaps it
+// into a SnapshotBoard; the HTTP thread takes the newest one under a mutex and
+// never blocks the loop for longer than a shared_ptr copy. Everything durable
+// (runs, jobs, metrics, artifacts) the HTTP thread reads from its own
+// read-only Store connection, but the counts of a run in memory: those come
+// from the tally, so that a page never counts a run of 200,000 jobs row by row.
 #pragma once
 
 #include <array>
