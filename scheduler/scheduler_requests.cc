@@ -1,7 +1,8 @@
-// Client requests: SUBMIT, STATUS, LOGS, PULL, CANCEL, RETRY (PROMOTE and
-// ADAPTERS: scheduler_adapters.cc). Each is answered with a message of the
-// same type or ERROR {code, message}.
+// Client requests: SUBMIT, LOGS, PULL, CANCEL, RETRY (PROMOTE and ADAPTERS:
+// scheduler_adapters.cc; STATUS: scheduler_status.cc). Each is answered with
+// a message of the same type or ERROR {code, message}.
 #include <fcntl.h>
+#include <malloc.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -12,7 +13,6 @@
 
 #include "common/ids.h"
 #include "common/sha256.h"
-#include "scheduler/job_worker.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
 #include "scheduler/submit_parts.h"
@@ -41,15 +41,6 @@ json ArtifactJson(const storage::ArtifactRecord& a) {
 }
 
 namespace {
-
-template <typename Counts>
-json CountsJson(const Counts& by_state) {
-  json c = json::object();
-  for (size_t i = 0; i < by_state.size(); ++i) {
-    c[storage::JobStateName(static_cast<JobState>(i))] = by_state[i];
-  }
-  return c;
-}
 
 // Reads [offset, offset + len) of a file without loading the whole blob.
 StatusOr<std::string> ReadRange(const std::string& path, int64_t offset, int64_t len) {
@@ -103,6 +94,10 @@ bool SameJobs(const std::vector<JobRecord>& a, const std::vector<JobRecord>& b) 
   return true;
 }
 
+// From this many jobs on, a SUBMIT hands the memory its graph took back to
+// the system (malloc_trim walks the whole heap: not worth it for small runs).
+constexpr size_t kLargeRunJobs = 10'000;
+
 // A SUBMIT's reply: the run, its job count, and its job ids while they fit
 // a reply well under the body limit (a run of 200,000 jobs would not).
 constexpr size_t kMaxReplyJobIds = 10'000;
@@ -141,44 +136,6 @@ StatusOr<json> RepeatedSubmitReply(storage::Store& store, const RunGraph& graph,
 
 }  // namespace
 
-json Scheduler::Impl::JobJson(const JobRecord& j) const {
-  json o = {{"id", j.id},
-            {"kind", j.kind},
-            {"scenes", j.scenes},
-            {"state", storage::JobStateName(j.state)},
-            {"attempt", j.attempt},
-            {"max_attempts", j.max_attempts},
-            {"priority", j.priority},
-            {"worker", WorkerOfJob(j).empty() ? json(nullptr) : json(WorkerOfJob(j))},
-            {"error", j.error.empty() ? json(nullptr) : json(j.error)},
-            {"depends_on", j.depends_on},
-            {"timings", j.timings}};
-  if (const Progress* p = table.GetProgress(j.id)) {
-    o["stage"] = p->stage;
-    o["progress"] = p->fraction;
-  }
-  return o;
-}
-
-json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
-  json o = {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag}};
-  std::array<int64_t, 6> counts{};
-  if (table.HasRun(run.id)) {
-    auto live = table.RunCounts(run.id);
-    std::copy(live.begin(), live.end(), counts.begin());
-    o["state"] = table.RunState(run.id);
-  } else {
-    auto stored = store->CountJobs(run.id);
-    if (stored.ok()) counts = *stored;
-    o["state"] = run.status;
-  }
-  o["counts"] = CountsJson(counts);
-  int64_t total = 0;
-  for (int64_t n : counts) total += n;
-  o["jobs_total"] = total;
-  return o;
-}
-
 void Scheduler::Impl::HandleSubmit(const Message& m) {
   // Idempotency: a client resending a SUBMIT whose reply was slow or lost
   // sends the same key, and the run id is a function of that key. The runs
@@ -204,7 +161,7 @@ void Scheduler::Impl::HandleSubmitPart(const Message& m, const std::string& run_
     // A resent last part whose reply was lost: the run is queued already.
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
-      auto stored = StoredJobsInOrder(*store, run_id);
+      auto stored = store->ListJobPage(run_id, {}, 0, -1);  // in order, no specs
       if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
       json reply = SubmitReply(run_id, *stored);
       reply["repeated"] = true;
@@ -231,14 +188,16 @@ void Scheduler::Impl::HandleSubmitPart(const Message& m, const std::string& run_
   }
   spdlog::info("scheduler: run {}: all {} segments of a SUBMIT in {} parts arrived", run_id,
                outcome->received, m.body["parts"].get<int64_t>());
-  QueueSubmittedRun(m, outcome->body, run_id);
+  QueueSubmittedRun(m, std::move(outcome->body), run_id);
 }
 
-void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
-                                        const std::string& run_id) {
-  auto graph = BuildRunGraph(body, run_id, clock->NowMs(), options.max_attempts);
-  if (!graph.ok()) return ReplyError(m, "bad_request", graph.status().message());
-  if (body.contains("idempotency_key")) {
+void Scheduler::Impl::QueueSubmittedRun(const Message& m, json body, const std::string& run_id) {
+  auto built = BuildRunGraph(body, run_id, clock->NowMs(), options.max_attempts);
+  if (!built.ok()) return ReplyError(m, "bad_request", built.status().message());
+  const bool keyed = body.contains("idempotency_key");
+  body = json();  // the segment list: the graph holds what is needed of it
+  auto graph = std::make_unique<RunGraph>(std::move(built).value());
+  if (keyed) {
     auto existing = store->GetRun(run_id);
     if (existing.ok()) {
       auto reply = RepeatedSubmitReply(*store, *graph, *existing);
@@ -265,59 +224,14 @@ void Scheduler::Impl::QueueSubmittedRun(const Message& m, const json& body,
   // on a run that exists.
   Message reply = protocol::Make(Type::kSubmit, SubmitReply(run_id, graph->jobs));
   reply.identity = m.identity;
+  // Before the reply: a large run's graph holds a spec with the run config
+  // per job (about a gigabyte for 200,000 jobs). Freed and handed back to the
+  // system here, it is not the scheduler's resident size once the client
+  // sees its run; freed after, it would be for the seconds that takes.
+  const bool large = graph->jobs.size() >= kLargeRunJobs;
+  graph.reset();
+  if (large) malloc_trim(0);
   SendNow(reply);
-}
-
-void Scheduler::Impl::HandleStatus(const Message& m) {
-  json workers = json::array();
-  for (const auto& [id, w] : table.workers()) {
-    if (!w.registered) continue;
-    workers.push_back({{"id", id}, {"host", w.host}, {"device", w.device},
-                       {"gpu_mem_mb", w.gpu_mem_mb}, {"build", w.build}, {"slots", w.slots},
-                       {"running", w.jobs.size()}, {"draining", w.draining}});
-  }
-  if (!m.body.contains("run")) {
-    auto runs = store->ListRuns(m.body.value("tag", std::string()),
-                                static_cast<int>(m.body.value("limit", 20)));
-    if (!runs.ok()) return ReplyError(m, ErrorCodeFor(runs.status()), runs.status().message());
-    json list = json::array();
-    for (const auto& r : *runs) list.push_back(RunSummary(r));
-    return Reply(m, protocol::Make(Type::kStatus, {{"runs", list}, {"workers", workers}}));
-  }
-  const std::string id = m.body["run"].get<std::string>();
-  auto run = store->GetRun(id);
-  if (!run.ok()) return ReplyError(m, ErrorCodeFor(run.status()), run.status().message());
-  std::string state = run->status;
-  json list = json::array();
-  json counts;
-  if (table.HasRun(id)) {
-    for (const auto& j : table.JobsOfRun(id)) list.push_back(JobJson(*table.Find(j)));
-    state = table.RunState(id);
-    counts = CountsJson(table.RunCounts(id));
-  } else {
-    auto stored = store->ListJobs(id);
-    if (!stored.ok()) return ReplyError(m, ErrorCodeFor(stored.status()), stored.status().message());
-    std::array<int64_t, 6> by_state{};
-    for (const auto& j : *stored) {
-      list.push_back(JobJson(j));
-      ++by_state[static_cast<size_t>(j.state)];
-    }
-    counts = CountsJson(by_state);
-  }
-  json reply = {{"run", id},          {"tag", run->tag},   {"created", run->created_ms},
-                {"state", state},     {"counts", counts},  {"jobs", list},
-                {"workers", workers}};
-  if (m.body.value("metrics", false)) {
-    // Per-scene metrics of the run (nightly comparisons, the demo's table).
-    auto metrics = store->ListMetrics(id);
-    if (!metrics.ok()) return ReplyError(m, ErrorCodeFor(metrics.status()), metrics.status().message());
-    json ms = json::array();
-    for (const auto& x : *metrics)
-      ms.push_back({{"job", x.job}, {"scene", x.scene}, {"variant", x.variant}, {"name", x.name},
-                    {"value", x.value}});
-    reply["metrics"] = ms;
-  }
-  Reply(m, protocol::Make(Type::kStatus, reply));
 }
 
 void Scheduler::Impl::HandleLogs(const Message& m) {
@@ -397,7 +311,7 @@ void Scheduler::Impl::HandleCancel(const Message& m) {
 }
 
 Status Scheduler::Impl::AdoptRun(const std::string& run) {
-  ASSIGN_OR_RETURN(auto jobs, store->ListJobs(run));
+  ASSIGN_OR_RETURN(auto jobs, store->ListJobPage(run, {}, 0, -1));  // no specs: see Recover
   std::vector<JobRecord> missing;
   for (const auto& j : jobs) {
     if (!table.Has(j.id)) missing.push_back(j);

@@ -1,12 +1,15 @@
 // What the scheduler's event loop shows to the HTTP thread. The loop owns the
 // JobTable and must never be read from another thread, so a few times a second
 // it copies the live part (workers, the running jobs with their stage and
-// progress) into an immutable Snapshot and swaps it into a SnapshotBoard; the
-// HTTP thread takes the newest one under a mutex and never blocks the loop for
-// longer than a shared_ptr copy. Everything durable (runs, jobs, metrics,
-// artifacts) the HTTP thread reads from its own read-only Store connection.
+// progress, each run's job counts) into an immutable Snapshot and swaps it
+// into a SnapshotBoard; the HTTP thread takes the newest one under a mutex and
+// never blocks the loop for longer than a shared_ptr copy. Everything durable
+// (runs, jobs, metrics, artifacts) the HTTP thread reads from its own
+// read-only Store connection, but the counts of a run in memory: those come
+// from the tally, so that a page never counts a run of 200,000 jobs row by row.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -40,12 +43,22 @@ struct LiveWorker {
   std::vector<std::string> jobs;   // running jobs it holds the lease of
 };
 
+// A run the loop holds in memory (unfinished, or finished but not yet
+// evicted): its job counts as the loop's counters keep them.
+struct RunTally {
+  std::string state;  // active | succeeded | failed | cancelled
+  std::map<std::string, std::array<int64_t, 6>> by_kind;  // kind -> counts by storage::JobState
+};
+
 struct Snapshot {
   int64_t time_ms = 0;              // scheduler clock when taken
   std::string endpoint;             // the ZeroMQ endpoint workers connect to
   std::vector<LiveWorker> workers;  // registered workers only
   std::map<std::string, LiveJob> running;  // job id -> live state
   int64_t ready = 0;                // queued jobs whose backoff has ended
+  std::map<std::string, RunTally> runs;  // run id -> tally, every run in memory
+  int64_t table_loads = 0;          // JobTable::loads(): when it moves, a run outside
+                                    // `runs` may have been retried and changed
 };
 
 // Copies the live state out of `table`. Called on the loop thread only.
