@@ -1,5 +1,6 @@
 #include "jobs/run_config.h"
 
+#include <algorithm>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -99,6 +100,16 @@ StatusOr<json> WithoutAdamSchedule(const json& align) {
   return out;
 }
 
+// "cuda" or "cuda:N", what torch::Device parses; "cudaX" or "cuda:-1" would
+// pass a prefix test and fail on the worker.
+bool IsCudaDevice(const std::string& device) {
+  if (device == "cuda") return true;
+  if (device.rfind("cuda:", 0) != 0) return false;
+  const std::string index = device.substr(5);
+  return !index.empty() && index.size() <= 3 &&
+         std::all_of(index.begin(), index.end(), [](char ch) { return ch >= '0' && ch <= '9'; });
+}
+
 }  // namespace
 
 StatusOr<RunConfig> RunConfig::FromJson(const json& j) {
@@ -195,8 +206,8 @@ Status RunConfig::Check() const {
   }
   RETURN_IF_ERROR(Require(graph_ok, "pair_graph must be \"complete\", \"swin-K\" or \"seq-K\" (K >= 1), got \"" +
                                         pair_graph + "\""));
-  RETURN_IF_ERROR(Require(device == "auto" || device == "cpu" || device.rfind("cuda", 0) == 0,
-                          "device must be auto, cpu or cuda[:N], got \"" + device + "\""));
+  RETURN_IF_ERROR(Require(device == "auto" || device == "cpu" || IsCudaDevice(device),
+                          "device must be auto, cpu, cuda or cuda:N, got \"" + device + "\""));
   RETURN_IF_ERROR(Require(threads >= 0 && threads <= 256, "threads must be in [0, 256]"));
   RETURN_IF_ERROR(Require(align.iterations >= 1 && align.iterations <= 100000, "align.iterations must be in [1, 100000]"));
   RETURN_IF_ERROR(Require(align.reweight_every >= 1, "align.reweight_every must be >= 1"));
@@ -221,14 +232,18 @@ Status RunConfig::Check() const {
   RETURN_IF_ERROR(Require(lora.alpha > 0, "lora.alpha must be > 0"));
   RETURN_IF_ERROR(Require(lora.targets == "attn", "lora.targets must be \"attn\" (every attention linear)"));
   RETURN_IF_ERROR(Require(lora.dtype == "f16" || lora.dtype == "f32", "lora.dtype must be \"f16\" or \"f32\""));
-  RETURN_IF_ERROR(Require(train.epochs >= 0 && train.epochs <= 1000, "train.epochs must be in [0, 1000]"));
+  // At least one epoch: the adapter is what training makes (the fine-tuning
+  // loop refuses zero epochs, so a 0 would fail every calibrate job late).
+  RETURN_IF_ERROR(Require(train.epochs >= 1 && train.epochs <= 1000, "train.epochs must be in [1, 1000]"));
   RETURN_IF_ERROR(Require(train.batch >= 1 && train.batch <= 256, "train.batch must be in [1, 256]"));
   RETURN_IF_ERROR(Require(train.lr > 0 && train.lr_min >= 0 && train.lr_min <= train.lr,
                           "train.lr must be > 0 and 0 <= train.lr_min <= train.lr"));
   RETURN_IF_ERROR(Require(train.weight_decay >= 0, "train.weight_decay must be >= 0"));
   RETURN_IF_ERROR(Require(train.loss_alpha >= 0, "train.loss_alpha must be >= 0 (0: the base model's own)"));
   RETURN_IF_ERROR(Require(eval.every >= 1, "eval.every must be >= 1"));
-  RETURN_IF_ERROR(Require(eval.max_frames >= 0 && eval.max_frames != 1, "eval.max_frames must be 0 or >= 2"));
+  // The evaluate job's ATE needs three test frames (two fix only the
+  // similarity that the trajectory alignment removes).
+  RETURN_IF_ERROR(Require(eval.max_frames == 0 || eval.max_frames >= 3, "eval.max_frames must be 0 (all) or >= 3"));
   return Status::Ok();
 }
 

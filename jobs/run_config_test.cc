@@ -145,6 +145,45 @@ TEST(RunConfigTest, BadValuesNameTheKey) {
   EXPECT_EQ(RunConfig::FromFile("no/such/run.json").status().code(), StatusCode::kNotFound);
 }
 
+// Values that read as numbers of the right range but that a job refuses on
+// the worker: validation refuses them, naming the field, and the smallest
+// value the job takes still reads.
+TEST(RunConfigTest, TrainEpochsZeroIsRefusedAsTheFineTuningLoopWould) {
+  auto zero = RunConfig::FromJson(json::parse(R"({"train":{"epochs":0}})"));
+  ASSERT_FALSE(zero.ok());
+  EXPECT_EQ(zero.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(zero.status().message().find("train.epochs"), std::string::npos) << zero.status();
+  auto one = RunConfig::FromJson(json::parse(R"({"train":{"epochs":1}})"));
+  ASSERT_TRUE(one.ok()) << one.status();
+  EXPECT_EQ(one->train.epochs, 1);
+}
+
+TEST(RunConfigTest, EvalMaxFramesBelowTheThreeAnAteNeedsIsRefused) {
+  for (int frames : {1, 2}) {
+    auto r = RunConfig::FromJson({{"eval", {{"max_frames", frames}}}});
+    ASSERT_FALSE(r.ok()) << frames;
+    EXPECT_NE(r.status().message().find("eval.max_frames"), std::string::npos) << r.status();
+  }
+  for (int frames : {0, 3}) {
+    auto r = RunConfig::FromJson({{"eval", {{"max_frames", frames}}}});
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->eval.max_frames, frames);
+  }
+}
+
+TEST(RunConfigTest, DeviceIsCpuAutoOrACudaDeviceTorchParses) {
+  for (const char* device : {"cudax", "cuda:", "cuda:-1", "cuda:1x", "cuda:0:1", "gpu", "CPU"}) {
+    auto r = RunConfig::FromJson({{"device", device}});
+    ASSERT_FALSE(r.ok()) << device;
+    EXPECT_NE(r.status().message().find("device"), std::string::npos) << r.status();
+  }
+  for (const char* device : {"auto", "cpu", "cuda", "cuda:0", "cuda:12"}) {
+    auto r = RunConfig::FromJson({{"device", device}});
+    ASSERT_TRUE(r.ok()) << device << ": " << r.status();
+    EXPECT_EQ(r->device, device);
+  }
+}
+
 TEST(RunConfigTest, AlignFocalIsFitOrKnownAndKnownChangesTheLineage) {
   auto def = RunConfig::FromJson(json::object());
   ASSERT_TRUE(def.ok());
