@@ -12,8 +12,8 @@ target_link_libraries(fleetcal_jobs_config PUBLIC fleetcal_common)
 fleetcal_add_test(run_config_test SOURCES run_config_test.cc LIBS fleetcal_jobs_config)
 
 add_library(fleetcal_jobs INTERFACE)
-foreach(stage fleetcal_jobs_config fleetcal_jobs_data fleetcal_jobs_model fleetcal_jobs_align fleetcal_jobs_train
-              fleetcal_jobs_eval fleetcal_jobs_handlers)
+foreach(stage fleetcal_jobs_config fleetcal_jobs_data fleetcal_jobs_model fleetcal_jobs_align
+              fleetcal_jobs_align_ceres fleetcal_jobs_train fleetcal_jobs_eval fleetcal_jobs_handlers)
   if(TARGET ${stage})
     target_link_libraries(fleetcal_jobs INTERFACE ${stage})
   endif()

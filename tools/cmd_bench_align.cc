@@ -1,6 +1,8 @@
 // fleetcal bench align: the plain (official-equivalent) and the robust LoRA3D
 // aligner on a benchmark file, scored against its ground truth, beside the
-// official DUSt3R result stored in the file.
+// official DUSt3R result stored in the file; then the same two with Ceres as
+// the inner solver (optimizer_ceres.cc), same options and threads, in the same
+// process, with the time ratio to the solver of the first rows.
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
@@ -10,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "jobs/align/benchmark_io.h"
+#include "jobs/align/optimizer_ceres.h"
 #include "jobs/eval/align_benchmark.h"
 #include "tools/command.h"
 
@@ -27,16 +30,17 @@ struct BenchAlignOptions {
   double keep_fraction = 0.0;
   std::string keep_by = "scene";
   std::string select = "calibrated";
+  bool ceres = true;  // the Ceres comparison rows
   bool json = false;
 };
 
 // Best wall time of `repeat` runs (the machine is shared); figures of the last.
 StatusOr<eval::AlignerFigures> Measure(const align::AlignBenchmark& bench, const align::AlignOptions& o,
-                                       int repeat) {
-  StatusOr<eval::AlignerFigures> best = eval::EvaluateAligner(bench, o);
+                                       int repeat, align::Optimizer optimize = nullptr) {
+  StatusOr<eval::AlignerFigures> best = eval::EvaluateAligner(bench, o, optimize);
   if (!best.ok()) return best;
   for (int k = 1; k < repeat; ++k) {
-    ASSIGN_OR_RETURN(eval::AlignerFigures f, eval::EvaluateAligner(bench, o));
+    ASSIGN_OR_RETURN(eval::AlignerFigures f, eval::EvaluateAligner(bench, o, optimize));
     best->seconds = std::min(best->seconds, f.seconds);
     best->cpu_seconds = std::min(best->cpu_seconds, f.cpu_seconds);
   }
@@ -57,6 +61,8 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   align::AlignSolver solver = align::AlignSolver::kAuto;
   if (opt.solver == "eigen") solver = align::AlignSolver::kEigen;
   if (opt.solver == "torch") solver = align::AlignSolver::kTorch;
+  // --solver ceres: the first rows with the Ceres inner solver too.
+  const align::Optimizer first = opt.solver == "ceres" ? align::OptimizeAlignmentCeres : nullptr;
   align::PseudoLabelOptions labels;
   labels.cutoff = opt.cutoff;
   labels.keep_fraction = opt.keep_fraction;
@@ -74,28 +80,40 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   robust_opt.solver = solver;
   robust_opt.threads = opt.threads;
   robust_opt.device = opt.device;
-  auto plain = Measure(*bench, plain_opt, opt.repeat);
-  auto robust = Measure(*bench, robust_opt, opt.repeat);
-  for (const auto* r : {&plain, &robust})
+  auto plain = Measure(*bench, plain_opt, opt.repeat, first);
+  auto robust = Measure(*bench, robust_opt, opt.repeat, first);
+  StatusOr<eval::AlignerFigures> ceres_plain = eval::AlignerFigures(), ceres_robust = eval::AlignerFigures();
+  if (opt.ceres) {
+    ceres_plain = Measure(*bench, plain_opt, opt.repeat, align::OptimizeAlignmentCeres);
+    ceres_robust = Measure(*bench, robust_opt, opt.repeat, align::OptimizeAlignmentCeres);
+  }
+  for (const auto* r : {&plain, &robust, &ceres_plain, &ceres_robust})
     if (!r->ok()) {
       std::cerr << "bench align: " << r->status() << "\n";
       return kExitFailed;
     }
+  auto figures = [](const eval::AlignerFigures& f) {
+    return nlohmann::json{{"seconds", f.seconds},
+                          {"ate_m", f.ate_m},
+                          {"afe_pct", f.afe_pct},
+                          {"depth_rel_err", f.depth_rel_err},
+                          {"iterations", f.iterations},
+                          {"auc_calibrated", f.auc_calibrated},
+                          {"auc_raw", f.auc_raw},
+                          {"pseudo_coverage", f.pseudo_coverage},
+                          {"pseudo_outlier_frac", f.pseudo_outlier_frac}};
+  };
   if (opt.json) {
     nlohmann::json j;
     j["official"] = {{"ate_m", official->ate_m}, {"afe_pct", official->afe_pct}};
-    j["plain"] = {{"seconds", plain->seconds},
-                  {"ate_m", plain->ate_m},
-                  {"afe_pct", plain->afe_pct},
-                  {"depth_rel_err", plain->depth_rel_err}};
-    j["robust"] = {{"seconds", robust->seconds},
-                   {"ate_m", robust->ate_m},
-                   {"afe_pct", robust->afe_pct},
-                   {"depth_rel_err", robust->depth_rel_err},
-                   {"auc_calibrated", robust->auc_calibrated},
-                   {"auc_raw", robust->auc_raw},
-                   {"pseudo_coverage", robust->pseudo_coverage},
-                   {"pseudo_outlier_frac", robust->pseudo_outlier_frac}};
+    j["plain"] = figures(*plain);
+    j["robust"] = figures(*robust);
+    if (opt.ceres) {
+      j["ceres_plain"] = figures(*ceres_plain);
+      j["ceres_robust"] = figures(*ceres_robust);
+      j["ceres_over_first_time"] = {{"plain", ceres_plain->seconds / plain->seconds},
+                                    {"robust", ceres_robust->seconds / robust->seconds}};
+    }
     std::cout << j.dump() << "\n";
     return kExitOk;
   }
@@ -118,6 +136,12 @@ int RunBenchAlign(const BenchAlignOptions& opt) {
   row("plain", *plain);
   row("robust", *robust);
   std::printf("robust / plain time: %.2fx\n", robust->seconds / plain->seconds);
+  if (opt.ceres) {
+    row("plain-c", *ceres_plain);
+    row("robust-c", *ceres_robust);
+    std::printf("ceres / %s time: plain %.2fx, robust %.2fx\n", opt.solver.c_str(),
+                ceres_plain->seconds / plain->seconds, ceres_robust->seconds / robust->seconds);
+  }
   return kExitOk;
 }
 
@@ -133,9 +157,11 @@ const Command kBenchAlign(
           ->check(CLI::PositiveNumber);
       app->add_option("--device", o->device, "cpu (Eigen solver) or cuda[:N] (libtorch solver)")
           ->capture_default_str();
-      app->add_option("--solver", o->solver, "auto (Eigen on cpu, libtorch elsewhere), eigen or torch")
+      app->add_option("--solver", o->solver, "auto (Eigen on cpu, libtorch elsewhere), eigen, torch or ceres")
           ->capture_default_str()
-          ->check(CLI::IsMember({"auto", "eigen", "torch"}));
+          ->check(CLI::IsMember({"auto", "eigen", "torch", "ceres"}));
+      app->add_flag("--ceres,!--no-ceres", o->ceres,
+                    "also run both aligners with the Ceres inner solver and print the time ratio (default on)");
       app->add_option("--cutoff", o->cutoff, "pseudo-label cutoff (pseudo.cutoff)")->capture_default_str();
       app->add_option("--keep-fraction", o->keep_fraction, "keep this top fraction instead (pseudo.keep_fraction)")
           ->capture_default_str()

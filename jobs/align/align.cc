@@ -5,8 +5,8 @@
 #include <numeric>
 #include <string>
 
+#include "jobs/align/align_with.h"
 #include "jobs/align/init.h"
-#include "jobs/align/optimizer.h"
 
 namespace fleetcal::align {
 namespace {
@@ -92,6 +92,12 @@ Status AlignOptions::Check() const {
 }
 
 StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOptions& options) {
+  const bool use_torch = options.solver == AlignSolver::kTorch ||
+                         (options.solver == AlignSolver::kAuto && options.device != "cpu");
+  return GlobalAlignWith(problem, options, use_torch ? OptimizeAlignmentTorch : OptimizeAlignment);
+}
+
+StatusOr<AlignResult> GlobalAlignWith(const AlignProblem& problem, const AlignOptions& options, Optimizer optimize) {
   RETURN_IF_ERROR(options.Check());
   RETURN_IF_ERROR(problem.Validate());
   if (!options.known_focals.empty() && options.known_focals.size() != static_cast<size_t>(problem.num_views))
@@ -101,11 +107,7 @@ StatusOr<AlignResult> GlobalAlign(const AlignProblem& problem, const AlignOption
   ASSIGN_OR_RETURN(AlignmentState state, InitializeSpanningTree(problem, options));
   const auto t1 = std::chrono::steady_clock::now();
   std::vector<PairWeights> weights;
-  const bool use_torch = options.solver == AlignSolver::kTorch ||
-                         (options.solver == AlignSolver::kAuto && options.device != "cpu");
-  ASSIGN_OR_RETURN(OptimizerReport report,
-                   use_torch ? OptimizeAlignmentTorch(problem, options, &state, &weights)
-                             : OptimizeAlignment(problem, options, &state, &weights));
+  ASSIGN_OR_RETURN(OptimizerReport report, optimize(problem, options, &state, &weights));
   const auto t2 = std::chrono::steady_clock::now();
 
   const int H = problem.height, W = problem.width;

@@ -6,6 +6,8 @@
 #include <string>
 #include <thread>
 
+#include "jobs/align/solver_sides.h"
+
 namespace fleetcal::align {
 namespace {
 
@@ -26,15 +28,6 @@ void ParallelFor(int n, int threads, F&& f) {
     });
   for (auto& th : pool) th.join();
 }
-
-struct Side {
-  int edge = 0;
-  int view = 0;
-  const float* pts = nullptr;  // [P, 3] in the pair frame
-  std::vector<float> base;     // C of Eq. 9, 0 where excluded
-  std::vector<float> w;        // current weight
-  std::vector<float> beta;     // IRLS weight of the squared residual
-};
 
 using Vec7 = Eigen::Matrix<double, 7, 1>;
 using Mat7 = Eigen::Matrix<double, 7, 7>;
@@ -107,27 +100,11 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
   const int H = problem.height, W = problem.width;
   const size_t P = static_cast<size_t>(H) * W;
 
-  std::vector<Side> sides(2 * n_edges);
-  std::vector<double> pair_norm(n_edges, 0.0);  // z_e of Eq. 12, pair frame
+  std::vector<Side> sides;
+  std::vector<double> pair_norm;  // z_e of Eq. 12, pair frame
+  MakeSides(problem, options, &sides, &pair_norm);
   std::vector<std::vector<int>> view_sides(n_views);
-  for (int e = 0; e < n_edges; ++e) {
-    const auto& ed = problem.edges[e];
-    for (int s = 0; s < 2; ++s) {
-      Side& sd = sides[2 * e + s];
-      sd.edge = e;
-      sd.view = s == 0 ? ed.i : ed.j;
-      sd.pts = s == 0 ? ed.pts_i.data() : ed.pts_j.data();
-      const auto& conf = s == 0 ? ed.conf_i : ed.conf_j;
-      sd.base.resize(P);
-      for (size_t k = 0; k < P; ++k) sd.base[k] = BaseWeight(conf[k], options);
-      sd.w = sd.base;
-      sd.beta.assign(P, 0.0f);
-      view_sides[sd.view].push_back(2 * e + s);
-      for (size_t k = 0; k < P; ++k)
-        pair_norm[e] += Eigen::Vector3d(sd.pts[3 * k], sd.pts[3 * k + 1], sd.pts[3 * k + 2]).norm();
-    }
-    pair_norm[e] /= 2.0 * P;
-  }
+  for (int si = 0; si < 2 * n_edges; ++si) view_sides[sides[si].view].push_back(si);
 
   std::vector<std::vector<double>> chi(n_views, std::vector<double>(3 * P));
   auto compute_chi = [&](int v) {
@@ -298,17 +275,7 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
   double loss = 0.0;
   for (double l : edge_loss) loss += l;
   report.final_loss = loss / n_edges;
-  for (int v = 0; v < n_views; ++v) {
-    bool ok = std::isfinite(state->focal[v]) && state->world_from_cam[v].ToMatrix().allFinite();
-    for (double d : state->depth[v]) ok = ok && std::isfinite(d);
-    if (!ok) return FailedPrecondition("global alignment produced non-finite values for view " + std::to_string(v));
-  }
-  if (!std::isfinite(report.final_loss)) return FailedPrecondition("global alignment: non-finite final loss");
-  weights->assign(n_edges, PairWeights());
-  for (int e = 0; e < n_edges; ++e) {
-    (*weights)[e].weight_i = std::move(sides[2 * e].w);
-    (*weights)[e].weight_j = std::move(sides[2 * e + 1].w);
-  }
+  RETURN_IF_ERROR(FinishSolve(*state, report.final_loss, "global alignment", &sides, weights));
   return report;
 }
 

@@ -7,13 +7,14 @@
 
 namespace fleetcal::eval {
 
-StatusOr<AlignerFigures> EvaluateAligner(const align::AlignBenchmark& bench,
-                                         const align::AlignOptions& options) {
+StatusOr<AlignerFigures> EvaluateAligner(const align::AlignBenchmark& bench, const align::AlignOptions& options,
+                                         align::Optimizer optimize) {
   // CPU time as well: on a shared machine wall time measures the neighbours.
   timespec c0{}, c1{};
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
   const auto t0 = std::chrono::steady_clock::now();
-  ASSIGN_OR_RETURN(align::AlignResult r, align::GlobalAlign(bench.problem, options));
+  ASSIGN_OR_RETURN(align::AlignResult r, optimize ? align::GlobalAlignWith(bench.problem, options, optimize)
+                                                  : align::GlobalAlign(bench.problem, options));
   const auto t1 = std::chrono::steady_clock::now();
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
   AlignerFigures fig;

@@ -4,6 +4,7 @@
 #pragma once
 
 #include "jobs/align/align.h"
+#include "jobs/align/align_with.h"
 #include "jobs/align/benchmark_io.h"
 
 namespace fleetcal::eval {
@@ -24,8 +25,10 @@ struct AlignerFigures {
   int iterations = 0;
 };
 
-StatusOr<AlignerFigures> EvaluateAligner(const align::AlignBenchmark& bench,
-                                         const align::AlignOptions& options);
+// `optimize`: the inner solver (align::GlobalAlignWith); null: the one
+// GlobalAlign picks from the options.
+StatusOr<AlignerFigures> EvaluateAligner(const align::AlignBenchmark& bench, const align::AlignOptions& options,
+                                         align::Optimizer optimize = nullptr);
 
 struct OfficialFigures {
   bool present = false;
