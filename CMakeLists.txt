@@ -43,10 +43,18 @@ find_package(CLI11 REQUIRED)
 find_package(cppzmq REQUIRED)
 find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(GTest REQUIRED)
-# Torch is found by FLEETCAL_TORCH_DIR / Torch_DIR on GPU hosts (CUDA libtorch 2.x), else Debian's.
-find_package(Torch REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
-find_package(Ceres REQUIRED)
+# OFF: the scheduler, the store, the client library and the front binary
+# `fleetcal` (scheduler and client subcommands) only, without libtorch,
+# OpenCV, Ceres or protobuf: what a scheduler image needs. The torch
+# subcommands (worker, demo, study, ...) and jobs/ beyond the run config are
+# then not built.
+option(FLEETCAL_WITH_TORCH "Build jobs/, the worker's handlers and fleetcal-torch (needs libtorch)" ON)
+if(FLEETCAL_WITH_TORCH)
+  # Torch is found by FLEETCAL_TORCH_DIR / Torch_DIR on GPU hosts (CUDA libtorch 2.x), else Debian's.
+  find_package(Torch REQUIRED)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+  find_package(Ceres REQUIRED)
+endif()
 
 include(CTest)
 include(cmake/fleetcal.cmake)

@@ -20,9 +20,12 @@ fleetcal_add_fuzzer(safetensors_fuzz SOURCES safetensors_fuzz.cc LIBS fleetcal_c
 fleetcal_add_fuzzer(run_config_fuzz SOURCES run_config_fuzz.cc LIBS fleetcal_jobs_config)
 fleetcal_add_fuzzer(protocol_fuzz SOURCES protocol_fuzz.cc LIBS fleetcal_common)
 fleetcal_add_fuzzer(segment_list_fuzz SOURCES segment_list_fuzz.cc LIBS fleetcal_common)
-# The reader alone (not all of fleetcal_jobs_data, which pulls in OpenCV).
-fleetcal_add_fuzzer(tfrecord_fuzz SOURCES tfrecord_fuzz.cc ${CMAKE_SOURCE_DIR}/jobs/data/tfrecord.cc
-  LIBS fleetcal_common fleetcal_waymo_proto)
+# The reader alone (not all of fleetcal_jobs_data, which pulls in OpenCV);
+# its protobuf classes come with jobs/data (not built without torch).
+if(TARGET fleetcal_waymo_proto)
+  fleetcal_add_fuzzer(tfrecord_fuzz SOURCES tfrecord_fuzz.cc ${CMAKE_SOURCE_DIR}/jobs/data/tfrecord.cc
+    LIBS fleetcal_common fleetcal_waymo_proto)
+endif()
 
 add_custom_target(fuzzers DEPENDS ${FLEETCAL_FUZZERS})
 

@@ -1,10 +1,13 @@
 # jobs/: the science, no sockets. One library per stage of the method, in the
 # order of the paper's pipeline; fleetcal_jobs is all of them plus the handlers.
-add_subdirectory(data)
-add_subdirectory(model)
-add_subdirectory(align)
-add_subdirectory(train)
-add_subdirectory(eval)
+# Without torch (FLEETCAL_WITH_TORCH=OFF) only the run config below.
+if(FLEETCAL_WITH_TORCH)
+  add_subdirectory(data)
+  add_subdirectory(model)
+  add_subdirectory(align)
+  add_subdirectory(train)
+  add_subdirectory(eval)
+endif()
 
 # The run config is torch-free so that clients validate it without libtorch.
 add_library(fleetcal_jobs_config STATIC run_config.cc)

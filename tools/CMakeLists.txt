@@ -30,52 +30,74 @@ add_custom_target(fleetcal_build_info
   COMMENT "fleetcal build id")
 set_source_files_properties(${FLEETCAL_BUILD_INFO} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
-set(FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_CMD_SOURCES})
-list(REMOVE_ITEM FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_FRONT_CMD_SOURCES})
-add_executable(fleetcal-torch ${FLEETCAL_TORCH_CMD_SOURCES} forward_none.cc ${FLEETCAL_BUILD_INFO})
-set_target_properties(fleetcal-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
-target_link_libraries(fleetcal-torch PRIVATE fleetcal_cli_common fleetcal_jobs)
-fleetcal_use_torch(fleetcal-torch)
-add_dependencies(fleetcal-torch fleetcal_build_info)
-# Only the subcommands that include torch headers pay for the torch PCH.
-foreach(src ${FLEETCAL_TORCH_CMD_SOURCES})
-  file(STRINGS ${src} torch_includes REGEX "#include [<\"](torch/|jobs/model/|jobs/train/|jobs/handlers/pipeline)")
-  if(NOT torch_includes)
-    set_source_files_properties(${src} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
-  endif()
-endforeach()
-set_source_files_properties(forward_none.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+if(FLEETCAL_WITH_TORCH)
+  set(FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_CMD_SOURCES})
+  list(REMOVE_ITEM FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_FRONT_CMD_SOURCES})
+  add_executable(fleetcal-torch ${FLEETCAL_TORCH_CMD_SOURCES} forward_none.cc ${FLEETCAL_BUILD_INFO})
+  set_target_properties(fleetcal-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+  target_link_libraries(fleetcal-torch PRIVATE fleetcal_cli_common fleetcal_jobs)
+  fleetcal_use_torch(fleetcal-torch)
+  add_dependencies(fleetcal-torch fleetcal_build_info)
+  # Only the subcommands that include torch headers pay for the torch PCH.
+  foreach(src ${FLEETCAL_TORCH_CMD_SOURCES})
+    file(STRINGS ${src} torch_includes REGEX "#include [<\"](torch/|jobs/model/|jobs/train/|jobs/handlers/pipeline)")
+    if(NOT torch_includes)
+      set_source_files_properties(${src} PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+    endif()
+  endforeach()
+  set_source_files_properties(forward_none.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
-# The names and help of fleetcal-torch's subcommands, for the front's help
-# and forwarding: written by that binary, so they cannot drift from it.
-set(FLEETCAL_TORCH_TABLE ${CMAKE_CURRENT_BINARY_DIR}/torch_commands.cc)
-add_custom_command(OUTPUT ${FLEETCAL_TORCH_TABLE}
-  COMMAND $<TARGET_FILE:fleetcal-torch> --write-command-table ${FLEETCAL_TORCH_TABLE}
-  DEPENDS fleetcal-torch
-  COMMENT "fleetcal-torch's subcommand table")
+  # The names and help of fleetcal-torch's subcommands, for the front's help
+  # and forwarding: written by that binary, so they cannot drift from it.
+  set(FLEETCAL_TORCH_TABLE ${CMAKE_CURRENT_BINARY_DIR}/torch_commands.cc)
+  add_custom_command(OUTPUT ${FLEETCAL_TORCH_TABLE}
+    COMMAND $<TARGET_FILE:fleetcal-torch> --write-command-table ${FLEETCAL_TORCH_TABLE}
+    DEPENDS fleetcal-torch
+    COMMENT "fleetcal-torch's subcommand table")
+else()
+  # No fleetcal-torch: the front binary's table of torch subcommands is empty,
+  # so it offers the scheduler and client subcommands only.
+  set(FLEETCAL_TORCH_TABLE ${CMAKE_CURRENT_BINARY_DIR}/torch_commands.cc)
+  file(WRITE ${FLEETCAL_TORCH_TABLE}
+    "// Written by CMake for a build without torch (FLEETCAL_WITH_TORCH=OFF).\n"
+    "#include \"tools/forwarded_commands.h\"\n"
+    "namespace fleetcal::tools {\n"
+    "const std::vector<ForwardedCommand>& TorchCommands() {\n"
+    "  static const std::vector<ForwardedCommand> table;\n"
+    "  return table;\n"
+    "}\n"
+    "}  // namespace fleetcal::tools\n")
+endif()
 add_executable(fleetcal forward_to_torch.cc ${FLEETCAL_TORCH_TABLE} ${FLEETCAL_BUILD_INFO})
 set_target_properties(fleetcal PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 target_link_libraries(fleetcal PRIVATE fleetcal_cli_common)
-add_dependencies(fleetcal fleetcal_build_info fleetcal-torch)
+add_dependencies(fleetcal fleetcal_build_info)
 
 install(TARGETS fleetcal RUNTIME DESTINATION bin)
-install(TARGETS fleetcal-torch RUNTIME DESTINATION libexec/fleetcal)
+if(FLEETCAL_WITH_TORCH)
+  add_dependencies(fleetcal fleetcal-torch)
+  install(TARGETS fleetcal-torch RUNTIME DESTINATION libexec/fleetcal)
+endif()
 
-# `fleetcal` links no libtorch, and a torch subcommand still runs through it.
+# `fleetcal` links no libtorch, and a torch subcommand still runs through it
+# (without torch: the scheduler and client subcommands are there, no other).
 add_test(NAME fleetcal_front_without_torch
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/front_binary_test.sh $<TARGET_FILE:fleetcal>)
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/front_binary_test.sh $<TARGET_FILE:fleetcal>
+                 $<IF:$<BOOL:${FLEETCAL_WITH_TORCH}>,with-torch,without-torch>)
 
 # Pieces of subcommands that are tested on their own.
 add_library(fleetcal_tools_report STATIC nightly_report.cc nightly_promotion.cc run_comparison.cc)
 target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common fleetcal_web_render)
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)
 # The training and probe pairs of `pretrain` and `probe`.
-add_library(fleetcal_tools_pairs STATIC pretrain_pairs.cc)
-target_link_libraries(fleetcal_tools_pairs PUBLIC fleetcal_common fleetcal_jobs)
-fleetcal_reuse_torch_pch(fleetcal_tools_pairs)
-target_link_libraries(fleetcal-torch PRIVATE fleetcal_tools_pairs)
-fleetcal_add_test(pretrain_pairs_test SOURCES pretrain_pairs_test.cc LIBS fleetcal_tools_pairs)
-fleetcal_reuse_torch_pch(pretrain_pairs_test)
+if(FLEETCAL_WITH_TORCH)
+  add_library(fleetcal_tools_pairs STATIC pretrain_pairs.cc)
+  target_link_libraries(fleetcal_tools_pairs PUBLIC fleetcal_common fleetcal_jobs)
+  fleetcal_reuse_torch_pch(fleetcal_tools_pairs)
+  target_link_libraries(fleetcal-torch PRIVATE fleetcal_tools_pairs)
+  fleetcal_add_test(pretrain_pairs_test SOURCES pretrain_pairs_test.cc LIBS fleetcal_tools_pairs)
+  fleetcal_reuse_torch_pch(pretrain_pairs_test)
+endif()
 
 # The scheduler's memory stays bounded under many large uploads at once.
 add_test(NAME bench_memory_bounded

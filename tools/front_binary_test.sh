@@ -1,10 +1,25 @@
 #!/usr/bin/env bash
 # `fleetcal` (the front binary) links no libtorch; its help lists the torch
 # subcommands too, and one of them runs through it in fleetcal-torch.
+# Usage: front_binary_test.sh FLEETCAL [with-torch|without-torch]; a build
+# without torch (FLEETCAL_WITH_TORCH=OFF) has the scheduler and client
+# subcommands and no torch one.
 set -euo pipefail
 front=$1
+mode=${2:-with-torch}
 fail() { echo "FAIL: $*" >&2; exit 1; }
 if ldd "$front" | grep -i torch; then fail "$front links libtorch"; fi
+if [[ $mode == without-torch ]]; then
+  help=$("$front" --help)
+  for sub in scheduler submit status keygen store bench; do
+    grep -qE "^  $sub( |$)" <<<"$help" || fail "fleetcal --help does not list $sub"
+  done
+  if grep -qE "^  (worker|demo|study)( |$)" <<<"$help"; then fail "a build without torch lists torch subcommands"; fi
+  "$front" keygen --help >/dev/null || fail "keygen does not run"
+  if "$front" worker --connect tcp://127.0.0.1:1 >/dev/null 2>&1; then fail "worker ran in a build without torch"; fi
+  echo "ok (without torch)"
+  exit 0
+fi
 torch_libs=$(ldd "$(dirname "$front")/fleetcal-torch")
 grep -qi torch <<<"$torch_libs" || fail "fleetcal-torch links no libtorch (is ldd lying?)"
 help=$("$front" --help)
