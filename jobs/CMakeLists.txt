@@ -40,4 +40,9 @@ if(TARGET fleetcal_jobs_model AND TARGET fleetcal_jobs_train AND TARGET fleetcal
     handlers/oracle_test.cc handlers/label_quality_test.cc
     LIBS fleetcal_jobs_handlers opencv_imgcodecs)
   fleetcal_reuse_torch_pch(jobs_handlers_test)
+  # The released model through both jobs on the CPU: minutes and GiB, so
+  # outside the default set (scripts/test.sh runs -LE 'gpu|released').
+  fleetcal_add_test(jobs_released_test SOURCES handlers/released_test.cc
+    LIBS fleetcal_jobs_handlers LABELS released TIMEOUT 7200)
+  fleetcal_reuse_torch_pch(jobs_released_test)
 endif()

@@ -7,4 +7,4 @@ start=$(date +%s)
 bash scripts/setup.sh
 echo "test.sh: set-up and build took $(( $(date +%s) - start )) s"
 cd build
-exec ctest --output-on-failure -j "${FLEETCAL_TEST_JOBS:-2}" --timeout 900 -LE gpu "$@"
+exec ctest --output-on-failure -j "${FLEETCAL_TEST_JOBS:-2}" --timeout 900 -LE 'gpu|released' "$@"

@@ -1,15 +1,21 @@
 // fleetcal bench model: forward time per image pair and LoRA training-step time
-// of the reference config A (built in code, random weights: timing does not
-// depend on the values) and of the shipped tiny model (jobs/model/weights/,
-// skipped when absent), with 1 and 2 CPU threads. Times are the median of
-// --iters runs after warm-up; speeds are also quoted as ratios against the
-// 1-thread run of the same model in this process (the machine may be shared).
+// with 1 and 2 CPU threads, of `--config small` (the default): the reference
+// config A (built in code, random weights: timing does not depend on the
+// values) and the shipped tiny model (jobs/model/weights/, skipped when
+// absent); or of `--config released`: the released DUSt3R configuration
+// (ViT-L/16 encoder, ViT-B decoder, DPT head) at 512x384, seeded random weights.
+// Times are the median of --iters runs after --warmup runs; speeds are also
+// quoted as ratios against the first thread count of the same model in this
+// process (the machine may be shared). Peak RSS is the process's high-water
+// mark after each stage (getrusage), so a later row never shows less.
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <memory>
+
+#include <sys/resource.h>
 
 #include <nlohmann/json.hpp>
 #include <torch/torch.h>
@@ -27,6 +33,8 @@ struct BenchModelOptions {
   std::string device = "cpu";
   std::vector<int> threads = {1, 2};
   int iters = 10;
+  int warmup = 2;
+  std::string config = "small";  // "small" (config A, tiny) or "released"
   bool json = false;
 };
 
@@ -44,12 +52,18 @@ struct Row {
   double forward_ms_per_pair = 0;
   double lora_step_ms = 0;  // one step of batch 2
   double forward_speedup = 1, step_speedup = 1;  // vs the 1-thread row of the model
+  double peak_rss_mib_forward = 0, peak_rss_mib_step = 0;  // the process's, after each stage
 };
 
+double PeakRssMib() {
+  struct rusage u {};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
 template <typename Fn>
-double MedianMs(int iters, Fn&& fn) {
-  fn();  // warm-up (allocator, lazy init)
-  fn();
+double MedianMs(int iters, int warmup, Fn&& fn) {
+  for (int i = 0; i < warmup; ++i) fn();  // allocator, lazy init
   std::vector<double> ms;
   for (int i = 0; i < iters; ++i) {
     auto t0 = std::chrono::steady_clock::now();
@@ -106,12 +120,13 @@ StatusOr<Row> Measure(const Subject& s, int threads, const BenchModelOptions& o)
   row.h = s.h;
   row.w = s.w;
   net->eval();
-  row.forward_ms_per_pair = MedianMs(o.iters, [&] {
+  row.forward_ms_per_pair = MedianMs(o.iters, o.warmup, [&] {
                               torch::NoGradGuard no_grad;
                               auto out = net->forward(img1, img2);
                               out.conf2.sum().item<float>();  // waits for a GPU
                             }) /
                             2.0;
+  row.peak_rss_mib_forward = PeakRssMib();
   ASSIGN_OR_RETURN(int layers, model::ApplyLora(*net, model::LoraOptions{}));
   (void)layers;
   train::FinetuneOptions fo;
@@ -124,33 +139,46 @@ StatusOr<Row> Measure(const Subject& s, int threads, const BenchModelOptions& o)
   target.mask1 = torch::rand({2, s.h, s.w}, device) < 0.5;
   target.mask2 = torch::rand({2, s.h, s.w}, device) < 0.5;
   Status failed;
-  row.lora_step_ms = MedianMs(o.iters, [&] {
+  row.lora_step_ms = MedianMs(o.iters, o.warmup, [&] {
     auto st = train::TrainStep(*net, *opt, img1, img2, target, fo, params);
     if (!st.ok()) failed = st.status();
   });
   if (!failed.ok()) return failed;
+  row.peak_rss_mib_step = PeakRssMib();
   return row;
 }
 
-int RunBenchModel(const BenchModelOptions& o) {
-  if (o.iters <= 0 || o.threads.empty()) {
-    std::cerr << "bench model: --iters must be > 0 and --threads non-empty\n";
-    return kExitUsage;
-  }
+// The released DUSt3R_ViTLarge_BaseDecoder_512_dpt at the 4:3 input the
+// calibration jobs feed it (512x384).
+Subject Released() {
+  return {"released (ViT-L/16, ViT-B, DPT)", model::Dust3rConfig::ViTLarge512Dpt(), "", 384, 512};
+}
+
+StatusOr<std::vector<Subject>> SubjectsOf(const BenchModelOptions& o) {
+  if (o.config == "released") return std::vector<Subject>{Released()};
   std::vector<Subject> subjects = {{"config-A", ConfigA(), "", 48, 64}};
   std::string tiny = FindTiny(o.tiny);
   if (!tiny.empty()) {
-    auto c = model::ResolveConfig(tiny, "");
-    if (!c.ok()) {
-      std::cerr << "bench model: " << c.status().message() << "\n";
-      return kExitUsage;
-    }
-    subjects.push_back({"tiny (" + tiny + ")", *c, tiny, c->img_size_h, c->img_size_w});
+    ASSIGN_OR_RETURN(model::Dust3rConfig c, model::ResolveConfig(tiny, ""));
+    subjects.push_back({"tiny (" + tiny + ")", c, tiny, c.img_size_h, c.img_size_w});
   } else if (!o.json) {
     std::cout << "bench model: no shipped tiny model in jobs/model/weights/, skipped\n";
   }
+  return subjects;
+}
+
+int RunBenchModel(const BenchModelOptions& o) {
+  if (o.iters <= 0 || o.warmup < 0 || o.threads.empty()) {
+    std::cerr << "bench model: --iters must be > 0, --warmup >= 0 and --threads non-empty\n";
+    return kExitUsage;
+  }
+  auto subjects = SubjectsOf(o);
+  if (!subjects.ok()) {
+    std::cerr << "bench model: " << subjects.status().message() << "\n";
+    return kExitUsage;
+  }
   std::vector<Row> rows;
-  for (const auto& s : subjects) {
+  for (const auto& s : *subjects) {
     const size_t first = rows.size();
     for (int t : o.threads) {
       auto r = Measure(s, t, o);
@@ -174,7 +202,9 @@ int RunBenchModel(const BenchModelOptions& o) {
                    {"forward_ms_per_pair", r.forward_ms_per_pair},
                    {"lora_step_ms_batch2", r.lora_step_ms},
                    {"forward_speedup_vs_first", r.forward_speedup},
-                   {"step_speedup_vs_first", r.step_speedup}});
+                   {"step_speedup_vs_first", r.step_speedup},
+                   {"peak_rss_mib_after_forward", r.peak_rss_mib_forward},
+                   {"peak_rss_mib_after_step", r.peak_rss_mib_step}});
     }
     std::cout << j.dump() << "\n";
     return kExitOk;
@@ -183,19 +213,22 @@ int RunBenchModel(const BenchModelOptions& o) {
             << " runs; speed-up is against the first thread count of the same model\n";
   std::cout << std::left << std::setw(44) << "model" << std::setw(9) << "threads" << std::setw(10)
             << "HxW" << std::setw(18) << "forward ms/pair" << std::setw(10) << "speed-up"
-            << std::setw(22) << "LoRA step ms (bs 2)" << "speed-up\n";
+            << std::setw(22) << "LoRA step ms (bs 2)" << std::setw(10) << "speed-up"
+            << "peak RSS MiB (forward, step)\n";
   for (const auto& r : rows) {
     std::cout << std::left << std::setw(44) << r.model << std::setw(9) << r.threads
               << std::setw(10) << (std::to_string(r.h) + "x" + std::to_string(r.w))
               << std::setw(18) << std::fixed << std::setprecision(2) << r.forward_ms_per_pair
               << std::setw(10) << r.forward_speedup << std::setw(22) << r.lora_step_ms
-              << r.step_speedup << "\n";
+              << std::setw(10) << r.step_speedup << std::setprecision(0) << r.peak_rss_mib_forward
+              << ", " << r.peak_rss_mib_step << "\n";
   }
   return kExitOk;
 }
 
 Command kBenchModel("bench model",
-                    "Forward and LoRA training-step time of config A and the shipped tiny model",
+                    "Forward and LoRA training-step time and peak memory of config A and the shipped "
+                    "tiny model, or of the released configuration",
                     [](CLI::App* app) -> RunFn {
                       auto o = std::make_shared<BenchModelOptions>();
                       app->add_option("--tiny", o->tiny,
@@ -206,6 +239,13 @@ Command kBenchModel("bench model",
                           ->capture_default_str();
                       app->add_option("--iters", o->iters, "timed runs per figure (median)")
                           ->capture_default_str();
+                      app->add_option("--warmup", o->warmup, "untimed runs before them")
+                          ->capture_default_str();
+                      app->add_option("--config", o->config,
+                                      "small (config A and the tiny model) or released (ViT-L/16, "
+                                      "ViT-B, DPT at 512x384, random weights)")
+                          ->capture_default_str()
+                          ->check(CLI::IsMember({"small", "released"}));
                       app->add_flag("--json", o->json, "one JSON array on stdout");
                       return [o] { return RunBenchModel(*o); };
                     });
