@@ -47,100 +47,117 @@ StatusOr<eval::AlignerFigures> Measure(const align::AlignBenchmark& bench, const
   return best;
 }
 
+// The aligner options the rows run: the run config's pseudo-label selection,
+// the solver, threads and device; robust or plain.
+align::AlignOptions RowOptions(const BenchAlignOptions& opt, bool robust) {
+  align::AlignOptions o;
+  o.robust = robust;
+  o.pseudo_labels.cutoff = opt.cutoff;
+  o.pseudo_labels.keep_fraction = opt.keep_fraction;
+  o.pseudo_labels.keep_by = opt.keep_by == "view" ? align::KeepBy::kView : align::KeepBy::kScene;
+  o.pseudo_labels.score =
+      opt.select == "raw" ? align::PseudoLabelScore::kRaw : align::PseudoLabelScore::kCalibrated;
+  if (opt.solver == "eigen") o.solver = align::AlignSolver::kEigen;
+  if (opt.solver == "torch") o.solver = align::AlignSolver::kTorch;
+  o.threads = opt.threads;
+  o.device = opt.device;
+  return o;
+}
+
+struct BenchRows {
+  eval::OfficialFigures official;
+  eval::AlignerFigures plain, robust;              // the solver --solver picks
+  eval::AlignerFigures ceres_plain, ceres_robust;  // with --ceres
+};
+
+StatusOr<BenchRows> MeasureRows(const align::AlignBenchmark& bench, const BenchAlignOptions& opt) {
+  BenchRows rows;
+  auto official = eval::EvaluateOfficial(bench);
+  if (!official.ok()) return official.status().WithContext("official result");
+  rows.official = *official;
+  // --solver ceres: the first rows with the Ceres inner solver too.
+  const align::Optimizer first = opt.solver == "ceres" ? align::OptimizeAlignmentCeres : nullptr;
+  ASSIGN_OR_RETURN(rows.plain, Measure(bench, RowOptions(opt, false), opt.repeat, first));
+  ASSIGN_OR_RETURN(rows.robust, Measure(bench, RowOptions(opt, true), opt.repeat, first));
+  if (opt.ceres) {
+    ASSIGN_OR_RETURN(rows.ceres_plain, Measure(bench, RowOptions(opt, false), opt.repeat, align::OptimizeAlignmentCeres));
+    ASSIGN_OR_RETURN(rows.ceres_robust, Measure(bench, RowOptions(opt, true), opt.repeat, align::OptimizeAlignmentCeres));
+  }
+  return rows;
+}
+
+nlohmann::json FiguresJson(const eval::AlignerFigures& f) {
+  return {{"seconds", f.seconds},
+          {"cpu_seconds", f.cpu_seconds},
+          {"ate_m", f.ate_m},
+          {"afe_pct", f.afe_pct},
+          {"depth_rel_err", f.depth_rel_err},
+          {"iterations", f.iterations},
+          {"auc_calibrated", f.auc_calibrated},
+          {"auc_raw", f.auc_raw},
+          {"pseudo_coverage", f.pseudo_coverage},
+          {"pseudo_outlier_frac", f.pseudo_outlier_frac}};
+}
+
+void PrintJson(const BenchRows& rows, const BenchAlignOptions& opt) {
+  nlohmann::json j;
+  j["official"] = {{"ate_m", rows.official.ate_m}, {"afe_pct", rows.official.afe_pct}};
+  j["plain"] = FiguresJson(rows.plain);
+  j["robust"] = FiguresJson(rows.robust);
+  if (opt.ceres) {
+    j["ceres_plain"] = FiguresJson(rows.ceres_plain);
+    j["ceres_robust"] = FiguresJson(rows.ceres_robust);
+    j["ceres_over_first_cpu_time"] = {{"plain", rows.ceres_plain.cpu_seconds / rows.plain.cpu_seconds},
+                                      {"robust", rows.ceres_robust.cpu_seconds / rows.robust.cpu_seconds}};
+  }
+  std::cout << j.dump() << "\n";
+}
+
+void PrintRow(const char* name, const eval::AlignerFigures& f) {
+  std::printf(
+      "%-8s  %.3f s wall, %.3f s CPU (%d it)  ATE %.4f m  AFE %.3f %%  depth err %.4f  rel rot %.3f deg  "
+      "AUC w %.4f (raw C %.4f)  pseudo-labels %.1f %% of pixels, %.3f %% outliers\n",
+      name, f.seconds, f.cpu_seconds, f.iterations, f.ate_m, f.afe_pct, f.depth_rel_err, f.rre_mean_deg,
+      f.auc_calibrated, f.auc_raw, 100.0 * f.pseudo_coverage, 100.0 * f.pseudo_outlier_frac);
+}
+
+void PrintText(const BenchRows& rows, const align::AlignBenchmark& bench, const BenchAlignOptions& opt) {
+  std::printf("input %s: %d views, %zu pairs, %dx%d, %s, %d thread(s), best of %d\n", opt.input.c_str(),
+              bench.problem.num_views, bench.problem.edges.size(), bench.problem.width, bench.problem.height,
+              opt.device.c_str(), opt.threads, opt.repeat);
+  const std::string rule = opt.keep_fraction > 0
+                               ? "the top " + std::to_string(opt.keep_fraction) + " by " + opt.keep_by
+                               : "above " + std::to_string(opt.cutoff);
+  std::printf("pseudo-labels: %s score, %s\n", opt.select.c_str(), rule.c_str());
+  if (rows.official.present)
+    std::printf("official  ATE %.4f m  AFE %.3f %%\n", rows.official.ate_m, rows.official.afe_pct);
+  PrintRow("plain", rows.plain);
+  PrintRow("robust", rows.robust);
+  std::printf("robust / plain time: %.2fx\n", rows.robust.seconds / rows.plain.seconds);
+  if (!opt.ceres) return;
+  PrintRow("plain-c", rows.ceres_plain);
+  PrintRow("robust-c", rows.ceres_robust);
+  std::printf("ceres / %s CPU time: plain %.2fx, robust %.2fx (wall: %.2fx, %.2fx)\n", opt.solver.c_str(),
+              rows.ceres_plain.cpu_seconds / rows.plain.cpu_seconds,
+              rows.ceres_robust.cpu_seconds / rows.robust.cpu_seconds, rows.ceres_plain.seconds / rows.plain.seconds,
+              rows.ceres_robust.seconds / rows.robust.seconds);
+}
+
 int RunBenchAlign(const BenchAlignOptions& opt) {
   auto bench = align::LoadAlignBenchmark(opt.input);
   if (!bench.ok()) {
     std::cerr << "bench align: " << bench.status() << "\n";
     return kExitUsage;
   }
-  auto official = eval::EvaluateOfficial(*bench);
-  if (!official.ok()) {
-    std::cerr << "bench align: official result: " << official.status() << "\n";
+  auto rows = MeasureRows(*bench, opt);
+  if (!rows.ok()) {
+    std::cerr << "bench align: " << rows.status() << "\n";
     return kExitFailed;
   }
-  align::AlignSolver solver = align::AlignSolver::kAuto;
-  if (opt.solver == "eigen") solver = align::AlignSolver::kEigen;
-  if (opt.solver == "torch") solver = align::AlignSolver::kTorch;
-  // --solver ceres: the first rows with the Ceres inner solver too.
-  const align::Optimizer first = opt.solver == "ceres" ? align::OptimizeAlignmentCeres : nullptr;
-  align::PseudoLabelOptions labels;
-  labels.cutoff = opt.cutoff;
-  labels.keep_fraction = opt.keep_fraction;
-  labels.keep_by = opt.keep_by == "view" ? align::KeepBy::kView : align::KeepBy::kScene;
-  labels.score = opt.select == "raw" ? align::PseudoLabelScore::kRaw : align::PseudoLabelScore::kCalibrated;
-  align::AlignOptions plain_opt;
-  plain_opt.pseudo_labels = labels;
-  plain_opt.solver = solver;
-  plain_opt.robust = false;
-  plain_opt.threads = opt.threads;
-  plain_opt.device = opt.device;
-  align::AlignOptions robust_opt;
-  robust_opt.robust = true;
-  robust_opt.pseudo_labels = labels;
-  robust_opt.solver = solver;
-  robust_opt.threads = opt.threads;
-  robust_opt.device = opt.device;
-  auto plain = Measure(*bench, plain_opt, opt.repeat, first);
-  auto robust = Measure(*bench, robust_opt, opt.repeat, first);
-  StatusOr<eval::AlignerFigures> ceres_plain = eval::AlignerFigures(), ceres_robust = eval::AlignerFigures();
-  if (opt.ceres) {
-    ceres_plain = Measure(*bench, plain_opt, opt.repeat, align::OptimizeAlignmentCeres);
-    ceres_robust = Measure(*bench, robust_opt, opt.repeat, align::OptimizeAlignmentCeres);
-  }
-  for (const auto* r : {&plain, &robust, &ceres_plain, &ceres_robust})
-    if (!r->ok()) {
-      std::cerr << "bench align: " << r->status() << "\n";
-      return kExitFailed;
-    }
-  auto figures = [](const eval::AlignerFigures& f) {
-    return nlohmann::json{{"seconds", f.seconds},
-                          {"ate_m", f.ate_m},
-                          {"afe_pct", f.afe_pct},
-                          {"depth_rel_err", f.depth_rel_err},
-                          {"iterations", f.iterations},
-                          {"auc_calibrated", f.auc_calibrated},
-                          {"auc_raw", f.auc_raw},
-                          {"pseudo_coverage", f.pseudo_coverage},
-                          {"pseudo_outlier_frac", f.pseudo_outlier_frac}};
-  };
   if (opt.json) {
-    nlohmann::json j;
-    j["official"] = {{"ate_m", official->ate_m}, {"afe_pct", official->afe_pct}};
-    j["plain"] = figures(*plain);
-    j["robust"] = figures(*robust);
-    if (opt.ceres) {
-      j["ceres_plain"] = figures(*ceres_plain);
-      j["ceres_robust"] = figures(*ceres_robust);
-      j["ceres_over_first_time"] = {{"plain", ceres_plain->seconds / plain->seconds},
-                                    {"robust", ceres_robust->seconds / robust->seconds}};
-    }
-    std::cout << j.dump() << "\n";
-    return kExitOk;
-  }
-  std::printf("input %s: %d views, %zu pairs, %dx%d, %s, %d thread(s), best of %d\n", opt.input.c_str(),
-              bench->problem.num_views, bench->problem.edges.size(), bench->problem.width,
-              bench->problem.height, opt.device.c_str(), opt.threads, opt.repeat);
-  const std::string rule = opt.keep_fraction > 0
-                               ? "the top " + std::to_string(opt.keep_fraction) + " by " + opt.keep_by
-                               : "above " + std::to_string(opt.cutoff);
-  std::printf("pseudo-labels: %s score, %s\n", opt.select.c_str(), rule.c_str());
-  if (official->present)
-    std::printf("official  ATE %.4f m  AFE %.3f %%\n", official->ate_m, official->afe_pct);
-  auto row = [](const char* name, const eval::AlignerFigures& f) {
-    std::printf(
-        "%-8s  %.3f s wall, %.3f s CPU (%d it)  ATE %.4f m  AFE %.3f %%  depth err %.4f  rel rot %.3f deg  "
-        "AUC w %.4f (raw C %.4f)  pseudo-labels %.1f %% of pixels, %.3f %% outliers\n",
-        name, f.seconds, f.cpu_seconds, f.iterations, f.ate_m, f.afe_pct, f.depth_rel_err, f.rre_mean_deg, f.auc_calibrated,
-        f.auc_raw, 100.0 * f.pseudo_coverage, 100.0 * f.pseudo_outlier_frac);
-  };
-  row("plain", *plain);
-  row("robust", *robust);
-  std::printf("robust / plain time: %.2fx\n", robust->seconds / plain->seconds);
-  if (opt.ceres) {
-    row("plain-c", *ceres_plain);
-    row("robust-c", *ceres_robust);
-    std::printf("ceres / %s time: plain %.2fx, robust %.2fx\n", opt.solver.c_str(),
-                ceres_plain->seconds / plain->seconds, ceres_robust->seconds / robust->seconds);
+    PrintJson(*rows, opt);
+  } else {
+    PrintText(*rows, *bench, opt);
   }
   return kExitOk;
 }
