@@ -2,7 +2,7 @@
 // through the calibrate and the evaluate job on the CPU, at the 512x384 input
 // of a driving frame: seeded random weights (what runs does not depend on
 // their values), a segment of six frames (three calibration images, three test
-// frames, each three pairs in time order), one epoch. The golden tests cover the architecture at small sizes;
+// frames, each frame paired with the next), one epoch. The golden tests cover the architecture at small sizes;
 // this is the size that ships. Minutes of CPU and several GiB of memory, so it
 // carries the ctest label `released`, outside the default set (scripts/test.sh
 // excludes it); run it with `ctest -L released`. It prints each stage's time
@@ -40,8 +40,8 @@ double SecondsSince(std::chrono::steady_clock::time_point t0) {
 class ReleasedContext : public JobContext {
  public:
   explicit ReleasedContext(std::string dir) : dir_(std::move(dir)) { (void)MakeDirs(dir_); }
-  // Each stage's first report, with the time since the job started: the
-  // figures of the note.
+  // Each stage's first progress report, with the time since the job started
+  // (a stage reports after its first chunk of work).
   void Progress(const std::string& stage, double) override {
     if (stage != last_stage_) std::cout << "  [" << SecondsSince(start_) << " s] " << stage << "\n" << std::flush;
     last_stage_ = stage;
@@ -62,6 +62,21 @@ const JobArtifact* Find(const JobResult& r, const std::string& name) {
   return nullptr;
 }
 
+// Random weights predict points on both sides of the camera (the sign of
+// each map's z is the sign of the head's raw output), which no aligner takes:
+// "every point of view 0 is behind its camera". Both heads' last 1x1
+// convolution is scaled down and its z bias set to 2, so every prediction
+// lies about e^2 - 1 in front of its camera, with the random layers' detail
+// on top, and the confidence stays near 2 (log 0.7, above the exclusion).
+void PutPredictionsInFrontOfTheCamera(model::Dust3rImpl& net) {
+  torch::NoGradGuard no_grad;
+  for (auto& p : net.named_parameters()) {
+    const std::string& name = p.key();
+    if (name.find(".dpt.head.4.weight") != std::string::npos) p.value().mul_(0.01);
+    if (name.find(".dpt.head.4.bias") != std::string::npos) p.value().copy_(torch::tensor({0.f, 0.f, 2.f, 0.f}));
+  }
+}
+
 class ReleasedConfigTest : public testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -76,6 +91,7 @@ class ReleasedConfigTest : public testing::Test {
     {
       torch::manual_seed(0);
       auto net = std::make_shared<model::Dust3rImpl>(c);
+      PutPredictionsInFrontOfTheCamera(*net);
       ASSERT_TRUE(model::SaveCheckpoint(*net, root_ + "/released.safetensors", {{"dust3r_config", c.ToJson()}}).ok());
     }
     std::ofstream(root_ + "/released.json") << c.ToJson();
@@ -89,11 +105,14 @@ class ReleasedConfigTest : public testing::Test {
     return {{"model", root_ + "/released.safetensors"},
             {"model_config", root_ + "/released.json"},
             {"calib_images", 3},
-            {"pair_graph", "seq-2"},  // the shipped configs' graph: 3 pairs of 3 frames
+            {"pair_graph", "seq-1"},  // each frame with the next: 2 pairs of 3 frames
             // Random weights predict no geometry, so Eq. 2's focal estimate
             // from their point maps is noise that can come out negative; the
             // synthetic segment's intrinsics stand in (DUSt3R's preset_focal).
             {"align", {{"focal", "known"}}},
+            // Their confidence sits near 2 (log 0.7), under the absolute
+            // cutoff 1.5; the top 30 % are labels, so training steps backward.
+            {"pseudo", {{"keep_fraction", 0.3}}},
             {"device", "cpu"},
             {"threads", 2},
             {"train", {{"epochs", 1}}},
@@ -127,12 +146,14 @@ TEST_F(ReleasedConfigTest, CalibrateAndEvaluateCompleteOnTheCpu) {
   ASSERT_NE(cdiag, nullptr);
   const auto d = nlohmann::json::parse(cdiag->bytes);
   // Every attention linear weight of the released model carries an adapter
-  // (testdata/dust3r/README.md: 192), and one epoch of the three pairs in
-  // batches of two is two steps.
+  // (testdata/dust3r/README.md: 192), and one epoch of the two pairs in a
+  // batch of two is one step.
   EXPECT_EQ(d["lora_layers"].get<int>(), 192);
-  EXPECT_EQ(d["scenes"][0]["pairs"].get<int>(), 3);
-  EXPECT_EQ(d["train_steps"].get<int>(), 2);
+  EXPECT_EQ(d["scenes"][0]["pairs"].get<int>(), 2);
+  EXPECT_EQ(d["train_steps"].get<int>(), 1);
   EXPECT_EQ(d["scenes"][0]["frames"], nlohmann::json({0, 1, 2}));
+  EXPECT_GT(d["scenes"][0]["pseudo_coverage"].get<double>(), 0.1);
+  EXPECT_GT(d["train_first_loss"].get<double>(), 0.0);  // 0: no labelled pixel, no backward
   EXPECT_TRUE(std::isfinite(d["train_first_loss"].get<double>()));
   for (const char* k : {"seconds_load", "seconds_predict", "seconds_align"})
     std::cout << "  " << k << " " << d["scenes"][0][k].get<double>() << "\n";
