@@ -30,7 +30,9 @@ struct BenchAlignOptions {
   double keep_fraction = 0.0;
   std::string keep_by = "scene";
   std::string select = "calibrated";
-  bool ceres = true;  // the Ceres comparison rows
+  // The Ceres comparison rows: same accuracy at 119-174x the CPU time of the
+  // Eigen solver on ga_64x48 (docs/DESIGN.md), so a cross-check asked for.
+  bool ceres = false;
   bool json = false;
 };
 
@@ -178,7 +180,7 @@ const Command kBenchAlign(
           ->capture_default_str()
           ->check(CLI::IsMember({"auto", "eigen", "torch", "ceres"}));
       app->add_flag("--ceres,!--no-ceres", o->ceres,
-                    "also run both aligners with the Ceres inner solver and print the time ratio (default on)");
+                    "also run both aligners with the Ceres inner solver and print the time ratio (minutes)");
       app->add_option("--cutoff", o->cutoff, "pseudo-label cutoff (pseudo.cutoff)")->capture_default_str();
       app->add_option("--keep-fraction", o->keep_fraction, "keep this top fraction instead (pseudo.keep_fraction)")
           ->capture_default_str()
