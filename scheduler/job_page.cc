@@ -11,9 +11,6 @@ using nlohmann::json;
 
 namespace {
 
-constexpr const char* kStateNames[] = {"pending",   "queued", "running",
-                                       "succeeded", "failed", "cancelled"};
-
 // Percent-encoding of a query parameter's value (scene ids are free text).
 std::string EncodeQueryValue(const std::string& s) {
   std::string out;
@@ -46,6 +43,13 @@ std::string StatesParam(const storage::JobFilter& f) {
 
 }  // namespace
 
+StatusOr<storage::JobState> ParseStateParam(const std::string& param, const std::string& name) {
+  auto s = storage::ParseJobState(name);
+  if (s.ok()) return s;
+  return InvalidArgument("'" + param + "': '" + name +
+                         "' is not a job state (pending, queued, running, succeeded, failed, cancelled)");
+}
+
 std::optional<int64_t> ParseWholeNumber(const std::string& text) {
   try {
     size_t used = 0;
@@ -63,14 +67,8 @@ StatusOr<JobPageQuery> ParseJobPageQuery(const std::string& state, const std::st
   while (start < state.size()) {
     size_t comma = state.find(',', start);
     if (comma == std::string::npos) comma = state.size();
-    const std::string name = state.substr(start, comma - start);
-    auto s = storage::ParseJobState(name);
-    if (!s.ok()) {
-      return InvalidArgument("'state': '" + name +
-                             "' is not a job state (pending, queued, running, succeeded, failed, "
-                             "cancelled)");
-    }
-    q.filter.states.push_back(*s);
+    ASSIGN_OR_RETURN(storage::JobState s, ParseStateParam("state", state.substr(start, comma - start)));
+    q.filter.states.push_back(s);
     start = comma + 1;
   }
   q.filter.scene = scene;
@@ -120,7 +118,8 @@ std::string RenderJobPageControls(const std::string& run, const json& view) {
   const std::string chosen = StatesParam(q.filter);
   std::string h = "<form id=\"job-filter\" method=\"get\" action=\"" + base +
                   "\">state <select name=\"state\"><option value=\"\">any</option>";
-  for (const char* s : kStateNames) {
+  for (int i = 0; i < 6; ++i) {  // every storage::JobState
+    const std::string s = storage::JobStateName(static_cast<storage::JobState>(i));
     h += std::string("<option") + (chosen == s ? " selected" : "") + ">" + s + "</option>";
   }
   h += "</select> scene <input name=\"scene\" value=\"" + EscapeHtml(q.filter.scene) +

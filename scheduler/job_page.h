@@ -26,6 +26,10 @@ struct JobPageQuery {
   std::string QueryString(int64_t page) const;
 };
 
+// One job state named in request parameter `param` (the run page's `state`,
+// STATUS's `states`); a name that is none is InvalidArgument naming both.
+StatusOr<storage::JobState> ParseStateParam(const std::string& param, const std::string& name);
+
 // A URL's decimal number, nullopt when the text is anything else.
 std::optional<int64_t> ParseWholeNumber(const std::string& text);
 

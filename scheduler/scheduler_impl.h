@@ -2,6 +2,7 @@
 // loop and the worker side) and scheduler_requests.cc (client requests).
 #pragma once
 
+#include <array>
 #include <deque>
 #include <map>
 #include <memory>
@@ -129,6 +130,9 @@ struct Scheduler::Impl {
   Status AdoptRun(const std::string& run);
   nlohmann::json JobJson(const storage::JobRecord& j) const;
   nlohmann::json RunSummary(const storage::RunRecord& run);
+  // A run's job counts by state (indexed by storage::JobState) and its state:
+  // the table's counters for a run in memory, one aggregate query otherwise.
+  std::array<int64_t, 6> RunCountsOf(const storage::RunRecord& run, std::string* state);
 
   SchedulerOptions options;
   const Clock* clock;

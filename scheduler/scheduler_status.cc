@@ -4,6 +4,7 @@
 // at a time (`jobs_limit`, `jobs_offset`, filters `states` and `scene`).
 #include <algorithm>
 
+#include "scheduler/job_page.h"
 #include "scheduler/job_worker.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -33,29 +34,12 @@ json CountsJson(const Counts& by_state) {
 StatusOr<storage::JobFilter> StatusFilter(const json& body) {
   storage::JobFilter f;
   for (const auto& s : body.value("states", json::array())) {
-    auto state = storage::ParseJobState(s.get<std::string>());
-    if (!state.ok()) {
-      return InvalidArgument("status: 'states': '" + s.get<std::string>() +
-                             "' is not a job state (pending, queued, running, succeeded, failed, "
-                             "cancelled)");
-    }
+    auto state = web::ParseStateParam("states", s.get<std::string>());
+    if (!state.ok()) return InvalidArgument("status: " + state.status().message());
     f.states.push_back(*state);
   }
   f.scene = body.value("scene", "");
   return f;
-}
-
-// How many jobs pass `f`, from the counts alone; -1 when a scene filter
-// leaves it unknown.
-int64_t MatchedByCounts(const std::array<int64_t, 6>& counts, const storage::JobFilter& f) {
-  if (!f.scene.empty()) return -1;
-  int64_t n = 0;
-  for (size_t i = 0; i < counts.size(); ++i) {
-    if (f.states.empty() || std::count(f.states.begin(), f.states.end(), static_cast<JobState>(i))) {
-      n += counts[i];
-    }
-  }
-  return n;
 }
 
 }  // namespace
@@ -79,23 +63,27 @@ json Scheduler::Impl::JobJson(const JobRecord& j) const {
   return o;
 }
 
-json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
-  json o = {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag}};
+std::array<int64_t, 6> Scheduler::Impl::RunCountsOf(const storage::RunRecord& run, std::string* state) {
   std::array<int64_t, 6> counts{};
   if (table.HasRun(run.id)) {
     auto live = table.RunCounts(run.id);
     std::copy(live.begin(), live.end(), counts.begin());
-    o["state"] = table.RunState(run.id);
+    *state = table.RunState(run.id);
   } else {
     auto stored = store->CountJobs(run.id);
     if (stored.ok()) counts = *stored;
-    o["state"] = run.status;
+    *state = run.status;
   }
-  o["counts"] = CountsJson(counts);
+  return counts;
+}
+
+json Scheduler::Impl::RunSummary(const storage::RunRecord& run) {
+  std::string state;
+  const std::array<int64_t, 6> counts = RunCountsOf(run, &state);
   int64_t total = 0;
   for (int64_t n : counts) total += n;
-  o["jobs_total"] = total;
-  return o;
+  return {{"run", run.id}, {"created", run.created_ms}, {"tag", run.tag},
+          {"state", state}, {"counts", CountsJson(counts)}, {"jobs_total", total}};
 }
 
 void Scheduler::Impl::HandleStatus(const Message& m) {
@@ -128,12 +116,10 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   }
   auto run = store->GetRun(id);
   if (!run.ok()) return ReplyError(m, ErrorCodeFor(run.status()), run.status().message());
-  json summary = RunSummary(*run);
-  std::array<int64_t, 6> counts{};
-  for (size_t i = 0; i < counts.size(); ++i) {
-    counts[i] = summary["counts"][storage::JobStateName(static_cast<JobState>(i))].get<int64_t>();
-  }
-  const int64_t total = summary["jobs_total"].get<int64_t>();
+  std::string state;
+  const std::array<int64_t, 6> counts = RunCountsOf(*run, &state);
+  int64_t total = 0;
+  for (int64_t n : counts) total += n;
   if (!paged && total > kMaxStatusJobs) {
     return ReplyError(m, "bad_request",
                       "status: run " + id + " has " + std::to_string(total) +
@@ -143,7 +129,7 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
                           "RUN --limit N --page P: this client is older than paged STATUS)");
   }
   json list = json::array();
-  int64_t matched = MatchedByCounts(counts, *filter);
+  int64_t matched = filter->CountMatching(counts).value_or(-1);
   bool has_next = false;
   if (table.HasRun(id)) {
     int64_t walked = 0;
@@ -163,8 +149,8 @@ void Scheduler::Impl::HandleStatus(const Message& m) {
   json reply = {{"run", id},
                 {"tag", run->tag},
                 {"created", run->created_ms},
-                {"state", summary["state"]},
-                {"counts", summary["counts"]},
+                {"state", state},
+                {"counts", CountsJson(counts)},
                 {"jobs_total", total},
                 {"jobs_matched", matched >= 0 ? json(matched) : json(nullptr)},
                 {"jobs_offset", offset},

@@ -157,16 +157,11 @@ StatusOr<json> RunView(storage::Store& store, const Snapshot& live, const std::s
                                                 page.per_page + 1));
   const bool has_next = static_cast<int64_t>(jobs.size()) > page.per_page;
   if (has_next) jobs.pop_back();
-  json matched = nullptr;
-  if (page.filter.scene.empty()) {
-    if (page.filter.states.empty()) {
-      matched = total;
-    } else {
-      int64_t n = 0;
-      for (storage::JobState s : page.filter.states) n += counts[storage::JobStateName(s)].get<int64_t>();
-      matched = n;
-    }
-  }
+  std::array<int64_t, 6> by_state{};
+  for (size_t i = 0; i < by_state.size(); ++i)
+    by_state[i] = counts[storage::JobStateName(static_cast<storage::JobState>(i))].get<int64_t>();
+  const std::optional<int64_t> n = page.filter.CountMatching(by_state);
+  const json matched = n ? json(*n) : json(nullptr);
   json rows = json::array();
   for (const auto& j : jobs) rows.push_back(JobRow(j, live));
   return json{{"run", run.id},         {"tag", run.tag},   {"created", run.created_ms},

@@ -73,6 +73,9 @@ struct JobFilter {
   std::string scene;             // jobs whose scenes hold this one
   bool Matches(const JobRecord& job) const;
   bool empty() const { return states.empty() && scene.empty(); }
+  // How many of a run's jobs pass, from its counts by state (indexed by
+  // JobState); nullopt when a scene filter needs the rows themselves.
+  std::optional<int64_t> CountMatching(const std::array<int64_t, 6>& by_state) const;
 };
 
 // A result's artifact before it is stored.

@@ -27,6 +27,17 @@ bool JobFilter::Matches(const JobRecord& job) const {
   return scene.empty() || std::find(job.scenes.begin(), job.scenes.end(), scene) != job.scenes.end();
 }
 
+std::optional<int64_t> JobFilter::CountMatching(const std::array<int64_t, 6>& by_state) const {
+  if (!scene.empty()) return std::nullopt;
+  int64_t n = 0;
+  for (size_t i = 0; i < by_state.size(); ++i) {
+    if (states.empty() || std::find(states.begin(), states.end(), static_cast<JobState>(i)) != states.end()) {
+      n += by_state[i];
+    }
+  }
+  return n;
+}
+
 StatusOr<std::vector<JobRecord>> Store::ListJobPage(const std::string& run, const JobFilter& filter,
                                                     int64_t offset, int64_t limit) {
   std::string sql = "SELECT " + JobColumnsWithoutSpec() + " FROM jobs WHERE run = ?";

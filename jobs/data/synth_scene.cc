@@ -4,6 +4,7 @@
 // that changing the domain never moves a building.
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include <Eigen/Geometry>
 
@@ -162,6 +163,13 @@ void AddSidewalk(Rng& rng, int side, float z_begin, float z_end, Scene* s) {
                              Eigen::Vector3f(0.62f, 0.60f, 0.57f), uint32_t(rng.Uniform() * 4e9)));
 }
 
+// How far along the street (world z) the scenery reaches: from behind the
+// first frame's camera to well past where the last frame looks.
+std::pair<float, float> SceneryExtent(const Scene& s) {
+  const float duration = float(s.options.frames / s.options.fps);
+  return {-40.0f, (s.speed + s.speed_amp) * duration + 160};
+}
+
 void AddStreet(Rng& rng, Scene* s);
 void AddClutter(uint64_t scene_seed, Scene* s);
 
@@ -213,8 +221,7 @@ void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
 void AddStreet(Rng& rng, Scene* s) {
   const SynthOptions& options = s->options;
   const float duration = float(options.frames / options.fps);
-  const float z_begin = -40;
-  const float z_end = (s->speed + s->speed_amp) * duration + 160;
+  const auto [z_begin, z_end] = SceneryExtent(*s);
   const float kerb_x = s->road_half, facade_x = s->road_half + s->sidewalk;
 
   for (int side = -1; side <= 1; side += 2) {
@@ -302,14 +309,11 @@ void AddClutter(uint64_t scene_seed, Scene* s) {
   // Its own stream: the camera path and intrinsics drawn before stay those of
   // the street with the same seed, and the clutter never shifts them.
   Rng rng(scene_seed ^ 0xC1077E4ULL);
-  const SynthOptions& options = s->options;
   // A livelier path than a street's: lane changes and turns, so that the
   // pairs' motion is not always straight ahead.
   s->yaw_amp = float(rng.Uniform(0.02, 0.12));
   s->sway_amp = float(rng.Uniform(0.1, 1.0));
-  const float duration = float(options.frames / options.fps);
-  const float z_begin = -40;
-  const float z_end = (s->speed + s->speed_amp) * duration + 160;
+  const auto [z_begin, z_end] = SceneryExtent(*s);
   for (int side = -1; side <= 1; side += 2) AddSidewalk(rng, side, z_begin, z_end, s);
   // The camera's corridor: its lane plus its sway, up to above its height.
   const float corridor = 1.8f + s->sway_amp;
