@@ -7,7 +7,8 @@
 // success, the stages seen in a snapshot); the gauges that describe state
 // (jobs by state and kind, workers connected, artifact bytes) are set at
 // scrape time on the HTTP thread from the store and the newest snapshot, so
-// they are never stale by more than one loop iteration.
+// they are never staler than one snapshot (Ops::kPublishMs), and a run the
+// store calls finished is counted as finished.
 //
 // Series:
 //   fleetcal_jobs{kind,state}                       gauge

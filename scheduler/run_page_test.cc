@@ -143,6 +143,21 @@ TEST_F(RunPageTest, ARunInTheSnapshotIsCountedByItsTallyOthersByTheStore) {
   }
   EXPECT_EQ(GetJson("/api/runs/run-live")["counts"]["queued"], 40);
 
+  // A run that ended after the snapshot was taken: the store says so first,
+  // and its counts are the store's, not the snapshot's older tally.
+  MakeRun("run-ended", 6, "succeeded");
+  RunTally before_end;
+  before_end.state = "active";
+  before_end.by_kind["evaluate"] = {0, 0, 3, 0, 0, 0};
+  s.runs["run-ended"] = before_end;
+  board_.Publish(std::make_shared<Snapshot>(s));
+  json ended = GetJson("/api/runs/run-ended")["counts"];
+  EXPECT_EQ(ended["running"], 1) << ended;  // job 2 of StateOf, not the tally's 3
+  EXPECT_EQ(ended["succeeded"], 1) << ended;
+  m = Scrape();
+  EXPECT_EQ(m["fleetcal_jobs{kind=\"evaluate\",state=\"running\"}"], 0);
+  s.runs.erase("run-ended");
+
   // A finished run changes only through a RETRY, which loads it into the
   // table: its count is kept while table_loads stays, read again once it moves.
   JobRecord j = *store_->GetJob("run-done.j1000");

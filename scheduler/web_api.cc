@@ -105,7 +105,12 @@ json CountsByState(const RunCounts::Counts& c, int64_t* total) {
 
 StatusOr<RunCounts::Counts> RunCounts::Get(storage::Store& store, const Snapshot& live,
                                            const storage::RunRecord& run) {
-  if (auto t = live.runs.find(run.id); t != live.runs.end()) return CountsOfTally(t->second);
+  // The store learns that a run ended before a snapshot does (the loop writes
+  // the run's end, evicts it, and publishes within kPublishMs): the tally of a
+  // run the store calls finished is from before its last jobs ended.
+  if (run.status == "active") {
+    if (auto t = live.runs.find(run.id); t != live.runs.end()) return CountsOfTally(t->second);
+  }
   if (live.table_loads != loads_) {
     finished_.clear();
     loads_ = live.table_loads;

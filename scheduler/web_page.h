@@ -49,9 +49,10 @@ namespace fleetcal::scheduler::web {
 using nlohmann::json;
 
 // --- JSON views (web_api.cc) -----------------------------------------------
-// Job counts of runs by (kind, state), for the run list and /metrics. A run
-// the loop holds in memory is counted by the loop's counters (the
-// snapshot's tally: no read of its jobs). A run outside it is finished and
+// Job counts of runs by (kind, state), for the run list and /metrics. An
+// active run the loop holds in memory is counted by the loop's counters (the
+// snapshot's tally: no read of its jobs). A finished run is counted from the
+// store, even while a snapshot older than its end still holds its tally; it
 // changes only once a RETRY loads it back, which moves the snapshot's
 // table_loads: its store count is kept until then. Not thread-safe: used
 // under the lock of the store it reads.
