@@ -90,6 +90,9 @@ add_dependencies(promote_kill_test fleetcal fleetcal_test_worker)
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
 add_test(NAME e2e_study COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_study.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_study PROPERTIES TIMEOUT 600 LABELS e2e)
+
+add_test(NAME e2e_pretrain COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_pretrain.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_pretrain PROPERTIES TIMEOUT 600 LABELS e2e)
 endif()
 
 # Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.

@@ -421,13 +421,13 @@ int RunPretrain(PretrainOptions o) {
       acc_n = 0;
     }
     if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
-      if (auto st = SaveRun(*net, head.get(), opt, o, step + 1, elapsed(), *device); !st.ok())
+      if (auto st = SaveRun(*net, head ? head.get() : nullptr, opt, o, step + 1, elapsed(), *device); !st.ok())
         spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
     }
   }
   eval_all(step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
   if (!o.out.empty() && o.steps > 0) {
-    if (auto st = SaveRun(*net, head.get(), opt, o, step, elapsed(), *device); !st.ok()) {
+    if (auto st = SaveRun(*net, head ? head.get() : nullptr, opt, o, step, elapsed(), *device); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
       return kExitFailed;
     }
