@@ -93,6 +93,8 @@ set_tests_properties(e2e_study PROPERTIES TIMEOUT 600 LABELS e2e)
 
 add_test(NAME e2e_pretrain COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_pretrain.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_pretrain PROPERTIES TIMEOUT 600 LABELS e2e)
+add_test(NAME e2e_probe COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_probe.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(e2e_probe PROPERTIES TIMEOUT 600 LABELS e2e)
 endif()
 
 # Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.

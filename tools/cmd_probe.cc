@@ -10,7 +10,10 @@
 //    against how wrong it is.
 //  - trajectories: the evaluate job's own test frames, pair graph and global
 //    alignment with this model (pretrained, no adapter), and the ATE over that
-//    of a trajectory collapsed to one point (1: no motion recovered).
+//    of a trajectory collapsed to one point (1: no motion recovered). With
+//    --oracle the same alignment runs on the ground truth's point maps instead
+//    of the model's: the ATE the pair graph and the aligner reach with perfect
+//    pairs, the floor under any base model or adapter.
 #include <algorithm>
 #include <cmath>
 #include <iostream>
@@ -45,6 +48,7 @@ struct ProbeOptions {
   int batch = 8;
   int threads = 2;
   bool json = false;
+  bool oracle = false;
 };
 
 struct TrajectoryProbe {
@@ -53,10 +57,33 @@ struct TrajectoryProbe {
   double collapsed_m = NAN;
 };
 
+// Every edge's maps replaced by the ground truth's, in view i's frame, at a
+// confidence (log C = 3) near the top of what the model predicts; a pixel with
+// no ground-truth depth keeps the model's point at the lowest confidence.
+void ReplaceByGroundTruth(const jobs::ViewSet& views, align::AlignProblem* problem) {
+  constexpr float kValidConf = 20.0f;
+  constexpr float kInvalidConf = 1.0f;
+  for (auto& e : problem->edges) {
+    std::vector<float> pts;
+    std::vector<uint8_t> valid;
+    for (int side = 0; side < 2; ++side) {
+      jobs::GtPointsInCam(views, e.i, side == 0 ? e.i : e.j, &pts, &valid);
+      std::vector<float>& dst = side == 0 ? e.pts_i : e.pts_j;
+      std::vector<float>& conf = side == 0 ? e.conf_i : e.conf_j;
+      for (size_t p = 0; p < valid.size(); ++p) {
+        conf[p] = valid[p] ? kValidConf : kInvalidConf;
+        if (valid[p]) std::copy(pts.begin() + 3 * p, pts.begin() + 3 * p + 3, dst.begin() + 3 * p);
+      }
+    }
+  }
+}
+
 // The evaluate job's pretrained path on one segment: test frames, pair graph,
-// DUSt3R on every edge, global alignment, ATE; beside it the collapsed ATE.
+// DUSt3R on every edge (or the ground truth, `oracle`), global alignment, ATE;
+// beside it the collapsed ATE.
 StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentEntry& entry,
-                                          const jobs::RunConfig& cfg, const std::string& device) {
+                                          const jobs::RunConfig& cfg, const std::string& device,
+                                          bool oracle) {
   ASSIGN_OR_RETURN(data::Segment seg, data::ReadSegment(entry.path));
   if (!seg.has_poses()) return InvalidArgument(entry.path + ": no ground-truth poses for the ATE");
   const std::vector<int> positions = jobs::TestPositions(seg.frames.size(), cfg);
@@ -66,6 +93,10 @@ StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentE
   ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, size, mc.patch_size));
   ASSIGN_OR_RETURN(auto edges, jobs::PairGraph(static_cast<int>(views.images.size()), cfg.pair_graph));
   ASSIGN_OR_RETURN(align::AlignProblem problem, jobs::PredictPairs(net, views, edges, device, nullptr, "probe"));
+  if (oracle) {
+    if (views.gt_depth.empty()) return InvalidArgument(entry.path + ": no ground-truth depth for --oracle");
+    ReplaceByGroundTruth(views, &problem);
+  }
   // The config's align.focal too: "known" aligns with the segment's intrinsics, as the job does.
   ASSIGN_OR_RETURN(align::AlignOptions align_options,
                    jobs::AlignOptionsForViews(cfg, views, jobs::SegmentRef{seg.id, entry.path}));
@@ -150,10 +181,10 @@ int RunProbe(const ProbeOptions& o) {
     json rows = json::array();
     std::vector<double> ratios;
     if (!o.json)
-      std::printf("\ntest-frame trajectories of %s (pair graph %s)\n%-18s %8s %12s %8s\n", o.ate_list.c_str(),
-                  cfg.pair_graph.c_str(), "scene", "ATE m", "collapsed m", "ratio");
+      std::printf("\ntest-frame trajectories of %s (pair graph %s%s)\n%-18s %8s %12s %8s\n", o.ate_list.c_str(),
+                  cfg.pair_graph.c_str(), o.oracle ? ", ground-truth point maps" : "", "scene", "ATE m", "collapsed m", "ratio");
     for (const auto& e : *entries) {
-      auto t = ProbeTrajectory(net, e, cfg, device);
+      auto t = ProbeTrajectory(net, e, cfg, device, o.oracle);
       if (!t.ok()) {
         std::cerr << "probe: " << o.ate_list << ":" << e.line << ": " << t.status().message() << "\n";
         return kExitFailed;
@@ -164,6 +195,7 @@ int RunProbe(const ProbeOptions& o) {
       if (!o.json) std::printf("%-18s %8.3f %12.3f %8.3f\n", t->scene.c_str(), t->ate_m, t->collapsed_m, ratio);
     }
     out["trajectories"] = rows;
+    out["oracle"] = o.oracle;
     out["median_ate_ratio"] = eval::MedianOfFinite(ratios);
     if (!o.json) std::printf("median ATE / collapsed: %.3f\n", eval::MedianOfFinite(ratios));
   }
@@ -184,6 +216,9 @@ Command kProbe("probe", "Measure whether a base model sees the motion between fr
                      ->capture_default_str();
                  app->add_option("--batch", o->batch, "pairs per forward pass")->capture_default_str();
                  app->add_option("--threads", o->threads, "torch threads")->capture_default_str();
+                 app->add_flag("--oracle", o->oracle,
+                               "--ate: align the ground truth's point maps instead of the model's (the floor of the "
+                               "pair graph and the aligner)");
                  app->add_flag("--json", o->json, "one JSON object");
                  return [o]() -> int {
                    if (o->pairs_list.empty() && o->ate_list.empty()) {
