@@ -8,6 +8,7 @@
 #     its curve goes on from the step it stopped at (no step twice), with the
 #     learning rate an uninterrupted run has at the same steps, and ends at
 #     --steps;
+#   - --size with --init trains the loaded weights at another input;
 #   - a 3D run starts from CroCo's weights (--init), and its weights move;
 #   - --resume without a checkpoint is refused, naming the missing file.
 #   tests/e2e_pretrain.sh BUILD_DIR
@@ -17,7 +18,7 @@ e2e_init "${1:-build}" e2e-pretrain
 
 "$fleetcal" synth --out "$work/data" --segments 2 --frames 16 --size 64x48 --domain day --seed 9 \
   > "$work/synth.log" 2>&1 || fail "synth"
-common=(--train "$work/data/segments.txt" --eval "$work/data/segments.txt" --size 64x48
+common=(--train "$work/data/segments.txt" --eval "$work/data/segments.txt"
   --enc 32/1/2 --dec 32/1/2 --batch 2 --max-gap 3 --eval-gaps 1 2 --eval-pairs 2 --eval-every 10
   --log-every 1 --warmup 4 --lr 1e-3 --threads 1 --seed 3)
 check_checkpoint() {  # PREFIX STEP [completion]
@@ -31,7 +32,7 @@ check_checkpoint() {  # PREFIX STEP [completion]
 }
 
 # CroCo, then a 3D run from its weights (each saving every 5 steps).
-"$fleetcal" pretrain "${common[@]}" --objective croco --steps 12 --save-every 5 --out "$work/croco" \
+"$fleetcal" pretrain "${common[@]}" --size 64x48 --objective croco --steps 12 --save-every 5 --out "$work/croco" \
   > "$work/croco.log" 2>&1 || fail "croco pretraining"
 check_checkpoint "$work/croco" 12 completion
 "$fleetcal" pretrain "${common[@]}" --steps 30 --save-every 5 --init "$work/croco.safetensors" \
@@ -64,6 +65,18 @@ for s, lr in part:
     assert s in full, f"step {s} is not in the uninterrupted run's curve"
     assert abs(lr - full[s]) <= 1e-9 + 1e-6 * full[s], f"step {s}: lr {lr} resumed, {full[s]} uninterrupted"
 PY
+
+# The same weights trained at a larger input (RoPE has no grid size): the
+# saved config says the new size; a size that is no multiple of the patch is refused.
+"$fleetcal" pretrain "${common[@]}" --steps 3 --init "$work/croco.safetensors" --size 96x64 \
+  --out "$work/wide" > "$work/wide.log" 2>&1 || fail "a 3D run at a larger input"
+python3 -c 'import json,sys; c=json.load(open(sys.argv[1]))["constructor_args"]; assert c["img_size"]==[64,96], c["img_size"]' \
+  "$work/wide.json" || fail "the run at 96x64 did not save its input size"
+if "$fleetcal" pretrain "${common[@]}" --steps 3 --init "$work/croco.safetensors" --size 100x64 \
+  --out "$work/odd" > "$work/odd.log" 2>&1; then
+  fail "--size 100x64 (not a multiple of the patch) was accepted"
+fi
+grep -q "100x64" "$work/odd.log" || fail "the refusal does not name the size"
 
 # Resuming what was never saved is refused, naming the file.
 if "$fleetcal" pretrain "${common[@]}" --steps 30 --out "$work/never" --resume > "$work/never.log" 2>&1; then

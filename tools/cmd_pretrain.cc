@@ -61,6 +61,7 @@ struct PretrainOptions {
   double conf_alpha = 0.2;
   int width = 128;
   int height = 96;
+  bool size_given = false;  // --size with --init: the loaded model's input changes to it
   GapSampler gaps;
   PairOrder order = PairOrder::kRandom;
   std::string order_name = "random";
@@ -252,6 +253,12 @@ int RunPretrain(PretrainOptions o) {
       return kExitUsage;
     }
     net = *loaded;
+    if (o.size_given && !o.resume) {
+      if (auto st = net->SetInputSize(o.height, o.width); !st.ok()) {
+        spdlog::error("pretrain: --size {}x{}: {}", o.width, o.height, st.message());
+        return kExitUsage;
+      }
+    }
   } else {
     model::Dust3rConfig config = TinyConfig(o);
     if (auto st = config.Check(); !st.ok()) {
@@ -466,7 +473,11 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                         ->capture_default_str();
                     app->add_option("--conf-alpha", o->conf_alpha, "Eq. 13's alpha: C * l_regr - alpha * log C")
                         ->capture_default_str();
-                    app->add_option("--size", *size, "model input WxH (a new model)")->capture_default_str();
+                    auto* size_option =
+                        app->add_option("--size", *size,
+                                        "model input WxH (a new model; with --init, the loaded weights are "
+                                        "trained at this input: RoPE has no grid size)")
+                            ->capture_default_str();
                     app->add_option("--min-gap", o->gaps.min_gap, "smallest frame gap of a pair")->capture_default_str();
                     app->add_option("--max-gap", o->gaps.max_gap, "largest frame gap of a pair")->capture_default_str();
                     app->add_option("--gap-power", o->gaps.power, "gap d drawn with weight d^power")
@@ -497,7 +508,8 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                         ->capture_default_str();
                     app->add_option("--mask-ratio", o->mask_ratio, "croco: share of view 1's patches masked")
                         ->capture_default_str();
-                    return [o, size, enc, dec]() -> int {
+                    return [o, size, enc, dec, size_option]() -> int {
+                      o->size_given = size_option->count() > 0;
                       char x = 0;
                       std::istringstream in(*size);
                       if (!(in >> o->width >> x >> o->height) || x != 'x' ||

@@ -30,6 +30,15 @@ std::string JoinSome(const std::vector<std::string>& names, size_t limit = 8) {
 
 }  // namespace
 
+Status Dust3rImpl::SetInputSize(int height, int width) {
+  Dust3rConfig c = config_;
+  c.img_size_h = height;
+  c.img_size_w = width;
+  RETURN_IF_ERROR(c.Check());
+  config_ = c;
+  return Status::Ok();
+}
+
 Dust3rImpl::Dust3rImpl(const Dust3rConfig& c, const torch::TensorOptions& o) : config_(c) {
   const bool meta = o.device().type() == torch::kMeta || SkipInitGuard::active();
   mask_token_ = register_parameter("mask_token", torch::zeros({1, 1, c.dec_embed_dim}, o));

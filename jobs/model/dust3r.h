@@ -64,6 +64,10 @@ class Dust3rImpl : public torch::nn::Module {
                               const torch::Tensor& visible1);
 
   const Dust3rConfig& config() const { return config_; }
+  // The input size the model is run and saved at. RoPE has no grid size, so
+  // the same weights take any multiple of the patch size (more tokens per
+  // image at a larger one); refused otherwise.
+  Status SetInputSize(int height, int width);
   // Every Linear of the model with its module path ("enc_blocks.0.attn.qkv").
   std::vector<std::pair<std::string, std::shared_ptr<LinearImpl>>> NamedLinears();
   // Parameters without the DPT aliases (each tensor once), for optimizers.
