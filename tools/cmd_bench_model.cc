@@ -18,6 +18,7 @@
 #include <sys/resource.h>
 
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "jobs/model/dust3r.h"
@@ -127,6 +128,10 @@ StatusOr<Row> Measure(const Subject& s, int threads, const BenchModelOptions& o)
                             }) /
                             2.0;
   row.peak_rss_mib_forward = PeakRssMib();
+  // Said as soon as it is known: the LoRA step of a large model may not fit
+  // in memory, and the forward figures must survive that.
+  spdlog::info("bench model: {}, {} threads: forward {:.1f} ms a pair, peak RSS {:.0f} MiB", s.name, threads,
+               row.forward_ms_per_pair, row.peak_rss_mib_forward);
   ASSIGN_OR_RETURN(int layers, model::ApplyLora(*net, model::LoraOptions{}));
   (void)layers;
   train::FinetuneOptions fo;
@@ -145,6 +150,8 @@ StatusOr<Row> Measure(const Subject& s, int threads, const BenchModelOptions& o)
   });
   if (!failed.ok()) return failed;
   row.peak_rss_mib_step = PeakRssMib();
+  spdlog::info("bench model: {}, {} threads: LoRA step {:.1f} ms (batch 2), peak RSS {:.0f} MiB", s.name, threads,
+               row.lora_step_ms, row.peak_rss_mib_step);
   return row;
 }
 
