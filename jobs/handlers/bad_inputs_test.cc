@@ -1,4 +1,4 @@
-// Bad inputs through the calibrate and evaluate handlers (issue 7): truncated
+// Bad inputs through the calibrate and evaluate handlers: truncated
 // and corrupt images, a segment with too few frames, frames of mixed sizes, a
 // model whose predictions are infinite or NaN, and an adapter input that is not
 // an adapter. Each must come back as a Status that names the thing (scene,
@@ -70,6 +70,9 @@ class BadInputsTest : public testing::Test {
             {"threads", 1},
             {"device", "cpu"},
             {"lora", {{"rank", 2}, {"alpha", 2}}},
+            // The top 30 % by weight: an untrained model's confidence never
+            // reaches the paper's absolute cutoff.
+            {"pseudo", {{"keep_fraction", 0.3}}},
             {"train", {{"epochs", 1}}},
             {"eval", {{"every", 4}, {"max_frames", 3}}}};
     if (model != "shipped") c["model"] = root_ + "/" + model + ".safetensors";
@@ -186,6 +189,36 @@ TEST_F(BadInputsTest, InfiniteOrNanPredictionsFailPermanently) {
   for (const char* kind : {"calibrate", "evaluate"}) {
     ExpectPermanentFailure(kind, "good", {"good", "NaN or infinite"}, "overflow");
   }
+}
+
+TEST_F(BadInputsTest, ASelectionThatKeepsTooFewLabelsFailsPermanentlyNamingTheNumbers) {
+  // A cutoff no pixel passes, and a top fraction below the floor of labels a
+  // scene needs: either would fine-tune on (almost) nothing and store the base
+  // model as an adapter. The job fails instead, naming the scene, how many
+  // pixels it considered and kept, and the threshold that did it.
+  const int64_t considered = 2 * 6 * 64 * 48;  // 3 images: 6 ordered pairs of two 64x48 maps
+  struct Case {
+    nlohmann::json pseudo;
+    std::vector<std::string> needles;
+  };
+  for (const Case& c : std::vector<Case>{
+           {{{"cutoff", 1e9}}, {"kept 0 of " + std::to_string(considered), "pseudo.cutoff 1000000000"}},
+           {{{"keep_fraction", 1e-4}}, {"of " + std::to_string(considered), "pseudo.keep_fraction 0.0001"}}}) {
+    JobSpec spec = Spec("calibrate", "good");
+    spec.spec["config"]["pseudo"] = c.pseudo;
+    spec.job = "j.calibrate.fewlabels";
+    QuietContext ctx(root_ + "/scratch/fewlabels");
+    auto r = RunCalibrate(spec, ctx);
+    ASSERT_FALSE(r.ok()) << c.pseudo.dump() << " trained on too few labels";
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument) << r.status();
+    EXPECT_FALSE(r.status().retryable()) << r.status();
+    for (const std::string& n : c.needles) EXPECT_NE(r.status().message().find(n), std::string::npos) << r.status();
+    EXPECT_NE(r.status().message().find("scene good"), std::string::npos) << r.status();
+    EXPECT_NE(r.status().message().find("pixels considered"), std::string::npos) << r.status();
+    EXPECT_FALSE(fs::exists(root_ + "/scratch/fewlabels/adapter.safetensors")) << "an adapter was written";
+  }
+  // The same job with the suite's top 30 % trains (TheGoodSegmentCalibrates):
+  // the threshold, not the segment, is what refused the two above.
 }
 
 TEST_F(BadInputsTest, AnAdapterInputThatIsNotAnAdapterFailsPermanently) {

@@ -60,6 +60,42 @@ struct SceneDiag {
   LabelQuality label_quality{};
 };
 
+// A scene must keep at least this fraction of the pixels it predicted as
+// labels. Fine-tuning on none returns the base model unchanged (LoRA's B
+// starts at zero and no gradient moves it), so a job that went on would store
+// an "adapter" that calibrates nothing and report it as a calibration; a handful
+// of pixels fits noise. One in a thousand is far below what a working
+// selection keeps (view 2 alone, the sparse side, keeps 0.3 % and more).
+constexpr double kMinLabelFraction = 1e-3;
+
+// The scene's labels after every narrowing, counted against the floor: an
+// InvalidArgument (permanent: the same config and segment select the same
+// pixels) naming the scene, the pixels considered and kept, the cutoffs, and
+// the config fields that set them.
+Status CheckEnoughLabels(const std::string& scene, const std::vector<std::vector<uint8_t>>& masks_i,
+                         const std::vector<std::vector<uint8_t>>& masks_j, const align::PseudoLabelSummary& selection,
+                         const RunConfig& cfg) {
+  int64_t considered = 0, kept = 0;
+  for (const auto* masks : {&masks_i, &masks_j})
+    for (const auto& m : *masks) {
+      considered += static_cast<int64_t>(m.size());
+      kept += std::count(m.begin(), m.end(), uint8_t{1});
+    }
+  const auto needed = static_cast<int64_t>(std::ceil(kMinLabelFraction * static_cast<double>(considered)));
+  if (kept >= std::max<int64_t>(1, needed)) return Status::Ok();
+  auto number = [](double x) { return nlohmann::json(x).dump(); };  // shortest form that reads back
+  const std::string threshold =
+      cfg.pseudo.keep_fraction > 0
+          ? "pseudo.keep_fraction " + number(cfg.pseudo.keep_fraction) + " (keep_by " + cfg.pseudo.keep_by + ")"
+          : "pseudo.cutoff " + number(cfg.pseudo.cutoff);
+  return InvalidArgument("scene " + scene + ": pseudo-label selection kept " + std::to_string(kept) + " of " +
+                         std::to_string(considered) + " pixels considered, fewer than the " +
+                         std::to_string(std::max<int64_t>(1, needed)) + " a scene needs to train on; threshold " +
+                         threshold + " (pseudo.select " + cfg.pseudo.select + ", pseudo.source " +
+                         cfg.pseudo.source + "), score cutoffs view 1 " + number(selection.cutoff_view1) +
+                         ", view 2 " + number(selection.cutoff_view2));
+}
+
 }  // namespace
 
 StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
@@ -189,6 +225,7 @@ StatusOr<JobResult> RunCalibrate(const JobSpec& spec, JobContext& ctx) {
       d.has_label_quality = true;
       d.label_quality = MeasureLabelQuality(views, problem, *aligned, selected_i, selected_j);
     }
+    RETURN_IF_ERROR(CheckEnoughLabels(ref.scene, masks_i, masks_j, aligned->pseudo_labels, cfg));
     const align::PseudoLabelCoverage coverage = align::CoverageOf(masks_i, masks_j);
     const double total = 2.0 * hw * problem.edges.size();
     d.pseudo_cutoff = aligned->pseudo_labels.cutoff_view1;

@@ -116,6 +116,10 @@ class HandlersTest : public testing::Test {
             {"threads", 2},
             {"device", "cpu"},
             {"lora", {{"rank", 2}, {"alpha", 2}}},
+            // The tiny model's log-confidence sits far below the paper's
+            // absolute cutoff (which keeps no pixel of it, and the job fails):
+            // keep the top 30 % instead.
+            {"pseudo", {{"keep_fraction", 0.3}}},
             {"train", {{"epochs", 1}}},
             {"eval", {{"every", 4}, {"max_frames", 4}}}};
   }
@@ -273,7 +277,7 @@ TEST_F(HandlersTest, KeepByViewKeepsTheFractionOfEachViewsPixels) {
 
 TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   // The research upper bound trains on the segment's own geometry.
-  JobSpec spec = SpecWith("calibrate", "j.gt", {{"pseudo", {{"source", "ground_truth"}}}});
+  JobSpec spec = SpecWith("calibrate", "j.gt", {{"pseudo", {{"source", "ground_truth"}, {"keep_fraction", 0.3}}}});
   TestContext ctx(root_ + "/scratch_gt");
   auto cal = RunCalibrate(spec, ctx);
   ASSERT_TRUE(cal.ok()) << cal.status();
@@ -285,7 +289,7 @@ TEST_F(HandlersTest, GroundTruthPseudoLabelsNeedTheSegmentsDepth) {
   };
   // ground_truth_all (DUSt3R-GT-FT) labels every pixel with ground truth, more
   // than the selection, and both report how good the method's labels are.
-  spec.spec["config"]["pseudo"] = {{"source", "ground_truth_all"}};
+  spec.spec["config"]["pseudo"] = {{"source", "ground_truth_all"}, {"keep_fraction", 0.3}};
   spec.job = "j.gt_all";
   TestContext ctx_all(root_ + "/scratch_gt_all");
   auto all = RunCalibrate(spec, ctx_all);
