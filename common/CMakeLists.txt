@@ -19,7 +19,7 @@ fleetcal_add_test(common_test
   SOURCES status_test.cc safetensors_test.cc sha256_test.cc
   LIBS fleetcal_common)
 
-# The wire codec and the segment list (issue 2).
+# The wire codec and the segment list.
 fleetcal_add_test(common_protocol_test
   SOURCES protocol_test.cc segment_list_test.cc
   LIBS fleetcal_common)
@@ -27,5 +27,5 @@ fleetcal_add_test(common_protocol_test
 fleetcal_add_test(geometry_test SOURCES geometry_test.cc trajectory_alignment_test.cc
   LIBS fleetcal_common)
 
-# CURVE key files and socket options (issue 7).
+# CURVE key files and socket options.
 fleetcal_add_test(curve_test SOURCES curve_test.cc LIBS fleetcal_common)

@@ -36,7 +36,7 @@ fleetcal_add_test(security_test
   SOURCES security_test.cc submit_idempotency_test.cc submit_config_test.cc submit_parts_test.cc
   LIBS fleetcal_scheduler fleetcal_worker fleetcal_jobs_config)
 
-# The read-only HTTP side (issue 8): web page, JSON API, /metrics. Its own
+# The read-only HTTP side: web page, JSON API, /metrics. Its own
 # thread reads the loop's snapshots and a read-only store connection.
 find_package(prometheus-cpp CONFIG REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)  # GLOBAL: tests/ link it too

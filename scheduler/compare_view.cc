@@ -1,4 +1,4 @@
-// The web's run comparison (issue 16's `fleetcal compare` as a page): the
+// The web's run comparison (`fleetcal compare` as a page): the
 // same tools::CompareRuns over the same per-scene metrics, read from the
 // HTTP side's store instead of a STATUS reply.
 #include "scheduler/web_page.h"

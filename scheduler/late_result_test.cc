@@ -144,7 +144,7 @@ class TightPullBudgetTest : public LoopTest {
 TEST_F(TightPullBudgetTest, AWorkerFetchingItsInputWaitsOutRateLimitedReplies) {
   // A 1.5 MB adapter, then its evaluate job: the worker fetches it past the
   // byte budget's burst, is told rate_limited several times, and still gets
-  // every byte (it waits and asks again; it used to fail the job).
+  // every byte (it waits and asks again rather than failing the job).
   std::string big(1'500'000, 'b');
   for (size_t i = 0; i < big.size(); i += 1000) big[i] = static_cast<char>(i / 1000);
   HandlerRegistry reg;

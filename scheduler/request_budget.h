@@ -1,8 +1,8 @@
 // Per-peer budget of client requests (STATUS, LOGS, PULL, SUBMIT, CANCEL,
 // RETRY): a token bucket per ZeroMQ identity. A client that floods requests
 // gets a cheap "rate_limited" error past its budget instead of a full reply,
-// so it cannot take the loop's time from the workers (issue 7: a slow client
-// cannot stall dispatch). Workers' messages are never budgeted. The same
+// so it cannot take the loop's time from the workers (a slow client cannot
+// stall dispatch). Workers' messages are never budgeted. The same
 // bucket, counted in bytes, limits the artifact bytes a client is sent.
 #pragma once
 

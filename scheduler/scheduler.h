@@ -46,8 +46,8 @@ struct SchedulerOptions {
   // budgets below make most of a flood's replies small errors). Not much
   // lower: a worker with many slots gets one ASSIGN per slot in one
   // dispatch, and an ASSIGN that does not fit counts the worker as gone
-  // (`bench memory` runs 100-slot workers; at 100 it lost a fifth of its
-  // jobs).
+  // (`bench memory` runs 100-slot workers, whose dispatch alone is 100
+  // ASSIGNs at once).
   int hwm = 1000;
   // Client requests answered per peer: on average per second, and at once.
   // Past that a request gets a small "rate_limited" error. Workers' own

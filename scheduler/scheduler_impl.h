@@ -1,5 +1,6 @@
-// Internals of the Scheduler shared by its two source files: scheduler.cc (the
-// loop and the worker side) and scheduler_requests.cc (client requests).
+// Internals of the Scheduler: the Impl's state and the types its source files
+// (scheduler.cc for the loop and the workers, scheduler_*.cc each for the
+// messages its first lines name) share.
 #pragma once
 
 #include <array>
@@ -161,7 +162,7 @@ struct Scheduler::Impl {
   int64_t rate_limited = 0;          // client requests refused by the budget
   int64_t budget_swept_ms = 0;       // when idle peers last left client_budget
   int64_t undelivered = 0;           // replies dropped (a peer's queue full or the peer gone)
-  std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first
+  std::unique_ptr<Ops> ops;  // metrics, snapshots, HTTP; last member: destroyed (stopped) first
 };
 
 }  // namespace fleetcal::scheduler

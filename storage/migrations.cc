@@ -85,7 +85,7 @@ CREATE INDEX events_by_job ON events (job, id);
 )sql";
 
 // v2: retry backoff (not_before_ms), whether the last error is retryable,
-// which attempt produced an artifact, and per-attempt job logs (issue 8).
+// which attempt produced an artifact, and per-attempt job logs.
 constexpr const char* kV2 = R"sql(
 ALTER TABLE jobs ADD COLUMN not_before_ms INTEGER NOT NULL DEFAULT 0;
 ALTER TABLE jobs ADD COLUMN error_retryable INTEGER NOT NULL DEFAULT 0;

@@ -19,7 +19,7 @@ target_compile_definitions(integration_test PRIVATE
   TEST_WORKER_BIN="$<TARGET_FILE:fleetcal_test_worker>")
 add_dependencies(integration_test fleetcal fleetcal_test_worker)
 
-# The web page (headless Chromium), /metrics and `fleetcal logs` (issue 8).
+# The web page (headless Chromium), /metrics and `fleetcal logs`.
 if(TARGET fleetcal_jobs_eval)
   fleetcal_add_test(web_test
     SOURCES web_test.cc web_views_test.cc
@@ -32,16 +32,16 @@ if(TARGET fleetcal_jobs_eval)
 endif()
 
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
-# Issue 6 end to end: real calibrate and evaluate jobs over real processes.
+# End to end: real calibrate and evaluate jobs over real processes.
 add_test(NAME e2e_calibrate COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_calibrate.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_calibrate PROPERTIES TIMEOUT 900 LABELS e2e)
-# Issue 7: bad inputs end to end (corrupt, truncated, vanished segments) fail permanently, crash nothing, change nothing stored.
+# Bad inputs end to end (corrupt, truncated, vanished segments) fail permanently, crash nothing, change nothing stored.
 add_test(NAME e2e_bad_inputs COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_bad_inputs.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_bad_inputs PROPERTIES TIMEOUT 900 LABELS e2e)
 endif()
 
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
-# Issue 7: graceful drain of workers and the scheduler (SIGTERM) over real processes.
+# Graceful drain of workers and the scheduler (SIGTERM) over real processes.
 fleetcal_add_test(drain_test
   SOURCES drain_test.cc
   LIBS fleetcal_scheduler fleetcal_storage
@@ -52,12 +52,12 @@ target_compile_definitions(drain_test PRIVATE
 add_dependencies(drain_test fleetcal fleetcal_test_worker)
 endif()
 
-# Issue 7: `fleetcal chaos`, short: two trials of 200 jobs with SIGKILLed workers and scheduler.
+# `fleetcal chaos`, short: two trials of 200 jobs with SIGKILLed workers and scheduler.
 add_test(NAME chaos_short COMMAND fleetcal --log-level warn chaos --trials 2 --seed 7)
 set_tests_properties(chaos_short PROPERTIES TIMEOUT 600 LABELS chaos)
 
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
-# Issue 7: `fleetcal keygen`, a scheduler with CURVE keys and client commands
+# `fleetcal keygen`, a scheduler with CURVE keys and client commands
 # with and without them, idempotent `fleetcal submit`, over real processes.
 fleetcal_add_test(curve_cli_test
   SOURCES curve_cli_test.cc
@@ -68,15 +68,15 @@ add_dependencies(curve_cli_test fleetcal)
 endif()
 
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
-# Issue 6 nightly: a clean rerun exits 0, a planted regression exits 1 and is named.
+# Nightly: a clean rerun exits 0, a planted regression exits 1 and is named.
 add_test(NAME e2e_nightly COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_nightly.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_nightly PROPERTIES TIMEOUT 600 LABELS e2e)
-# `fleetcal study` (the science figures of issue 6) on two small segments.
+# Champion adapters through `fleetcal nightly --promote`, twice on one store.
 add_test(NAME e2e_promote COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_promote.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(e2e_promote PROPERTIES TIMEOUT 600 LABELS e2e)
 endif()
 
-# Issue 16: a scheduler SIGKILLed inside a promotion's transaction leaves every
+# A scheduler SIGKILLed inside a promotion's transaction leaves every
 # old champion (all or nothing), over real processes.
 fleetcal_add_test(promote_kill_test
   SOURCES promote_kill_test.cc
@@ -97,7 +97,7 @@ add_test(NAME e2e_probe COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/e2e_probe.sh ${
 set_tests_properties(e2e_probe PROPERTIES TIMEOUT 600 LABELS e2e)
 endif()
 
-# Issue 7: a corrupt stored adapter, a full disk, a read-only store, over real processes.
+# A corrupt stored adapter, a full disk, a read-only store, over real processes.
 fleetcal_add_test(store_faults_test
   SOURCES store_faults_test.cc
   LIBS fleetcal_scheduler fleetcal_storage
@@ -108,12 +108,12 @@ target_compile_definitions(store_faults_test PRIVATE
 add_dependencies(store_faults_test fleetcal fleetcal_test_worker)
 
 if(FLEETCAL_WITH_TORCH)  # runs fleetcal-torch subcommands
-# Issue 4: `fleetcal bench model --json` covers config A and the tiny model at 1 and 2 threads.
+# `fleetcal bench model --json` covers config A and the tiny model at 1 and 2 threads.
 add_test(NAME bench_model_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_model_check.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_model_check PROPERTIES TIMEOUT 300)
 endif()
 
-# Issue 2: `fleetcal bench scheduler --json` prints exactly its three figures.
+# `fleetcal bench scheduler --json` prints exactly its three figures.
 add_test(NAME bench_scheduler_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_scheduler_check.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_scheduler_check PROPERTIES TIMEOUT 120)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 4: `fleetcal bench model --json` gives forward time per pair and LoRA
+# `fleetcal bench model --json` gives forward time per pair and LoRA
 # training-step time for config A and for the shipped tiny model (when the
 # weights are there), on CPU with 1 and 2 threads. Checks the rows, not speeds.
 #   tests/bench_model_check.sh BUILD_DIR

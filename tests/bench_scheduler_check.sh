@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 2: `fleetcal bench scheduler --json` prints one object with exactly
+# `fleetcal bench scheduler --json` prints one object with exactly
 # transitions_per_s, dispatch_p50_ms and dispatch_p99_ms, all positive and
 # finite; `--fleet --json` a makespan share. Checks the output, not speeds.
 # Also checks that the global --log-level may follow a subcommand.

@@ -1,4 +1,4 @@
-// Graceful drain over real processes on loopback (issue 7): SIGTERM to a
+// Graceful drain over real processes on loopback: SIGTERM to a
 // worker mid-job takes no new job, finishes (or, past its drain timeout, hands
 // back) what it runs and exits 0; SIGTERM to the scheduler persists and exits
 // 0, and a scheduler restarted on the same database completes the run with
@@ -135,8 +135,9 @@ TEST_F(DrainTest, WorkerSigtermWithTheSchedulerGoneExitsZeroWithinItsDrainTimeou
 }
 
 // A SIGTERM that arrives while the binary still loads its libraries (the
-// first ~0.3 s, before main) used to kill it (exit 143): the product's worker
-// and scheduler, spawned with the stop signals blocked, now drain on it.
+// first ~0.3 s, before main) would kill it (exit 143) under the default
+// disposition: the product's worker and scheduler are spawned with the stop
+// signals blocked, so they drain on it.
 TEST_F(DrainTest, SigtermWhileStartingStillDrainsAndExitsZero) {
   for (int delay_ms : {0, 50, 300}) {
     Process worker;

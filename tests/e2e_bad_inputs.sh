@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Bad inputs end to end on loopback (issue 7): a scheduler and two worker
+# Bad inputs end to end on loopback: a scheduler and two worker
 # processes run the real calibrate and evaluate jobs. A first run of a good
 # segment succeeds; a second run holds segments with corrupt images, with
 # truncated images, with a single frame, with images of two sizes, and the

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# End to end on loopback (issue 6): a scheduler, two worker processes, three
+# End to end on loopback: a scheduler, two worker processes, three
 # synthetic segments, the real calibrate and evaluate jobs with a tiny model.
 # Checks: every job succeeds; each scene has an adapter whose checksum verifies
 # on pull; metrics of both variants are in the store; the stored ATE of each

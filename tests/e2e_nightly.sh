@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Nightly regression runs end to end on loopback (issue 6): a scheduler, two
+# Nightly regression runs end to end on loopback: a scheduler, two
 # worker processes, two small synthetic segments, and `fleetcal nightly` four
 # times against the same store:
 #   1. a good config: the first nightly, nothing to compare with -> exit 0

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `fleetcal study` end to end on a small scale (issue 6): two synthetic dusk
+# `fleetcal study` end to end on a small scale: two synthetic dusk
 # segments, each calibrated by the product handlers with pseudo-labels chosen
 # by calibrated confidence, for the ablation by raw confidence and, for the
 # upper bound, labelled with the segment's ground truth at the selected

@@ -1,4 +1,4 @@
-// A promotion is all or nothing across a scheduler kill -9 (issue 16): a real
+// A promotion is all or nothing across a scheduler kill -9: a real
 // `fleetcal scheduler` is stopped inside its PROMOTE transaction, after the
 // first scene's champion row is written and before the others'
 // (FLEETCAL_STORE_PAUSE_AT=promote.first_written, storage/fault_pause.h), and

@@ -1,4 +1,4 @@
-// Bad inputs that reach the job system rather than a handler (issue 7), over
+// Bad inputs that reach the job system rather than a handler, over
 // real processes on loopback: an adapter whose stored bytes no longer match
 // their checksum, a store on a full disk, a store on a read-only file system.
 // Each gives a clear error and a failed job (or a refused start), never a

@@ -80,7 +80,7 @@ struct AlignOptions {
   // pair scales' geometric mean is base_scale = 0.5: 0.02 relative. On the
   // reference benchmark (1-2 % range noise) relative 0.02 keeps 21 % of the
   // pixels as pseudo-labels, 0.04 keeps 34 % at 0.01 % outliers with the same
-  // AUC and ATE, hence the default (see the report of issue 3 for the sweep).
+  // AUC and ATE, hence the default.
   double mu = 0.04;
   // Eq. 9 weight update every `reweight_period` outer iterations (the paper
   // updates every 10th of 300 Adam steps; one outer iteration here is a full

@@ -1,5 +1,5 @@
-// The acceptance criteria of issue 3 on the reference benchmark file (accuracy
-// and calibration; speed is measured by `fleetcal bench align`, not asserted).
+// The aligner's accuracy and calibration on the reference benchmark file
+// (speed is measured by `fleetcal bench align`, not asserted).
 #include "jobs/eval/align_benchmark.h"
 
 #include <gtest/gtest.h>

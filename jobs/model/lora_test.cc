@@ -131,7 +131,7 @@ TEST(LoraTest, ReleasedConfigAdapterSize) {
   std::cout << "[lora] released config rank-16 fp16 adapter: " << bytes->size() << " bytes = "
             << data << " data + " << 8 + header << " header\n";
   EXPECT_EQ(bytes->size(), data + 8 + header);
-  // Issue 4's "at most 13 MB" holds for the adapter's fp16 values (12,976,128 B)
+  // The adapter's "at most 13 MB" holds for the adapter's fp16 values (12,976,128 B)
   // and for the file in MiB. The file cannot be <= 13,000,000 B with one
   // tensor per PEFT key: that leaves 23,872 B for 384 header entries, and the
   // entries' values alone ({"dtype":"F16","shape":[..],"data_offsets":[..]})

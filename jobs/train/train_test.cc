@@ -169,7 +169,7 @@ TEST(FinetuneTest, SynthGroundTruthTargetsAreConsistent) {
             s.pts1.select(-1, 2).masked_select(s.mask1).mean().item<double>());
 }
 
-// Issue 4: fine-tuning a tiny model with LoRA on a pair's ground-truth point
+// Fine-tuning a tiny model with LoRA on a pair's ground-truth point
 // maps lowers the loss by at least 90 %.
 //
 // Config A's head is linear and random: each 16x16 patch's 1024 outputs are
