@@ -166,125 +166,151 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
   zmq::pollitem_t items[2] = {{static_cast<void*>(router), 0, ZMQ_POLLIN, 0},
                               {nullptr, finisher->wake_fd(), ZMQ_POLLIN, 0}};
   while (!stop.load()) {
-    int64_t now = clock->NowMs();
-    int64_t wait = std::clamp<int64_t>(table.NextDeadlineMs() - now, 0, 100);
-    try {
-      zmq::poll(items, 2, std::chrono::milliseconds(wait));
-    } catch (const zmq::error_t& e) {
-      if (e.num() == EINTR) continue;
-      return Unavailable(std::string("scheduler: poll: ") + e.what());
-    }
-    // Drain what is waiting, bounded so timers still run under a flood.
-    for (int i = 0; i < kMessagesPerIteration; ++i) {
-      std::string identity, user_id;
-      auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler, &identity,
-                                     &user_id);
-      if (!m.ok()) {
-        if (m.status().code() == StatusCode::kNotFound) break;
-        spdlog::warn("scheduler: malformed message from peer: {}", m.status().message());
-        if (!identity.empty()) {
-          Message err = protocol::MakeError("bad_request", m.status().message());
-          err.identity = identity;
-          SendNow(err);
-        }
-        continue;
-      }
-      if (!user_id.empty() && user_id != identity && IsWorkerMessage(m->type)) {
-        // A key bound to a worker id (allowlist "worker=ID") acts as that
-        // worker only: no other worker's id, leases or results.
-        if (m->type == Type::kHello) {
-          spdlog::warn("scheduler: refused HELLO as worker {}: its key is bound to worker {}",
-                       identity, user_id);
-        }
-        ReplyError(*m, "forbidden", "this key may act as worker " + user_id + " only");
-        continue;
-      }
-      try {
-        Handle(*m);
-      } catch (const std::exception& e) {
-        // The codec validates every field a handler reads; one it missed
-        // must cost this message, not the scheduler.
-        spdlog::error("scheduler: {} from {} could not be handled: {}", protocol::TypeName(m->type),
-                      m->identity, e.what());
-        ReplyError(*m, "bad_request", std::string("message could not be handled: ") + e.what());
-      }
-    }
+    ASSIGN_OR_RETURN(const bool polled, WaitForWork(items));
+    if (!polled) continue;
+    ReceiveMessages();
     if (items[1].revents & ZMQ_POLLIN) OnSpoolsFinished();
-    // Transitions of the messages first, so CommitResult sees each job as running.
-    Status st = Flush();
-    if (st.ok()) CommitReady();
-    const size_t running_before_tick = table.RunningCount();
-    table.Tick();
-    // Tick only takes jobs out of running: what it took were expired leases.
-    ops->OnLeaseExpiries(static_cast<int64_t>(running_before_tick - table.RunningCount()));
-    DropStaleUploads();
-    AdmitUploads();
-    // No new assignments while the store refuses writes.
-    if (flush_failures == 0) unsent = table.Dispatch();
-    if (st.ok()) st = Flush();
-    if (!st.ok()) {
-      // Assignments not sent go back to the queue at once (their leases
-      // would otherwise expire and cost each job an attempt).
-      for (const auto& a : unsent) table.Unassign(a, "not sent: the store refused the write");
-      unsent.clear();
-      // Nothing is sent until its transition is durable. The writes are kept
-      // in order and retried with backoff for as long as the store refuses
-      // them (a full disk is an operator's fix, not a reason to exit);
-      // messages wait in the socket meanwhile.
-      ++flush_failures;
-      if (flush_failures == 1) store_failing_since_ms = clock->NowMs();
-      // Capped at two heartbeats as well: the loop answers no heartbeat while
-      // it waits, and workers give up on a scheduler silent for `liveness`
-      // (at least 2) heartbeats.
-      const int64_t delay = std::min<int64_t>(
-          std::min(options.store_retry_max_ms, 2 * options.heartbeat_ms),
-          int64_t{100} << std::min(flush_failures - 1, 20));
-      if ((flush_failures & (flush_failures - 1)) == 0) {  // 1, 2, 4, 8, ...: not a flood
-        spdlog::error("scheduler: store write failed ({} tries so far, next in {} ms): {}",
-                      flush_failures, delay, st.ToString());
-      }
-      for (int64_t slept = 0; slept < delay && !stop.load(); slept += 50) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(std::min<int64_t>(50, delay - slept)));
-      }
+    if (Status st = CommitAndDispatch(); !st.ok()) {
+      BackOffFailedWrites(st, stop);
       continue;
     }
-    if (flush_failures > 0) {
-      spdlog::warn("scheduler: store writes work again after {} failed tries ({} ms)",
-                   flush_failures, clock->NowMs() - store_failing_since_ms);
-      flush_failures = 0;
-    }
-    std::vector<Assignment> assignments = std::move(unsent);
-    unsent.clear();
-    ops->OnDispatch(assignments);
-    for (const auto& a : assignments) {
-      Message m = protocol::Make(Type::kAssign, {{"job", a.job.id},
-                                                 {"attempt", a.job.attempt},
-                                                 {"kind", a.job.kind},
-                                                 {"scenes", a.job.scenes},
-                                                 {"seq", a.seq},
-                                                 {"spec", WithInputs(a.job)}});
-      m.identity = a.worker;
-      Send(std::move(m));
-    }
+    NoteWritesWorkAgain();
+    SendAssignments();
     SendOutbox();
     ops->MaybePublish(table, clock->NowMs());
-    if (const int64_t t = clock->NowMs(); t - budget_swept_ms >= 1000) {
-      // Once a second: forget quiet clients, and say what was refused or
-      // dropped (one line, not one per message of a flood).
-      client_budget.ForgetIdle(t);
-      pull_budget.ForgetIdle(t);
-      budget_swept_ms = t;
-      if (rate_limited > 0 || undelivered > 0) {
-        spdlog::warn("scheduler: in the last second {} client requests were over their budget "
-                     "and {} replies could not be delivered (a client not reading its replies?)",
-                     rate_limited, undelivered);
-      }
-      rate_limited = undelivered = 0;
-    }
+    SweepClientBudgets();
   }
   Status st = Flush();
   spdlog::info("scheduler: stopped");
   return st;
+}
+
+StatusOr<bool> Scheduler::Impl::WaitForWork(zmq::pollitem_t* items) {
+  const int64_t now = clock->NowMs();
+  const int64_t wait = std::clamp<int64_t>(table.NextDeadlineMs() - now, 0, 100);
+  try {
+    zmq::poll(items, 2, std::chrono::milliseconds(wait));
+  } catch (const zmq::error_t& e) {
+    if (e.num() == EINTR) return false;
+    return Unavailable(std::string("scheduler: poll: ") + e.what());
+  }
+  return true;
+}
+
+void Scheduler::Impl::ReceiveMessages() {
+  // Drain what is waiting, bounded so timers still run under a flood.
+  for (int i = 0; i < kMessagesPerIteration; ++i) {
+    std::string identity, user_id;
+    auto m = protocol::RecvMessage(router, true, protocol::Direction::kToScheduler, &identity, &user_id);
+    if (!m.ok()) {
+      if (m.status().code() == StatusCode::kNotFound) break;
+      spdlog::warn("scheduler: malformed message from peer: {}", m.status().message());
+      if (!identity.empty()) {
+        Message err = protocol::MakeError("bad_request", m.status().message());
+        err.identity = identity;
+        SendNow(err);
+      }
+      continue;
+    }
+    if (!user_id.empty() && user_id != identity && IsWorkerMessage(m->type)) {
+      // A key bound to a worker id (allowlist "worker=ID") acts as that
+      // worker only: no other worker's id, leases or results.
+      if (m->type == Type::kHello) {
+        spdlog::warn("scheduler: refused HELLO as worker {}: its key is bound to worker {}", identity, user_id);
+      }
+      ReplyError(*m, "forbidden", "this key may act as worker " + user_id + " only");
+      continue;
+    }
+    try {
+      Handle(*m);
+    } catch (const std::exception& e) {
+      // The codec validates every field a handler reads; one it missed
+      // must cost this message, not the scheduler.
+      spdlog::error("scheduler: {} from {} could not be handled: {}", protocol::TypeName(m->type), m->identity,
+                    e.what());
+      ReplyError(*m, "bad_request", std::string("message could not be handled: ") + e.what());
+    }
+  }
+}
+
+Status Scheduler::Impl::CommitAndDispatch() {
+  // Transitions of the messages first, so CommitResult sees each job as running.
+  Status st = Flush();
+  if (st.ok()) CommitReady();
+  const size_t running_before_tick = table.RunningCount();
+  table.Tick();
+  // Tick only takes jobs out of running: what it took were expired leases.
+  ops->OnLeaseExpiries(static_cast<int64_t>(running_before_tick - table.RunningCount()));
+  DropStaleUploads();
+  AdmitUploads();
+  // No new assignments while the store refuses writes.
+  if (flush_failures == 0) unsent = table.Dispatch();
+  if (st.ok()) st = Flush();
+  return st;
+}
+
+void Scheduler::Impl::BackOffFailedWrites(const Status& st, const std::atomic<bool>& stop) {
+  // Assignments not sent go back to the queue at once (their leases
+  // would otherwise expire and cost each job an attempt).
+  for (const auto& a : unsent) table.Unassign(a, "not sent: the store refused the write");
+  unsent.clear();
+  // Nothing is sent until its transition is durable. The writes are kept
+  // in order and retried with backoff for as long as the store refuses
+  // them (a full disk is an operator's fix, not a reason to exit);
+  // messages wait in the socket meanwhile.
+  ++flush_failures;
+  if (flush_failures == 1) store_failing_since_ms = clock->NowMs();
+  // Capped at two heartbeats as well: the loop answers no heartbeat while
+  // it waits, and workers give up on a scheduler silent for `liveness`
+  // (at least 2) heartbeats.
+  const int64_t delay = std::min<int64_t>(std::min(options.store_retry_max_ms, 2 * options.heartbeat_ms),
+                                          int64_t{100} << std::min(flush_failures - 1, 20));
+  if ((flush_failures & (flush_failures - 1)) == 0) {  // 1, 2, 4, 8, ...: not a flood
+    spdlog::error("scheduler: store write failed ({} tries so far, next in {} ms): {}", flush_failures, delay,
+                  st.ToString());
+  }
+  for (int64_t slept = 0; slept < delay && !stop.load(); slept += 50) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(std::min<int64_t>(50, delay - slept)));
+  }
+}
+
+void Scheduler::Impl::NoteWritesWorkAgain() {
+  if (flush_failures == 0) return;
+  spdlog::warn("scheduler: store writes work again after {} failed tries ({} ms)", flush_failures,
+               clock->NowMs() - store_failing_since_ms);
+  flush_failures = 0;
+}
+
+void Scheduler::Impl::SendAssignments() {
+  std::vector<Assignment> assignments = std::move(unsent);
+  unsent.clear();
+  ops->OnDispatch(assignments);
+  for (const auto& a : assignments) {
+    Message m = protocol::Make(Type::kAssign, {{"job", a.job.id},
+                                               {"attempt", a.job.attempt},
+                                               {"kind", a.job.kind},
+                                               {"scenes", a.job.scenes},
+                                               {"seq", a.seq},
+                                               {"spec", WithInputs(a.job)}});
+    m.identity = a.worker;
+    Send(std::move(m));
+  }
+}
+
+void Scheduler::Impl::SweepClientBudgets() {
+  const int64_t t = clock->NowMs();
+  if (t - budget_swept_ms < 1000) return;
+  // Once a second: forget quiet clients, and say what was refused or
+  // dropped (one line, not one per message of a flood).
+  client_budget.ForgetIdle(t);
+  pull_budget.ForgetIdle(t);
+  budget_swept_ms = t;
+  if (rate_limited > 0 || undelivered > 0) {
+    spdlog::warn("scheduler: in the last second {} client requests were over their budget "
+                 "and {} replies could not be delivered (a client not reading its replies?)",
+                 rate_limited, undelivered);
+  }
+  rate_limited = undelivered = 0;
 }
 
 json Scheduler::Impl::WithInputs(const JobRecord& job) {

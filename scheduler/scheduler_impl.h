@@ -82,6 +82,14 @@ struct Scheduler::Impl {
   Status Recover();
   Status Bind();
   Status Loop(const std::atomic<bool>& stop);
+  // Loop's stages, in the order of one iteration.
+  StatusOr<bool> WaitForWork(zmq::pollitem_t* items);  // false: interrupted by a signal
+  void ReceiveMessages();                              // at most kMessagesPerIteration, each handled
+  Status CommitAndDispatch();                          // durable transitions, timers, new assignments
+  void BackOffFailedWrites(const Status& st, const std::atomic<bool>& stop);
+  void NoteWritesWorkAgain();
+  void SendAssignments();
+  void SweepClientBudgets();                           // once a second
   void Handle(protocol::Message& m);
   nlohmann::json WithInputs(const storage::JobRecord& job);
   void HandleHello(const protocol::Message& m);

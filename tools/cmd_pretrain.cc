@@ -137,6 +137,33 @@ struct CheckpointFiles {
         completion_head(out + ".completion_head.pt") {}
 };
 
+// Writes what `what` (a torch module or optimizer) saves to `path`, as one
+// torch archive.
+template <typename T>
+Status SaveArchive(T& what, const std::string& path) {
+  try {
+    torch::serialize::OutputArchive archive;
+    what.save(archive);
+    archive.save_to(path);
+  } catch (const c10::Error& e) {
+    return Internal(path + ": " + e.what_without_backtrace());
+  }
+  return Status::Ok();
+}
+
+// Loads `what` from the archive at `path`, its tensors onto `device`.
+template <typename T>
+Status LoadArchive(T& what, const std::string& path, const torch::Device& device) {
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(path, device);
+    what.load(archive);
+  } catch (const c10::Error& e) {
+    return InvalidArgument(path + ": " + e.what_without_backtrace());
+  }
+  return Status::Ok();
+}
+
 Status SaveRun(model::Dust3rImpl& net, train::CompletionHeadImpl* head, torch::optim::AdamW& opt,
                const PretrainOptions& o, int step, double seconds, const torch::Device& device) {
   CheckpointFiles f(o.out);
@@ -148,20 +175,8 @@ Status SaveRun(model::Dust3rImpl& net, train::CompletionHeadImpl* head, torch::o
                                              {"fleetcal_pretrain_command", CommandLine(o)},
                                              {"fleetcal_conf_alpha", std::to_string(o.conf_alpha)}};
   Status st = model::SaveCheckpoint(net, f.weights + ".tmp", meta);
-  if (st.ok()) {
-    try {
-      torch::serialize::OutputArchive archive;
-      opt.save(archive);
-      archive.save_to(f.optimizer + ".tmp");
-      if (head) {
-        torch::serialize::OutputArchive head_archive;
-        head->save(head_archive);
-        head_archive.save_to(f.completion_head + ".tmp");
-      }
-    } catch (const c10::Error& e) {
-      st = Internal("optimizer state: " + std::string(e.what_without_backtrace()));
-    }
-  }
+  if (st.ok()) st = SaveArchive(opt, f.optimizer + ".tmp").WithContext("optimizer state");
+  if (st.ok() && head) st = SaveArchive(*head, f.completion_head + ".tmp").WithContext("completion head");
   net.to(device);
   RETURN_IF_ERROR(st);
   json state = {{"step", step}, {"steps", o.steps}, {"seconds", seconds}, {"seed", o.seed}, {"command", CommandLine(o)}};
@@ -221,6 +236,230 @@ EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegmen
   return f;
 }
 
+// One pretraining run in this process: the model, its data, where its curve
+// goes, its optimizer and where the steps stand. Built by the stages below in
+// order (each a function), then trained by TrainRun.
+struct PretrainRun {
+  explicit PretrainRun(PretrainOptions options, torch::Device dev)
+      : o(std::move(options)), device(dev), files(o.out) {}
+  PretrainOptions o;
+  torch::Device device;
+  CheckpointFiles files;
+  ResumeState resume;
+  std::shared_ptr<model::Dust3rImpl> net;
+  std::vector<CompactSegment> train;
+  std::vector<std::pair<std::string, std::vector<CompactSegment>>> evals;  // list name, its segments
+  std::ofstream curve;  // closed: no curve is written
+  train::FinetuneOptions fo;
+  std::vector<torch::Tensor> params;
+  train::CompletionHead head{nullptr};  // croco only
+  std::unique_ptr<torch::optim::AdamW> opt;
+};
+
+// The starting weights: the saved run's (--resume, with its step), --init's,
+// or a new model of the command line's configuration.
+Status LoadStartingModel(PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  std::string weights = o.init;
+  if (o.resume) {
+    StatusOr<ResumeState> resume = ReadResumeState(o);
+    if (!resume.ok()) return resume.status().WithContext("--resume");
+    run.resume = *resume;
+    weights = run.files.weights;
+  }
+  if (!weights.empty()) {
+    ASSIGN_OR_RETURN(run.net, model::LoadModel(weights, "", "cpu"));
+  } else {
+    model::Dust3rConfig config = TinyConfig(o);
+    RETURN_IF_ERROR(config.Check());
+    run.net = std::make_shared<model::Dust3rImpl>(config);
+  }
+  run.net->to(run.device);
+  run.net->train();
+  int64_t n_params = 0;
+  for (const auto& p : run.net->UniqueParameters()) n_params += p.numel();
+  spdlog::info("pretrain: {} parameters; {}{}", n_params, CommandLine(o),
+               o.resume ? " (resuming at step " + std::to_string(run.resume.step) + ")" : "");
+  return Status::Ok();
+}
+
+// The training segments (none when no step is left) and the held-out lists,
+// at the model's size.
+Status LoadSegments(PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  const model::Dust3rConfig& mc = run.net->config();
+  const int image_size = std::max(mc.img_size_w, mc.img_size_h);
+  const auto t_load = Clock::now();
+  if (o.steps > run.resume.step) {
+    ASSIGN_OR_RETURN(run.train, LoadCompactList(o.train_list, image_size, mc.patch_size, o.max_frames, o.threads));
+  }
+  for (const auto& list : o.eval_lists) {
+    ASSIGN_OR_RETURN(auto segments, LoadCompactList(list, image_size, mc.patch_size, o.max_frames, o.threads));
+    run.evals.emplace_back(list, std::move(segments));
+  }
+  size_t frames = 0;
+  for (const auto& s : run.train) frames += s.frames.size();
+  spdlog::info("pretrain: {} training segments ({} frames) and {} held-out lists loaded in {:.1f} s",
+               run.train.size(), frames, run.evals.size(),
+               std::chrono::duration<double>(Clock::now() - t_load).count());
+  return Status::Ok();
+}
+
+// <out>_curve.csv: appended to when resuming a run that has one, else new
+// with its header (a loss column, then two per held-out list).
+Status OpenCurve(PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  if (o.out.empty() || o.steps <= 0) return Status::Ok();
+  if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
+  const bool append = o.resume && fs::exists(run.files.curve);
+  run.curve.open(run.files.curve, append ? std::ios::app : std::ios::trunc);
+  if (!run.curve) return IoError("cannot write " + run.files.curve);
+  if (!append) {
+    run.curve << "step,seconds,lr,loss";
+    for (const auto& e : run.evals)
+      run.curve << (o.completion() ? ",completion:" : ",eval:") << e.first
+                << (o.completion() ? ",stranger:" : ",motion:") << e.first;
+    run.curve << "\n";
+  }
+  return Status::Ok();
+}
+
+// Every base parameter (and, for croco, the completion head's) under one
+// AdamW; a resumed run reloads the head and the optimizer state it saved.
+Status MakeRunOptimizer(PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  run.fo.trainable = train::Trainable::kAll;
+  run.fo.lr = o.lr;
+  run.fo.weight_decay = o.weight_decay;
+  run.fo.grad_clip = 1.0;
+  run.fo.loss.alpha = o.conf_alpha;
+  run.fo.device = o.device;
+  run.params = train::TrainableParameters(*run.net, train::Trainable::kAll);
+  if (o.completion()) {
+    const model::Dust3rConfig& mc = run.net->config();
+    run.head = train::CompletionHead(mc.dec_embed_dim, mc.patch_size);
+    if (o.resume)
+      RETURN_IF_ERROR(LoadArchive(*run.head, run.files.completion_head, run.device)
+                          .WithContext("--resume: completion head"));
+    run.head->to(run.device);
+    for (const auto& p : run.head->parameters()) run.params.push_back(p);
+  }
+  run.opt = train::MakeOptimizer(run.params, run.fo);
+  if (o.resume)
+    RETURN_IF_ERROR(LoadArchive(*run.opt, run.files.optimizer, run.device).WithContext("--resume: optimizer state"));
+  return Status::Ok();
+}
+
+// The held-out measurement at `step`: one log line and one stdout line per
+// list, and one curve row with the step's lr and mean loss.
+void EvaluateHeldOut(PretrainRun& run, int step, double secs, double lr, double loss) {
+  const PretrainOptions& o = run.o;
+  std::ostringstream line;
+  line << step << "," << secs << "," << lr << "," << loss;
+  for (const auto& [name, segs] : run.evals) {
+    if (run.head) {
+      CompletionFigures c = MeasureCompletion(*run.net, *run.head, segs, o.eval_gaps, o.eval_pairs, o.order, o.batch,
+                                              o.mask_ratio, run.device);
+      spdlog::info("pretrain: step {} eval {}: completion loss {:.4f} with the partner, {:.4f} with a stranger", step,
+                   name, c.with_partner, c.with_stranger);
+      std::cout << "eval\t" << step << "\t" << name << "\t" << c.with_partner << "\t" << c.with_stranger << "\n";
+      line << "," << c.with_partner << "," << c.with_stranger;
+      continue;
+    }
+    EvalFigures f = EvaluateList(*run.net, segs, o, run.device);
+    spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
+                 step, name, f.error, f.motion_ratio);
+    std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
+    line << "," << f.error << "," << f.motion_ratio;
+  }
+  if (run.curve.is_open()) run.curve << line.str() << "\n" << std::flush;
+}
+
+// Where the training time of this process goes.
+struct StepTimes {
+  double batches = 0;  // drawing and assembling pairs
+  double steps = 0;    // forward, backward, optimizer step
+};
+
+// One optimizer step on a fresh batch of pairs: its loss.
+StatusOr<double> TrainOneStep(PretrainRun& run, std::mt19937_64& rng, StepTimes* times) {
+  const PretrainOptions& o = run.o;
+  auto td = Clock::now();
+  std::vector<PairRef> pairs;
+  for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(run.train, o.gaps, o.order, rng));
+  PairBatch b = MakePairBatch(run.train, pairs, run.device);
+  auto ts = Clock::now();
+  StatusOr<double> loss = 0.0;
+  if (run.head) {
+    const int patch = run.net->config().patch_size;
+    const int64_t patches = (b.img1.size(2) / patch) * (b.img1.size(3) / patch);
+    auto visible = train::SampleVisiblePatches(b.img1.size(0), patches, o.mask_ratio, rng);
+    loss = train::CompletionStep(*run.net, *run.head, *run.opt, b.img1, b.img2, visible, run.params,
+                                 run.fo.grad_clip);
+  } else {
+    loss = train::TrainStep(*run.net, *run.opt, b.img1, b.img2, b.target, run.fo, run.params);
+  }
+  times->batches += std::chrono::duration<double>(ts - td).count();
+  times->steps += std::chrono::duration<double>(Clock::now() - ts).count();
+  return loss;
+}
+
+// The schedule's remaining steps (or until --max-minutes), with held-out
+// measurements, loss lines and checkpoints on their periods, then the last
+// measurement and checkpoint.
+int TrainRun(PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  const ResumeState& resume = run.resume;
+  // A resumed run draws other pairs than the steps before it did.
+  std::mt19937_64 rng(o.seed + 0x9E3779B97F4A7C15ULL * uint64_t(resume.step));
+  const auto t0 = Clock::now();
+  auto elapsed = [&] { return resume.seconds + std::chrono::duration<double>(Clock::now() - t0).count(); };
+  StepTimes times;
+  double loss_acc = 0;
+  int acc_n = 0, step = resume.step;
+  for (; step < o.steps; ++step) {
+    if (o.max_minutes > 0 && elapsed() - resume.seconds > o.max_minutes * 60) {
+      spdlog::warn("pretrain: time budget of {} min reached at step {}", o.max_minutes, step);
+      break;
+    }
+    const double lr = ScheduledLr(o, step);
+    for (auto& g : run.opt->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
+    if (step % o.eval_every == 0 && !(o.resume && step == resume.step))
+      EvaluateHeldOut(run, step, elapsed(), lr, acc_n ? loss_acc / acc_n : NAN);
+    StatusOr<double> loss = TrainOneStep(run, rng, &times);
+    if (!loss.ok()) {
+      spdlog::error("pretrain: step {}: {}", step, loss.status().ToString());
+      return kExitFailed;
+    }
+    loss_acc += *loss;
+    ++acc_n;
+    if ((step + 1) % o.log_every == 0) {
+      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s; batches {:.1f} s, forward/backward/step {:.1f} s)",
+                   step + 1, lr, loss_acc / acc_n, elapsed(), times.batches, times.steps);
+      if (run.curve.is_open())
+        run.curve << step + 1 << "," << elapsed() << "," << lr << "," << loss_acc / acc_n
+                  << std::string(2 * run.evals.size(), ',') << "\n"
+                  << std::flush;
+      loss_acc = 0;
+      acc_n = 0;
+    }
+    if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
+      if (auto st = SaveRun(*run.net, run.head ? run.head.get() : nullptr, *run.opt, o, step + 1, elapsed(), run.device); !st.ok())
+        spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
+    }
+  }
+  EvaluateHeldOut(run, step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
+  if (!o.out.empty() && o.steps > 0) {
+    if (auto st = SaveRun(*run.net, run.head ? run.head.get() : nullptr, *run.opt, o, step, elapsed(), run.device); !st.ok()) {
+      spdlog::error("pretrain: {}", st.ToString());
+      return kExitFailed;
+    }
+    spdlog::info("pretrain: wrote {} (step {} of {}, {:.0f} s of training in all)", run.files.weights, step, o.steps,
+                 elapsed());
+  }
+  return kExitOk;
+}
+
 int RunPretrain(PretrainOptions o) {
   torch::set_num_threads(std::max(1, o.threads));
   // AdamW's second moments of small gradients fall below float's normal range,
@@ -232,209 +471,14 @@ int RunPretrain(PretrainOptions o) {
     std::cerr << "pretrain: " << device.status().message() << "\n";
     return kExitUsage;
   }
-  CheckpointFiles files(o.out);
-  ResumeState resume;
-  std::string weights = o.init;
-  if (o.resume) {
-    auto r = ReadResumeState(o);
-    if (!r.ok()) {
-      spdlog::error("pretrain: --resume: {}", r.status().ToString());
-      return kExitUsage;
-    }
-    resume = *r;
-    weights = files.weights;
-  }
-  std::shared_ptr<model::Dust3rImpl> net;
-  if (!weights.empty()) {
-    auto loaded = model::LoadModel(weights, "", "cpu");
-    if (!loaded.ok()) {
-      spdlog::error("pretrain: {}", loaded.status().ToString());
-      return kExitUsage;
-    }
-    net = *loaded;
-  } else {
-    model::Dust3rConfig config = TinyConfig(o);
-    if (auto st = config.Check(); !st.ok()) {
-      std::cerr << "pretrain: " << st.message() << "\n";
-      return kExitUsage;
-    }
-    net = std::make_shared<model::Dust3rImpl>(config);
-  }
-  const model::Dust3rConfig& mc = net->config();
-  const int image_size = std::max(mc.img_size_w, mc.img_size_h);
-  net->to(*device);
-  net->train();
-  int64_t n_params = 0;
-  for (const auto& p : net->UniqueParameters()) n_params += p.numel();
-  spdlog::info("pretrain: {} parameters; {}{}", n_params, CommandLine(o),
-               o.resume ? " (resuming at step " + std::to_string(resume.step) + ")" : "");
-
-  const auto t_load = Clock::now();
-  std::vector<CompactSegment> train;
-  if (o.steps > resume.step) {
-    auto t = LoadCompactList(o.train_list, image_size, mc.patch_size, o.max_frames, o.threads);
-    if (!t.ok()) {
-      spdlog::error("pretrain: {}", t.status().ToString());
-      return kExitUsage;
-    }
-    train = std::move(*t);
-  }
-  std::vector<std::pair<std::string, std::vector<CompactSegment>>> evals;
-  for (const auto& list : o.eval_lists) {
-    auto e = LoadCompactList(list, image_size, mc.patch_size, o.max_frames, o.threads);
-    if (!e.ok()) {
-      spdlog::error("pretrain: {}", e.status().ToString());
-      return kExitUsage;
-    }
-    evals.emplace_back(list, std::move(*e));
-  }
-  size_t frames = 0;
-  for (const auto& s : train) frames += s.frames.size();
-  spdlog::info("pretrain: {} training segments ({} frames) and {} held-out lists loaded in {:.1f} s", train.size(),
-               frames, evals.size(), std::chrono::duration<double>(Clock::now() - t_load).count());
-
-  std::ofstream curve;
-  if (!o.out.empty() && o.steps > 0) {
-    if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) {
-      if (auto st = MakeDirs(parent.string()); !st.ok()) {
-        spdlog::error("pretrain: {}", st.ToString());
-        return kExitUsage;
-      }
-    }
-    const bool append = o.resume && fs::exists(files.curve);
-    curve.open(files.curve, append ? std::ios::app : std::ios::trunc);
-    if (!curve) {
-      spdlog::error("pretrain: cannot write {}", files.curve);
-      return kExitUsage;
-    }
-    if (!append) {
-      curve << "step,seconds,lr,loss";
-      for (const auto& e : evals)
-        curve << (o.completion() ? ",completion:" : ",eval:") << e.first
-              << (o.completion() ? ",stranger:" : ",motion:") << e.first;
-      curve << "\n";
-    }
-  }
-  train::FinetuneOptions fo;
-  fo.trainable = train::Trainable::kAll;
-  fo.lr = o.lr;
-  fo.weight_decay = o.weight_decay;
-  fo.grad_clip = 1.0;
-  fo.loss.alpha = o.conf_alpha;
-  fo.device = o.device;
-  std::vector<torch::Tensor> params = train::TrainableParameters(*net, train::Trainable::kAll);
-  train::CompletionHead head{nullptr};
-  if (o.completion()) {
-    head = train::CompletionHead(mc.dec_embed_dim, mc.patch_size);
-    if (o.resume) {
-      try {
-        torch::serialize::InputArchive archive;
-        archive.load_from(files.completion_head);
-        head->load(archive);
-      } catch (const c10::Error& e) {
-        spdlog::error("pretrain: --resume: completion head {}: {}", files.completion_head, e.what_without_backtrace());
-        return kExitUsage;
-      }
-    }
-    head->to(*device);
-    for (const auto& p : head->parameters()) params.push_back(p);
-  }
-  auto eval_all = [&](int step, double secs, double lr, double loss) {
-    std::ostringstream line;
-    line << step << "," << secs << "," << lr << "," << loss;
-    for (const auto& [name, segs] : evals) {
-      if (head) {
-        CompletionFigures c = MeasureCompletion(*net, *head, segs, o.eval_gaps, o.eval_pairs, o.order, o.batch,
-                                                o.mask_ratio, *device);
-        spdlog::info("pretrain: step {} eval {}: completion loss {:.4f} with the partner, {:.4f} with a stranger",
-                     step, name, c.with_partner, c.with_stranger);
-        std::cout << "eval\t" << step << "\t" << name << "\t" << c.with_partner << "\t" << c.with_stranger << "\n";
-        line << "," << c.with_partner << "," << c.with_stranger;
-        continue;
-      }
-      EvalFigures f = EvaluateList(*net, segs, o, *device);
-      spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
-                   step, name, f.error, f.motion_ratio);
-      std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
-      line << "," << f.error << "," << f.motion_ratio;
-    }
-    if (curve.is_open()) curve << line.str() << "\n" << std::flush;
-  };
-
-  auto opt_ptr = train::MakeOptimizer(params, fo);
-  torch::optim::AdamW& opt = *opt_ptr;
-  if (o.resume) {
-    try {
-      torch::serialize::InputArchive archive;
-      archive.load_from(files.optimizer, *device);
-      opt.load(archive);
-    } catch (const c10::Error& e) {
-      spdlog::error("pretrain: --resume: optimizer state {}: {}", files.optimizer, e.what_without_backtrace());
-      return kExitUsage;
-    }
-  }
-  // A resumed run draws other pairs than the steps before it did.
-  std::mt19937_64 rng(o.seed + 0x9E3779B97F4A7C15ULL * uint64_t(resume.step));
-  const auto t0 = Clock::now();
-  auto elapsed = [&] { return resume.seconds + std::chrono::duration<double>(Clock::now() - t0).count(); };
-  double data_secs = 0, step_secs = 0;  // where the training time goes
-  double loss_acc = 0;
-  int acc_n = 0, step = resume.step;
-  for (; step < o.steps; ++step) {
-    if (o.max_minutes > 0 && elapsed() - resume.seconds > o.max_minutes * 60) {
-      spdlog::warn("pretrain: time budget of {} min reached at step {}", o.max_minutes, step);
-      break;
-    }
-    const double lr = ScheduledLr(o, step);
-    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
-    if (step % o.eval_every == 0 && !(o.resume && step == resume.step))
-      eval_all(step, elapsed(), lr, acc_n ? loss_acc / acc_n : NAN);
-    auto td = Clock::now();
-    std::vector<PairRef> pairs;
-    for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(train, o.gaps, o.order, rng));
-    PairBatch b = MakePairBatch(train, pairs, *device);
-    auto ts = Clock::now();
-    StatusOr<double> loss = 0.0;
-    if (head) {
-      const int64_t patches = (b.img1.size(2) / mc.patch_size) * (b.img1.size(3) / mc.patch_size);
-      auto visible = train::SampleVisiblePatches(b.img1.size(0), patches, o.mask_ratio, rng);
-      loss = train::CompletionStep(*net, *head, opt, b.img1, b.img2, visible, params, fo.grad_clip);
-    } else {
-      loss = train::TrainStep(*net, opt, b.img1, b.img2, b.target, fo, params);
-    }
-    data_secs += std::chrono::duration<double>(ts - td).count();
-    step_secs += std::chrono::duration<double>(Clock::now() - ts).count();
-    if (!loss.ok()) {
-      spdlog::error("pretrain: step {}: {}", step, loss.status().ToString());
-      return kExitFailed;
-    }
-    loss_acc += *loss;
-    ++acc_n;
-    if ((step + 1) % o.log_every == 0) {
-      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s; batches {:.1f} s, forward/backward/step {:.1f} s)",
-                   step + 1, lr, loss_acc / acc_n, elapsed(), data_secs, step_secs);
-      if (curve.is_open())
-        curve << step + 1 << "," << elapsed() << "," << lr << "," << loss_acc / acc_n
-              << std::string(2 * evals.size(), ',') << "\n"
-              << std::flush;
-      loss_acc = 0;
-      acc_n = 0;
-    }
-    if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
-      if (auto st = SaveRun(*net, head ? head.get() : nullptr, opt, o, step + 1, elapsed(), *device); !st.ok())
-        spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
-    }
-  }
-  eval_all(step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
-  if (!o.out.empty() && o.steps > 0) {
-    if (auto st = SaveRun(*net, head ? head.get() : nullptr, opt, o, step, elapsed(), *device); !st.ok()) {
+  PretrainRun run(std::move(o), *device);
+  for (Status (*stage)(PretrainRun&) : {LoadStartingModel, LoadSegments, OpenCurve, MakeRunOptimizer}) {
+    if (Status st = stage(run); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
-      return kExitFailed;
+      return kExitUsage;
     }
-    spdlog::info("pretrain: wrote {} (step {} of {}, {:.0f} s of training in all)", files.weights, step, o.steps,
-                 elapsed());
   }
-  return kExitOk;
+  return TrainRun(run);
 }
 
 bool ParseTriple(const std::string& s, int* a, int* b, int* c) {

@@ -350,93 +350,102 @@ void Worker::Impl::Pump() {
   }
 }
 
-Status Worker::Impl::Run(const std::atomic<bool>& stop) {
+Status Worker::Impl::Start() {
   RETURN_IF_ERROR(options.Check());
   if (::pipe2(wake_pipe, O_NONBLOCK | O_CLOEXEC) != 0) return IoError("worker: pipe failed");
   RETURN_IF_ERROR(Connect());
   SendHello();
   spdlog::info("worker {}: connecting to {} ({} slots, device {}, kinds {})", options.id,
                options.connect, options.slots, options.device, json(registry->Kinds()).dump());
-  int64_t drain_deadline = 0;
-  std::string hung_job;  // set once the stall watchdog let a job go
   next_beat_ms = NowMs() + options.heartbeat_ms;
-  while (true) {
-    int64_t now = NowMs();
-    if (hung_job.empty()) hung_job = LetGoOfHungHandlers(now);
-    if ((stop.load() || !hung_job.empty()) && !draining) {
-      draining = true;
-      {
-        std::lock_guard<std::mutex> l(mu);
-        no_new_starts = true;  // prefetched jobs go back unstarted (the heartbeat says so)
-      }
-      drain_deadline = now + options.drain_timeout_ms;
-      spdlog::info("worker {}: draining: no new work, finishing {} jobs", options.id, slots.size());
-      SendHeartbeat();
-    }
-    if (draining) {
-      bool idle;
-      {
-        std::lock_guard<std::mutex> l(mu);
-        // Only unstarted (prefetched) or hung jobs left: BYE hands them back.
-        idle = std::all_of(slots.begin(), slots.end(),
-                           [](const auto& kv) { return !kv.second.started || kv.second.hung; });
-      }
-      if (idle || now >= drain_deadline) break;
-    }
-    zmq::pollitem_t items[2] = {{static_cast<void*>(*socket), 0, ZMQ_POLLIN, 0},
-                                {nullptr, wake_pipe[0], ZMQ_POLLIN, 0}};
-    int64_t wait = std::clamp<int64_t>(next_beat_ms - now, 0, options.heartbeat_ms);
-    try {
-      zmq::poll(items, 2, std::chrono::milliseconds(wait));
-    } catch (const zmq::error_t& e) {
-      if (e.num() != EINTR) return Unavailable(std::string("worker: poll: ") + e.what());
-    }
-    if (items[1].revents & ZMQ_POLLIN) {
-      char buf[256];
-      while (::read(wake_pipe[0], buf, sizeof(buf)) > 0) {
-      }
-    }
-    while (items[0].revents & ZMQ_POLLIN) {
-      auto m = protocol::RecvMessage(*socket, false, protocol::Direction::kFromScheduler);
-      if (!m.ok()) {
-        if (m.status().code() == StatusCode::kNotFound) break;
-        spdlog::warn("worker {}: bad message from scheduler: {}", options.id, m.status().message());
-        continue;
-      }
-      last_heard_ms = NowMs();
-      backoff_ms = 0;
-      HandleMessage(*m);
-    }
-    Pump();
-    now = NowMs();
-    if (now >= next_beat_ms) {
-      SendHeartbeat();
-      next_beat_ms = now + options.heartbeat_ms;
-    }
-    if (now - last_heard_ms > options.liveness * options.heartbeat_ms) {
-      // Paranoid Pirate: the scheduler is gone or the connection is dead.
-      // Reconnect with a fresh socket after a growing, jittered pause; jobs
-      // keep running meanwhile and are listed in the next HELLO.
-      backoff_ms = backoff_ms == 0 ? options.reconnect_initial_ms
-                                   : std::min(backoff_ms * 2, options.reconnect_max_ms);
-      std::uniform_int_distribution<int64_t> jitter(0, backoff_ms / 4);
-      int64_t pause = backoff_ms + jitter(rng);
-      spdlog::warn("worker {}: no word from the scheduler for {} ms; reconnecting in {} ms",
-                   options.id, now - last_heard_ms, pause);
-      int64_t until = NowMs() + pause;
-      while (NowMs() < until && !stop.load()) {
-        std::this_thread::sleep_for(std::chrono::milliseconds(std::min<int64_t>(50, pause)));
-      }
-      RETURN_IF_ERROR(Connect());
-      SendHello();
-      next_beat_ms = NowMs() + options.heartbeat_ms;
+  return Status::Ok();
+}
+
+void Worker::Impl::DrainIfAsked(const std::atomic<bool>& stop, int64_t now) {
+  if (hung_job.empty()) hung_job = LetGoOfHungHandlers(now);
+  if ((!stop.load() && hung_job.empty()) || draining) return;
+  draining = true;
+  {
+    std::lock_guard<std::mutex> l(mu);
+    no_new_starts = true;  // prefetched jobs go back unstarted (the heartbeat says so)
+  }
+  drain_deadline_ms = now + options.drain_timeout_ms;
+  spdlog::info("worker {}: draining: no new work, finishing {} jobs", options.id, slots.size());
+  SendHeartbeat();
+}
+
+bool Worker::Impl::DrainOver(int64_t now) {
+  if (!draining) return false;
+  bool idle;
+  {
+    std::lock_guard<std::mutex> l(mu);
+    // Only unstarted (prefetched) or hung jobs left: BYE hands them back.
+    idle = std::all_of(slots.begin(), slots.end(),
+                       [](const auto& kv) { return !kv.second.started || kv.second.hung; });
+  }
+  return idle || now >= drain_deadline_ms;
+}
+
+Status Worker::Impl::PollAndHandle(int64_t now) {
+  zmq::pollitem_t items[2] = {{static_cast<void*>(*socket), 0, ZMQ_POLLIN, 0},
+                              {nullptr, wake_pipe[0], ZMQ_POLLIN, 0}};
+  int64_t wait = std::clamp<int64_t>(next_beat_ms - now, 0, options.heartbeat_ms);
+  try {
+    zmq::poll(items, 2, std::chrono::milliseconds(wait));
+  } catch (const zmq::error_t& e) {
+    if (e.num() != EINTR) return Unavailable(std::string("worker: poll: ") + e.what());
+  }
+  if (items[1].revents & ZMQ_POLLIN) {
+    char buf[256];
+    while (::read(wake_pipe[0], buf, sizeof(buf)) > 0) {
     }
   }
-  // Drain over: what still runs is handed back by BYE (the scheduler requeues
-  // it at once) and told to stop; handlers poll cancelled() between steps, so
-  // they get a moment to return before their threads are joined. One that
-  // ignores cancellation is detached and left to process exit (the Impl then
-  // outlives the Worker: see ~Worker).
+  while (items[0].revents & ZMQ_POLLIN) {
+    auto m = protocol::RecvMessage(*socket, false, protocol::Direction::kFromScheduler);
+    if (!m.ok()) {
+      if (m.status().code() == StatusCode::kNotFound) break;
+      spdlog::warn("worker {}: bad message from scheduler: {}", options.id, m.status().message());
+      continue;
+    }
+    last_heard_ms = NowMs();
+    backoff_ms = 0;
+    HandleMessage(*m);
+  }
+  return Status::Ok();
+}
+
+void Worker::Impl::BeatIfDue(int64_t now) {
+  if (now < next_beat_ms) return;
+  SendHeartbeat();
+  next_beat_ms = now + options.heartbeat_ms;
+}
+
+Status Worker::Impl::ReconnectIfSilent(const std::atomic<bool>& stop, int64_t now) {
+  if (now - last_heard_ms <= options.liveness * options.heartbeat_ms) return Status::Ok();
+  // Paranoid Pirate: the scheduler is gone or the connection is dead.
+  // Reconnect with a fresh socket after a growing, jittered pause; jobs
+  // keep running meanwhile and are listed in the next HELLO.
+  backoff_ms = backoff_ms == 0 ? options.reconnect_initial_ms : std::min(backoff_ms * 2, options.reconnect_max_ms);
+  std::uniform_int_distribution<int64_t> jitter(0, backoff_ms / 4);
+  int64_t pause = backoff_ms + jitter(rng);
+  spdlog::warn("worker {}: no word from the scheduler for {} ms; reconnecting in {} ms", options.id,
+               now - last_heard_ms, pause);
+  int64_t until = NowMs() + pause;
+  while (NowMs() < until && !stop.load()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(std::min<int64_t>(50, pause)));
+  }
+  RETURN_IF_ERROR(Connect());
+  SendHello();
+  next_beat_ms = NowMs() + options.heartbeat_ms;
+  return Status::Ok();
+}
+
+// Drain over: what still runs is handed back by BYE (the scheduler requeues
+// it at once) and told to stop; handlers poll cancelled() between steps, so
+// they get a moment to return before their threads are joined. One that
+// ignores cancellation is detached and left to process exit (the Impl then
+// outlives the Worker: see ~Worker).
+void Worker::Impl::HandBack() {
   std::vector<std::string> left;
   {
     std::lock_guard<std::mutex> l(mu);
@@ -480,6 +489,21 @@ Status Worker::Impl::Run(const std::atomic<bool>& stop) {
     }
     if (!left.empty()) spdlog::info("worker {}: handed back {} jobs", options.id, left.size());
   }
+}
+
+Status Worker::Impl::Run(const std::atomic<bool>& stop) {
+  RETURN_IF_ERROR(Start());
+  while (true) {
+    int64_t now = NowMs();
+    DrainIfAsked(stop, now);
+    if (DrainOver(now)) break;
+    RETURN_IF_ERROR(PollAndHandle(now));
+    Pump();
+    now = NowMs();
+    BeatIfDue(now);
+    RETURN_IF_ERROR(ReconnectIfSilent(stop, now));
+  }
+  HandBack();
   socket->close();
   spdlog::info("worker {}: stopped", options.id);
   if (!hung_job.empty()) {

@@ -126,7 +126,16 @@ struct Worker::Impl {
     }
   }
 
+  // Run's stages, in the order of one loop iteration (Start before, HandBack after).
   Status Run(const std::atomic<bool>& stop);
+  Status Start();  // options checked, wake pipe, socket, HELLO
+  // On stop or a hung handler: no new starts, a deadline for the running ones.
+  void DrainIfAsked(const std::atomic<bool>& stop, int64_t now);
+  bool DrainOver(int64_t now);              // only unstarted or hung jobs left, or the deadline passed
+  Status PollAndHandle(int64_t now);        // waits until the next beat at most; handles what came
+  void BeatIfDue(int64_t now);
+  Status ReconnectIfSilent(const std::atomic<bool>& stop, int64_t now);  // the scheduler gone: a new socket
+  void HandBack();                          // BYE, cancel, join or detach, clean the scratch folders
   Status Connect();
   void SendHello();
   void SendHeartbeat();
@@ -167,6 +176,8 @@ struct Worker::Impl {
   bool no_new_starts = false;       // draining: waiting slots stay unstarted (mu)
 
   bool draining = false;
+  int64_t drain_deadline_ms = 0;  // while draining
+  std::string hung_job;           // set once the stall watchdog let a job go
   int detached_threads = 0;  // drain: handlers that ignored cancellation
   int64_t last_heard_ms = 0;
   int64_t next_beat_ms = 0;

@@ -91,54 +91,107 @@ void SolveView(const std::vector<double>& target, const std::vector<double>& wsu
   }
 }
 
-}  // namespace
+// The Eigen solver's working state over one problem: each view's world
+// points, each edge's loss and Umeyama moments, the sides' weights. Each
+// method is one stage of an outer iteration; OptimizeAlignment runs them.
+class EigenSolve {
+ public:
+  EigenSolve(const AlignProblem& problem, const AlignOptions& options, AlignmentState* state)
+      : options_(options),
+        state_(state),
+        n_views_(problem.num_views),
+        n_edges_(static_cast<int>(problem.edges.size())),
+        H_(problem.height),
+        W_(problem.width),
+        P_(static_cast<size_t>(H_) * W_),
+        view_sides_(n_views_),
+        chi_(n_views_, std::vector<double>(3 * P_)),
+        edge_loss_(n_edges_),
+        moments_(n_edges_) {
+    MakeSides(problem, options, &sides_, &pair_norm_);
+    for (int si = 0; si < 2 * n_edges_; ++si) view_sides_[sides_[si].view].push_back(si);
+  }
 
-StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
-                                            AlignmentState* state, std::vector<PairWeights>* weights) {
-  const int n_views = problem.num_views;
-  const int n_edges = static_cast<int>(problem.edges.size());
-  const int H = problem.height, W = problem.width;
-  const size_t P = static_cast<size_t>(H) * W;
+  // Every view's world points (chi) from its pose, focal and depths.
+  void ComputeWorldPoints() { ParallelFor(n_views_, options_.threads, [&](int v) { ComputeWorldPoints(v); }); }
 
-  std::vector<Side> sides;
-  std::vector<double> pair_norm;  // z_e of Eq. 12, pair frame
-  MakeSides(problem, options, &sides, &pair_norm);
-  std::vector<std::vector<int>> view_sides(n_views);
-  for (int si = 0; si < 2 * n_edges; ++si) view_sides[sides[si].view].push_back(si);
+  // Each edge's residual pass and, with `solve_pairs`, its pair pose from
+  // the pass's moments (Umeyama).
+  void PassEdges(bool reweight, bool solve_pairs) {
+    ParallelFor(n_edges_, options_.threads, [&](int e) {
+      ResidualPass(e, reweight);
+      if (!solve_pairs) return;
+      auto sim = SolveSim3FromMoments(moments_[e]);
+      if (sim.ok()) state_->world_from_pair[e] = *sim;  // else: no weight left, keep
+    });
+  }
 
-  std::vector<std::vector<double>> chi(n_views, std::vector<double>(3 * P));
-  auto compute_chi = [&](int v) {
-    const Rigid3d& T = state->world_from_cam[v];
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        const size_t k = static_cast<size_t>(y) * W + x;
-        const Eigen::Vector3d p = T * BackProject(x, y, state->depth[v][k], state->focal[v], W, H);
-        chi[v][3 * k] = p.x();
-        chi[v][3 * k + 1] = p.y();
-        chi[v][3 * k + 2] = p.z();
+  // Eq. 6's loss of the last residual pass, per edge on average.
+  double Loss() const {
+    double loss = 0.0;
+    for (double l : edge_loss_) loss += l;
+    return loss / n_edges_;
+  }
+
+  // Gauge: product of pair scales = 1.
+  void FixGauge() {
+    double mean_log = 0.0;
+    for (const auto& S : state_->world_from_pair) mean_log += std::log(S.scale);
+    const double g = std::exp(mean_log / n_edges_);
+    for (auto& S : state_->world_from_pair) {
+      S.scale /= g;
+      S.translation /= g;
+    }
+    for (int v = 0; v < n_views_; ++v) {
+      state_->world_from_cam[v].translation /= g;
+      for (double& d : state_->depth[v]) d /= g;
+    }
+  }
+
+  // Every view's pose, focal and depths toward its pairs' aligned points.
+  void SolveViews() {
+    ParallelFor(n_views_, options_.threads, [&](int v) {
+      std::vector<double> target, wsum;
+      ViewTargets(v, &target, &wsum);
+      SolveView(target, wsum, H_, W_, /*gn_iterations=*/1, !options_.known_focals.empty(),
+                &state_->world_from_cam[v], &state_->focal[v], &state_->depth[v]);
+    });
+  }
+
+  std::vector<Side>* sides() { return &sides_; }
+
+ private:
+  void ComputeWorldPoints(int v) {
+    const Rigid3d& T = state_->world_from_cam[v];
+    for (int y = 0; y < H_; ++y)
+      for (int x = 0; x < W_; ++x) {
+        const size_t k = static_cast<size_t>(y) * W_ + x;
+        const Eigen::Vector3d p = T * BackProject(x, y, state_->depth[v][k], state_->focal[v], W_, H_);
+        chi_[v][3 * k] = p.x();
+        chi_[v][3 * k + 1] = p.y();
+        chi_[v][3 * k + 2] = p.z();
       }
-  };
+  }
 
   // Residual pass over one edge: loss with the current weights, optional Eq. 9
   // update, IRLS weights, and the moments of the pair's Umeyama problem.
-  std::vector<double> edge_loss(n_edges);
-  std::vector<CorrespondenceMoments> moments(n_edges);
-  auto residual_pass = [&](int e, bool reweight) {
-    const Sim3d& S = state->world_from_pair[e];
-    const double zeta = S.scale * pair_norm[e];  // the pair's size in world units
+  void ResidualPass(int e, bool reweight) {
+    const Sim3d& S = state_->world_from_pair[e];
+    const double zeta = S.scale * pair_norm_[e];  // the pair's size in world units
     const double eps = 1e-2 * zeta;
-    const double inv_mu = 1.0 / (options.mu * zeta);
+    const double inv_mu = 1.0 / (options_.mu * zeta);
     const Eigen::Matrix3d M = S.scale * S.rotation;
     const double m00 = M(0, 0), m01 = M(0, 1), m02 = M(0, 2), m10 = M(1, 0), m11 = M(1, 1),
                  m12 = M(1, 2), m20 = M(2, 0), m21 = M(2, 1), m22 = M(2, 2);
     const double t0 = S.translation.x(), t1 = S.translation.y(), t2 = S.translation.z();
+    const size_t P = P_;
     // Moments of the pair's Umeyama problem, in registers (hot loop).
     double sw = 0, sx0 = 0, sx1 = 0, sx2 = 0, sd0 = 0, sd1 = 0, sd2 = 0, sxx = 0;
     double c00 = 0, c01 = 0, c02 = 0, c10 = 0, c11 = 0, c12 = 0, c20 = 0, c21 = 0, c22 = 0;
     double loss = 0.0;
     for (int s = 0; s < 2; ++s) {
-      Side& sd = sides[2 * e + s];
-      const double* c = chi[sd.view].data();
+      Side& sd = sides_[2 * e + s];
+      const double* c = chi_[sd.view].data();
       const float* X = sd.pts;
       float* w = sd.w.data();
       float* beta_out = sd.beta.data();
@@ -191,77 +244,79 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
       }
       loss += side_loss / static_cast<double>(P);
     }
-    CorrespondenceMoments& m = moments[e];
+    CorrespondenceMoments& m = moments_[e];
     m = CorrespondenceMoments();
     m.sum_w = sw;
     m.sum_src = Eigen::Vector3d(sx0, sx1, sx2);
     m.sum_dst = Eigen::Vector3d(sd0, sd1, sd2);
     m.sum_dst_src << c00, c01, c02, c10, c11, c12, c20, c21, c22;
     m.sum_src_sq = sxx;
-    edge_loss[e] = loss;
-  };
+    edge_loss_[e] = loss;
+  }
 
+  // View v's per-pixel targets: the IRLS-weighted mean of its sides' points
+  // in the world, and their total weights.
+  void ViewTargets(int v, std::vector<double>* target_out, std::vector<double>* wsum_out) const {
+    const size_t P = P_;
+    std::vector<double>& target = *target_out;
+    std::vector<double>& wsum = *wsum_out;
+    target.assign(3 * P, 0.0);
+    wsum.assign(P, 0.0);
+    for (int si : view_sides_[v]) {
+      const Side& sd = sides_[si];
+      const Sim3d& S = state_->world_from_pair[sd.edge];
+      const Eigen::Matrix3d M = S.scale * S.rotation;
+      const double m00 = M(0, 0), m01 = M(0, 1), m02 = M(0, 2), m10 = M(1, 0), m11 = M(1, 1),
+                   m12 = M(1, 2), m20 = M(2, 0), m21 = M(2, 1), m22 = M(2, 2);
+      const double t0 = S.translation.x(), t1 = S.translation.y(), t2 = S.translation.z();
+      const float* X = sd.pts;
+      const float* beta = sd.beta.data();
+      double* tg = target.data();
+      double* ws = wsum.data();
+#pragma omp simd
+      for (size_t k = 0; k < P; ++k) {
+        const double b = beta[k];
+        const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
+        tg[3 * k] += b * (m00 * x0 + m01 * x1 + m02 * x2 + t0);
+        tg[3 * k + 1] += b * (m10 * x0 + m11 * x1 + m12 * x2 + t1);
+        tg[3 * k + 2] += b * (m20 * x0 + m21 * x1 + m22 * x2 + t2);
+        ws[k] += b;
+      }
+    }
+    for (size_t k = 0; k < P; ++k)
+      if (wsum[k] > 0.0)
+        for (int q = 0; q < 3; ++q) target[3 * k + q] /= wsum[k];
+  }
+
+  const AlignOptions& options_;
+  AlignmentState* state_;
+  const int n_views_, n_edges_, H_, W_;
+  const size_t P_;
+  std::vector<Side> sides_;
+  std::vector<double> pair_norm_;  // z_e of Eq. 12, pair frame
+  std::vector<std::vector<int>> view_sides_;
+  std::vector<std::vector<double>> chi_;  // per view [P, 3] world points
+  std::vector<double> edge_loss_;
+  std::vector<CorrespondenceMoments> moments_;
+};
+
+}  // namespace
+
+StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const AlignOptions& options,
+                                            AlignmentState* state, std::vector<PairWeights>* weights) {
+  EigenSolve solve(problem, options, state);
   OptimizerReport report;
   SolveSchedule schedule(options);
   int it = 0;
   for (; it < options.max_iterations; ++it) {
-    const bool reweight = schedule.Reweight();
-    ParallelFor(n_views, options.threads, compute_chi);
-    ParallelFor(n_edges, options.threads, [&](int e) {
-      residual_pass(e, reweight);
-      auto sim = SolveSim3FromMoments(moments[e]);
-      if (sim.ok()) state->world_from_pair[e] = *sim;  // else: no weight left, keep
-    });
-    double loss = 0.0;
-    for (double l : edge_loss) loss += l;
-    loss /= n_edges;
+    solve.ComputeWorldPoints();
+    solve.PassEdges(schedule.Reweight(), /*solve_pairs=*/true);
+    const double loss = solve.Loss();
     if (!std::isfinite(loss))
       return FailedPrecondition("global alignment diverged (non-finite loss at iteration " +
                                 std::to_string(it) + ")");
-
-    // Gauge: product of pair scales = 1.
-    double mean_log = 0.0;
-    for (const auto& S : state->world_from_pair) mean_log += std::log(S.scale);
-    const double g = std::exp(mean_log / n_edges);
-    for (auto& S : state->world_from_pair) {
-      S.scale /= g;
-      S.translation /= g;
-    }
-    for (int v = 0; v < n_views; ++v) {
-      state->world_from_cam[v].translation /= g;
-      for (double& d : state->depth[v]) d /= g;
-    }
-
-    ParallelFor(n_views, options.threads, [&](int v) {
-      std::vector<double> target(3 * P, 0.0), wsum(P, 0.0);
-      for (int si : view_sides[v]) {
-        const Side& sd = sides[si];
-        const Sim3d& S = state->world_from_pair[sd.edge];
-        const Eigen::Matrix3d M = S.scale * S.rotation;
-        const double m00 = M(0, 0), m01 = M(0, 1), m02 = M(0, 2), m10 = M(1, 0), m11 = M(1, 1),
-                     m12 = M(1, 2), m20 = M(2, 0), m21 = M(2, 1), m22 = M(2, 2);
-        const double t0 = S.translation.x(), t1 = S.translation.y(), t2 = S.translation.z();
-        const float* X = sd.pts;
-        const float* beta = sd.beta.data();
-        double* tg = target.data();
-        double* ws = wsum.data();
-#pragma omp simd
-        for (size_t k = 0; k < P; ++k) {
-          const double b = beta[k];
-          const double x0 = X[3 * k], x1 = X[3 * k + 1], x2 = X[3 * k + 2];
-          tg[3 * k] += b * (m00 * x0 + m01 * x1 + m02 * x2 + t0);
-          tg[3 * k + 1] += b * (m10 * x0 + m11 * x1 + m12 * x2 + t1);
-          tg[3 * k + 2] += b * (m20 * x0 + m21 * x1 + m22 * x2 + t2);
-          ws[k] += b;
-        }
-      }
-      for (size_t k = 0; k < P; ++k)
-        if (wsum[k] > 0.0)
-          for (int q = 0; q < 3; ++q) target[3 * k + q] /= wsum[k];
-      SolveView(target, wsum, H, W, /*gn_iterations=*/1, !options.known_focals.empty(), &state->world_from_cam[v],
-                &state->focal[v], &state->depth[v]);
-    });
-
+    solve.FixGauge();
+    solve.SolveViews();
     if (schedule.Finish(it, loss, &report)) {
       ++it;
       break;
@@ -270,12 +325,10 @@ StatusOr<OptimizerReport> OptimizeAlignment(const AlignProblem& problem, const A
   report.iterations = it;
 
   // Final weights from the final residuals, and the loss they give.
-  ParallelFor(n_views, options.threads, compute_chi);
-  ParallelFor(n_edges, options.threads, [&](int e) { residual_pass(e, options.robust); });
-  double loss = 0.0;
-  for (double l : edge_loss) loss += l;
-  report.final_loss = loss / n_edges;
-  RETURN_IF_ERROR(FinishSolve(*state, report.final_loss, "global alignment", &sides, weights));
+  solve.ComputeWorldPoints();
+  solve.PassEdges(options.robust, /*solve_pairs=*/false);
+  report.final_loss = solve.Loss();
+  RETURN_IF_ERROR(FinishSolve(*state, report.final_loss, "global alignment", solve.sides(), weights));
   return report;
 }
 

@@ -73,8 +73,14 @@ Dust3rImpl::Dust3rImpl(const Dust3rConfig& c, const torch::TensorOptions& o) : c
   }
 }
 
-std::pair<torch::Tensor, torch::Tensor> Dust3rImpl::Encode(const torch::Tensor& img) {
-  auto x = patch_proj_->forward(img);  // [B, C, h, w]
+namespace {
+
+using Trace = std::map<std::string, torch::Tensor>;
+
+// The patch embedding of images [B, 3, H, W]: tokens [B, N, C] and their
+// (y, x) positions [B, N, 2].
+std::pair<torch::Tensor, torch::Tensor> EmbedPatches(Conv2dImpl& proj, const torch::Tensor& img) {
+  auto x = proj.forward(img);  // [B, C, h, w]
   const int64_t b = x.size(0), h = x.size(2), w = x.size(3);
   auto iopts = torch::TensorOptions().dtype(torch::kLong).device(img.device());
   // PositionGetter: (y, x) of each patch, row-major.
@@ -86,99 +92,117 @@ std::pair<torch::Tensor, torch::Tensor> Dust3rImpl::Encode(const torch::Tensor& 
   return {x, pos};
 }
 
-Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor& img2,
-                                 std::map<std::string, torch::Tensor>* trace) {
-  torch::Tensor f1, f2, pos1, pos2;
-  auto run_encoder = [&](torch::Tensor x, const torch::Tensor& pos, bool record) {
-    if (record) trace->emplace("dbg_patch_embed", x);
-    for (size_t i = 0; i < enc_blocks_->size(); ++i) {
-      x = enc_blocks_[i]->as<BlockImpl>()->forward(x, pos);
-      if (record) trace->emplace("dbg_enc_block" + std::to_string(i), x);
-    }
-    x = enc_norm_->forward(x);
-    if (record) trace->emplace("dbg_enc_out", x);
-    return x;
-  };
-  if (img1.sizes().slice(2) == img2.sizes().slice(2)) {
-    auto [x, pos] = Encode(torch::cat({img1, img2}, 0));
-    if (trace) trace->emplace("dbg_pos", pos);
-    x = run_encoder(x, pos, trace != nullptr);
-    auto xs = x.chunk(2, 0);
-    auto ps = pos.chunk(2, 0);
-    f1 = xs[0], f2 = xs[1], pos1 = ps[0], pos2 = ps[1];
-  } else {
-    auto e1 = Encode(img1);
-    auto e2 = Encode(img2);
-    f1 = run_encoder(e1.first, e1.second, false);
-    f2 = run_encoder(e2.first, e2.second, false);
-    pos1 = e1.second, pos2 = e2.second;
+// The encoder's blocks and norm over tokens at `pos`; with `trace`, the input
+// and each block's output under the reference files' debug names.
+torch::Tensor RunEncoder(torch::nn::ModuleListImpl& blocks, LayerNormImpl& norm, torch::Tensor x,
+                         const torch::Tensor& pos, Trace* trace) {
+  if (trace) trace->emplace("dbg_patch_embed", x);
+  for (size_t i = 0; i < blocks.size(); ++i) {
+    x = blocks[i]->as<BlockImpl>()->forward(x, pos);
+    if (trace) trace->emplace("dbg_enc_block" + std::to_string(i), x);
   }
+  x = norm.forward(x);
+  if (trace) trace->emplace("dbg_enc_out", x);
+  return x;
+}
 
-  return DecodeAndHead(f1, pos1, f2, pos2, img1.size(2), img1.size(3), img2.size(2),
-                       img2.size(3), trace);
+// Two views' images embedded and encoded: as one batch when their shapes
+// agree (as the official _encode_image_pairs; only then traced, with the
+// positions), else one after the other.
+struct EncodedPair {
+  torch::Tensor f_a, f_b, pos_a, pos_b;
+};
+EncodedPair EncodePair(Conv2dImpl& proj, torch::nn::ModuleListImpl& blocks, LayerNormImpl& norm,
+                       const torch::Tensor& img_a, const torch::Tensor& img_b, Trace* trace) {
+  EncodedPair e;
+  if (img_a.sizes() == img_b.sizes()) {
+    auto [x, pos] = EmbedPatches(proj, torch::cat({img_a, img_b}, 0));
+    if (trace) trace->emplace("dbg_pos", pos);
+    auto xs = RunEncoder(blocks, norm, x, pos, trace).chunk(2, 0);
+    auto ps = pos.chunk(2, 0);
+    e.f_a = xs[0], e.f_b = xs[1], e.pos_a = ps[0], e.pos_b = ps[1];
+  } else {
+    auto [xa, pa] = EmbedPatches(proj, img_a);
+    auto [xb, pb] = EmbedPatches(proj, img_b);
+    e.f_a = RunEncoder(blocks, norm, xa, pa, nullptr);
+    e.f_b = RunEncoder(blocks, norm, xb, pb, nullptr);
+    e.pos_a = pa, e.pos_b = pb;
+  }
+  return e;
+}
+
+// The two decoders' blocks, each view's layer attending to the other view's
+// previous one; each layer's tokens appended to dec1 and dec2 when given.
+// Returns the last layer's tokens of both views (before dec_norm).
+std::pair<torch::Tensor, torch::Tensor> RunDecoder(torch::nn::ModuleListImpl& blocks1,
+                                                   torch::nn::ModuleListImpl& blocks2, torch::Tensor cur1,
+                                                   torch::Tensor cur2, const torch::Tensor& pos1,
+                                                   const torch::Tensor& pos2, std::vector<torch::Tensor>* dec1,
+                                                   std::vector<torch::Tensor>* dec2, Trace* trace) {
+  for (size_t i = 0; i < blocks1.size(); ++i) {
+    auto n1 = blocks1[i]->as<DecoderBlockImpl>()->forward(cur1, cur2, pos1, pos2);
+    auto n2 = blocks2[i]->as<DecoderBlockImpl>()->forward(cur2, cur1, pos2, pos1);
+    cur1 = n1, cur2 = n2;
+    if (dec1) dec1->push_back(cur1);
+    if (dec2) dec2->push_back(cur2);
+    if (trace) {
+      trace->emplace("dbg_dec1_block" + std::to_string(i), cur1);
+      trace->emplace("dbg_dec2_block" + std::to_string(i), cur2);
+    }
+  }
+  return {cur1, cur2};
+}
+
+}  // namespace
+
+std::pair<torch::Tensor, torch::Tensor> Dust3rImpl::Encode(const torch::Tensor& img) {
+  return EmbedPatches(*patch_proj_, img);
+}
+
+Dust3rOutput Dust3rImpl::forward(const torch::Tensor& img1, const torch::Tensor& img2, Trace* trace) {
+  EncodedPair e = EncodePair(*patch_proj_, *enc_blocks_, *enc_norm_, img1, img2, trace);
+  return DecodeAndHead(e.f_a, e.pos_a, e.f_b, e.pos_b, img1.size(2), img1.size(3), img2.size(2), img2.size(3),
+                       trace);
 }
 
 torch::Tensor Dust3rImpl::CompleteView1(const torch::Tensor& img1, const torch::Tensor& img2,
                                         const torch::Tensor& visible1) {
-  auto encode = [&](torch::Tensor x, const torch::Tensor& pos) {
-    for (size_t i = 0; i < enc_blocks_->size(); ++i) x = enc_blocks_[i]->as<BlockImpl>()->forward(x, pos);
-    return enc_norm_->forward(x);
-  };
   auto [x1, pos1] = Encode(img1);
   auto [x2, pos2] = Encode(img2);
   const int64_t b = x1.size(0), n = x1.size(1);
   auto index = visible1.to(torch::kLong).unsqueeze(-1);  // [B, V, 1]
-  auto f1 = encode(x1.gather(1, index.expand({-1, -1, x1.size(2)})), pos1.gather(1, index.expand({-1, -1, 2})));
-  auto f2 = encode(x2, pos2);
+  auto f1 = RunEncoder(*enc_blocks_, *enc_norm_, x1.gather(1, index.expand({-1, -1, x1.size(2)})),
+                       pos1.gather(1, index.expand({-1, -1, 2})), nullptr);
+  auto f2 = RunEncoder(*enc_blocks_, *enc_norm_, x2, pos2, nullptr);
   auto visible_tokens = decoder_embed_->forward(f1);
   auto cur1 = mask_token_.to(visible_tokens.dtype())
                   .expand({b, n, visible_tokens.size(2)})
                   .scatter(1, index.expand({-1, -1, visible_tokens.size(2)}), visible_tokens);
   auto cur2 = decoder_embed_->forward(f2);
-  for (size_t i = 0; i < dec_blocks_->size(); ++i) {
-    auto n1 = dec_blocks_[i]->as<DecoderBlockImpl>()->forward(cur1, cur2, pos1, pos2);
-    auto n2 = dec_blocks2_[i]->as<DecoderBlockImpl>()->forward(cur2, cur1, pos2, pos1);
-    cur1 = n1, cur2 = n2;
-  }
-  return dec_norm_->forward(cur1);
+  auto last = RunDecoder(*dec_blocks_, *dec_blocks2_, cur1, cur2, pos1, pos2, nullptr, nullptr, nullptr);
+  return dec_norm_->forward(last.first);
 }
 
 Dust3rOutput Dust3rImpl::ForwardSymmetrized(const torch::Tensor& img1, const torch::Tensor& img2) {
   using torch::indexing::Slice;
   auto a = img1.index({Slice(0, torch::indexing::None, 2)});
   auto b = img2.index({Slice(0, torch::indexing::None, 2)});
-  torch::Tensor fa, fb, pa, pb;
-  auto encode = [&](const torch::Tensor& img, torch::Tensor* f, torch::Tensor* p) {
-    auto [x, pos] = Encode(img);
-    for (size_t i = 0; i < enc_blocks_->size(); ++i) {
-      x = enc_blocks_[i]->as<BlockImpl>()->forward(x, pos);
-    }
-    *f = enc_norm_->forward(x);
-    *p = pos;
-  };
-  if (a.sizes() == b.sizes()) {
-    torch::Tensor f, p;
-    encode(torch::cat({a, b}, 0), &f, &p);
-    auto fs = f.chunk(2, 0), ps = p.chunk(2, 0);
-    fa = fs[0], fb = fs[1], pa = ps[0], pb = ps[1];
-  } else {
-    encode(a, &fa, &pa);
-    encode(b, &fb, &pb);
-  }
+  EncodedPair e = EncodePair(*patch_proj_, *enc_blocks_, *enc_norm_, a, b, nullptr);
+  const torch::Tensor &fa = e.f_a, &fb = e.f_b, &pa = e.pos_a, &pb = e.pos_b;
   // interleave(): entry 2k is (a_k, b_k), entry 2k + 1 is (b_k, a_k).
   auto f1 = torch::stack({fa, fb}, 1).flatten(0, 1);
   auto f2 = torch::stack({fb, fa}, 1).flatten(0, 1);
   auto p1 = torch::stack({pa, pb}, 1).flatten(0, 1);
   auto p2 = torch::stack({pb, pa}, 1).flatten(0, 1);
-  return DecodeAndHead(f1, p1, f2, p2, img1.size(2), img1.size(3), img2.size(2), img2.size(3),
-                       nullptr);
+  return DecodeAndHead(f1, p1, f2, p2, img1.size(2), img1.size(3), img2.size(2), img2.size(3), nullptr);
 }
 
 Dust3rOutput Dust3rImpl::DecodeAndHead(const torch::Tensor& f1, const torch::Tensor& pos1,
                                        const torch::Tensor& f2, const torch::Tensor& pos2,
                                        int64_t h1, int64_t w1, int64_t h2, int64_t w2,
                                        std::map<std::string, torch::Tensor>* trace) {
-  // Decoder: each view attends to the other's previous-layer tokens.
+  // Decoder: each view attends to the other's previous-layer tokens; the
+  // heads read the encoder's output and every decoder layer's.
   std::vector<torch::Tensor> dec1 = {f1}, dec2 = {f2};
   auto cur1 = decoder_embed_->forward(f1);
   auto cur2 = decoder_embed_->forward(f2);
@@ -186,17 +210,7 @@ Dust3rOutput Dust3rImpl::DecodeAndHead(const torch::Tensor& f1, const torch::Ten
     trace->emplace("dbg_decoder_embed1", cur1);
     trace->emplace("dbg_decoder_embed2", cur2);
   }
-  for (size_t i = 0; i < dec_blocks_->size(); ++i) {
-    auto n1 = dec_blocks_[i]->as<DecoderBlockImpl>()->forward(cur1, cur2, pos1, pos2);
-    auto n2 = dec_blocks2_[i]->as<DecoderBlockImpl>()->forward(cur2, cur1, pos2, pos1);
-    cur1 = n1, cur2 = n2;
-    dec1.push_back(cur1);
-    dec2.push_back(cur2);
-    if (trace) {
-      trace->emplace("dbg_dec1_block" + std::to_string(i), cur1);
-      trace->emplace("dbg_dec2_block" + std::to_string(i), cur2);
-    }
-  }
+  RunDecoder(*dec_blocks_, *dec_blocks2_, cur1, cur2, pos1, pos2, &dec1, &dec2, trace);
   dec1.back() = dec_norm_->forward(dec1.back());
   dec2.back() = dec_norm_->forward(dec2.back());
   if (trace) {
