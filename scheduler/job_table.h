@@ -23,7 +23,7 @@
 #include <vector>
 
 #include "common/status.h"
-#include "scheduler/clock.h"
+#include "common/clock.h"
 #include "storage/store.h"
 
 namespace fleetcal::scheduler {

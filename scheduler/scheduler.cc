@@ -101,6 +101,7 @@ StatusOr<std::unique_ptr<Scheduler>> Scheduler::Create(const SchedulerOptions& o
   so.path = options.db;
   so.background_checkpoint = true;  // the loop never waits for a checkpoint's fsync
   so.fault_hook = options.store_fault_hook;
+  so.clock = clock;  // rows stamped by the time the leases are
   ASSIGN_OR_RETURN(impl->store, storage::Store::Open(so));
   RETURN_IF_ERROR(impl->Recover());
   ASSIGN_OR_RETURN(impl->finisher, SpoolFinisher::Start());

@@ -12,7 +12,7 @@
 #include <string>
 
 #include "common/status.h"
-#include "scheduler/clock.h"
+#include "common/clock.h"
 
 namespace fleetcal::scheduler {
 

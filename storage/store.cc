@@ -57,11 +57,6 @@ Status StoreOptions::Check() const {
 
 // --- helpers shared with store_results.cc ----------------------------------
 
-int64_t NowMs() {
-  using namespace std::chrono;
-  return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
-}
-
 std::string JsonText(const json& value) {
   return value.dump(-1, ' ', false, json::error_handler_t::replace);
 }
@@ -333,7 +328,7 @@ Status Store::CreateRun(const RunRecord& run, const std::vector<SceneRecord>& sc
     }
   }
   Db& db = impl_->db;
-  int64_t now = NowMs();
+  int64_t now = impl_->NowMs();
   Transaction txn(&db);
   RETURN_IF_ERROR(txn.Begin());
   {
@@ -480,7 +475,7 @@ Status Store::UpdateJobs(const std::vector<std::pair<JobRecord, std::string>>& j
   RETURN_IF_ERROR(impl_->CheckWritable());
   if (jobs_and_events.empty()) return Status::Ok();
   RETURN_IF_ERROR(impl_->Fault(kFaultJobsUpdate));
-  int64_t now = NowMs();
+  int64_t now = impl_->NowMs();
   Transaction txn(&impl_->db);
   RETURN_IF_ERROR(txn.Begin());
   for (const auto& [job, event] : jobs_and_events) {

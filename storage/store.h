@@ -22,6 +22,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "common/clock.h"
 #include "common/status.h"
 
 namespace fleetcal::storage {
@@ -166,6 +167,10 @@ struct StoreOptions {
   // the process at that point (storage/fault_pause.h), for tests that SIGKILL
   // a real scheduler mid-transaction.
   std::function<Status(const std::string& point)> fault_hook;
+  // The time rows are stamped with (created_ms, updated_ms, promoted_ms...);
+  // null: the system clock. The scheduler passes its own, so that a test's
+  // fake clock stamps the rows as it stamps the leases. Must outlive the store.
+  const Clock* clock = nullptr;
   Status Check() const;
 };
 

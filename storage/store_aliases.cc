@@ -205,7 +205,7 @@ Status Store::Promote(const std::vector<Promotion>& promotions, const std::strin
     }
   }
   Db& db = impl_->db;
-  const int64_t now = NowMs();
+  const int64_t now = impl_->NowMs();
   // One transaction for the whole batch: a crash or a bad promotion part way
   // leaves every scene's champion as it was.
   Transaction txn(&db);

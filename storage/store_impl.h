@@ -20,9 +20,11 @@
 namespace fleetcal::storage {
 
 struct Store::Impl {
-  explicit Impl(const StoreOptions& o) : options(o), blobs(o.path + ".blobs") {}
+  explicit Impl(const StoreOptions& o)
+      : options(o), clock(o.clock ? o.clock : &DefaultSystemClock()), blobs(o.path + ".blobs") {}
   ~Impl();
   StoreOptions options;
+  const Clock* clock;
   Db db;
   BlobStore blobs;
   int schema_version = 0;
@@ -42,14 +44,13 @@ struct Store::Impl {
     }
     return Status::Ok();
   }
+  int64_t NowMs() const { return clock->NowMs(); }
   Status Fault(const char* point) const {
     if (options.fault_hook) return options.fault_hook(point);
     PauseIfAsked(point);
     return Status::Ok();
   }
 };
-
-int64_t NowMs();
 
 // JSON columns: dumped with invalid UTF-8 replaced (worker error text may
 // hold any bytes), parsed without exceptions.

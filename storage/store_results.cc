@@ -185,7 +185,7 @@ std::vector<Status> Store::CommitResults(std::vector<ResultInput> results) {
   }
   // 2. One transaction for every row, one savepoint per result. A crash
   // before COMMIT leaves at most orphan blobs, which no row refers to.
-  int64_t now = NowMs();
+  int64_t now = impl_->NowMs();
   Transaction txn(&db);
   Status st = txn.Begin();
   if (!st.ok()) return std::vector<Status>(results.size(), st);

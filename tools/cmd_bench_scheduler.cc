@@ -206,7 +206,7 @@ class Harness {
   }
 
  private:
-  scheduler::SystemClock clock_;
+  SystemClock clock_;
   std::filesystem::path dir_;
   std::string endpoint_;
   curve::ClientKeys client_keys_;  // empty: no CURVE

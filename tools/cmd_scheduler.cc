@@ -12,7 +12,7 @@ namespace {
 
 int RunScheduler(const scheduler::SchedulerOptions& o) {
   // SIGTERM: stop accepting, persist, exit 0 (a kDrain command).
-  scheduler::SystemClock clock;
+  SystemClock clock;
   auto s = scheduler::Scheduler::Create(o, &clock);
   if (!s.ok()) {
     spdlog::error("{}", s.status().ToString());

@@ -213,7 +213,7 @@ void Worker::Impl::StartJob(const Message& m) {
   std::string scratch = options.scratch_root + "/" + spec.job + ".a" + std::to_string(spec.attempt);
   Slot& s = slots[key];
   s.spec = std::move(spec);
-  s.ctx = std::make_shared<Context>(scratch);
+  s.ctx = std::make_shared<Context>(scratch, options.clock);
   if (draining) {
     // Should not happen (the scheduler knows we drain); hand it straight back.
     s.finished = true;

@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "common/clock.h"
 #include "common/curve.h"
 #include "common/job.h"
 #include "common/status.h"
@@ -53,6 +54,10 @@ struct WorkerOptions {
   std::string scratch_root;            // default: $TMPDIR/fleetcal-<id>
   int hwm = 10'000;
   curve::ClientKeys curve_keys;        // the scheduler's key and ours; empty: no CURVE
+  // The time of the heartbeats, reconnect backoff, result resends, drain and
+  // stall watchdog; null: a steady clock. Tests pass a FakeClock and move it.
+  // Must outlive the worker.
+  const Clock* clock = nullptr;
   // Test and benchmark hooks, called on the I/O thread.
   std::function<void(const std::string& job, int attempt)> on_assign;
   std::function<void(const std::string& job, int attempt)> on_result_sent;

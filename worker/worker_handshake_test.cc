@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 #include <zmq.hpp>
 
+#include "common/clock.h"
 #include "common/ids.h"
 #include "common/protocol.h"
 #include "worker/worker.h"
@@ -189,22 +190,26 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
   // returns an error naming it. (The handler does see the cancel that comes
   // with being let go, so no detached thread outlives the test: one that
   // never returns is detached and its worker state left to process exit.)
+  // The worker's time is a fake clock the test moves: heartbeats come as it
+  // moves, and the shipped 30-minute stall timeout passes in one step, with
+  // no wait for it.
   const fs::path dir = fs::temp_directory_path() / ("fleetcal-stall-" + RandomHex(4));
   ScriptedScheduler scheduler;
+  FakeClock clock;
   std::atomic<bool> release{false};
   HandlerRegistry reg;
   reg.Register("hang", [&release](const JobSpec&, JobContext& ctx) -> StatusOr<JobResult> {
-    for (int i = 0; i < 500 && !release.load() && !ctx.cancelled(); ++i)
+    for (int i = 0; i < 3000 && !release.load() && !ctx.cancelled(); ++i)
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     return JobResult{};
   });
   WorkerOptions wo;
   wo.id = "w0";
   wo.connect = scheduler.endpoint();
+  wo.clock = &clock;
   wo.heartbeat_ms = 100;
-  wo.liveness = 100;
-  wo.stall_timeout_ms = 600;
-  wo.drain_timeout_ms = 200;
+  wo.liveness = 1'000'000;  // the scripted scheduler says nothing: no reconnect however far the clock moves
+  ASSERT_EQ(wo.stall_timeout_ms, 30 * 60'000);
   wo.scratch_root = (dir / "w0").string();
   Worker worker(wo, &reg);
   std::atomic<bool> stop{false};
@@ -218,23 +223,48 @@ TEST(StallTest, AHungHandlerIsLetGoAndTheWorkerStopsWithAnError) {
   ASSERT_TRUE(scheduler.Send(protocol::Make(Type::kAssign, {{"job", "j1"}, {"attempt", 1}, {"kind", "hang"},
                                                             {"spec", {{"scenes", {"s"}}}}, {"seq", 1}}))
                   .ok());
-  bool listed = false, dropped_after_listed = false, bye = false;
-  const auto t0 = std::chrono::steady_clock::now();
-  while (!bye && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10)) {
-    auto m = scheduler.Next(100);
-    if (!m) continue;
-    if (m->type == Type::kHeartbeat) {
-      bool has = false;
-      for (const auto& r : m->body["running"]) has |= r["job"] == "j1";
-      if (has) listed = true;
-      if (!has && listed) dropped_after_listed = true;
+  // The next heartbeat within `tries` steps of one heartbeat period each.
+  auto next_beat = [&](int tries) -> std::optional<Message> {
+    for (int i = 0; i < tries; ++i) {
+      clock.Advance(wo.heartbeat_ms);
+      for (auto m = scheduler.Next(50); m; m = scheduler.Next(0))
+        if (m->type == Type::kHeartbeat) return m;
     }
-    bye |= m->type == Type::kBye;
+    return std::nullopt;
+  };
+  auto lists_j1 = [](const Message& beat) {
+    for (const auto& r : beat.body["running"])
+      if (r["job"] == "j1") return true;
+    return false;
+  };
+  bool listed = false;
+  for (int i = 0; i < 50 && !listed; ++i) {
+    auto beat = next_beat(5);
+    listed = beat && lists_j1(*beat);
   }
-  EXPECT_TRUE(listed) << "the job never ran";
-  EXPECT_TRUE(dropped_after_listed) << "the hung job stayed listed";
+  ASSERT_TRUE(listed) << "the job never ran";
+  // A minute short of the timeout the job is still listed (the steps above
+  // moved the clock by seconds at most); past it, it is not.
+  clock.Advance(wo.stall_timeout_ms - 60'000);
+  auto before = next_beat(5);
+  ASSERT_TRUE(before);
+  EXPECT_TRUE(lists_j1(*before)) << "let go before the stall timeout";
+  EXPECT_FALSE(returned.load());
+  clock.Advance(2 * 60'000);
+  bool dropped = false, bye = false;
+  for (int i = 0; i < 100 && !bye; ++i) {
+    clock.Advance(wo.heartbeat_ms);
+    for (auto m = scheduler.Next(50); m; m = scheduler.Next(0)) {
+      if (m->type == Type::kHeartbeat && !lists_j1(*m)) dropped = true;
+      bye |= m->type == Type::kBye;
+    }
+  }
+  EXPECT_TRUE(dropped) << "the hung job stayed listed";
   EXPECT_TRUE(bye);
-  for (int i = 0; i < 100 && !returned.load(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  for (int i = 0; i < 100 && !returned.load(); ++i) {
+    clock.Advance(100);  // the cancel grace runs on the worker's clock
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
   EXPECT_TRUE(returned.load()) << "Run did not return";
   release = true;
   if (!returned.load()) stop = true;

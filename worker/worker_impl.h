@@ -39,24 +39,19 @@ inline std::string Key(const std::string& job, int attempt) {
 // On drain: how long cancelled handlers get to return before being detached.
 inline constexpr int64_t kCancelGraceMs = 3000;
 
-inline int64_t NowMs() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
-
 // What a running handler reports; read by the I/O thread for heartbeats.
 class Context : public JobContext {
  public:
-  explicit Context(std::string scratch) : scratch_(std::move(scratch)) {}
+  Context(std::string scratch, const Clock* clock)
+      : scratch_(std::move(scratch)), clock_(clock), alive_ms_(clock->NowMs()) {}
   void Progress(const std::string& stage, double fraction) override {
-    alive_ms_ = NowMs();
+    alive_ms_ = clock_->NowMs();
     std::lock_guard<std::mutex> l(mu_);
     stage_ = stage;
     fraction_ = fraction;
   }
   void Log(const std::string& line) override {
-    alive_ms_ = NowMs();
+    alive_ms_ = clock_->NowMs();
     std::lock_guard<std::mutex> l(mu_);
     if (lines_.size() < 10'000) lines_.push_back(line);
   }
@@ -78,8 +73,9 @@ class Context : public JobContext {
 
  private:
   std::string scratch_;
+  const Clock* clock_;
   std::atomic<bool> cancelled_{false};
-  std::atomic<int64_t> alive_ms_{NowMs()};
+  std::atomic<int64_t> alive_ms_;
   std::mutex mu_;
   std::string stage_ = "start";
   double fraction_ = 0;
@@ -119,6 +115,7 @@ using namespace internal;
 
 struct Worker::Impl {
   Impl(WorkerOptions o, const HandlerRegistry* r) : options(std::move(o)), registry(r) {
+    if (!options.clock) options.clock = &DefaultSteadyClock();
     if (options.id.empty()) options.id = DefaultWorkerId();
     if (options.scratch_root.empty()) {
       const char* tmp = std::getenv("TMPDIR");
@@ -137,6 +134,7 @@ struct Worker::Impl {
   Status ReconnectIfSilent(const std::atomic<bool>& stop, int64_t now);  // the scheduler gone: a new socket
   void HandBack();                          // BYE, cancel, join or detach, clean the scratch folders
   Status Connect();
+  int64_t NowMs() const { return options.clock->NowMs(); }
   void SendHello();
   void SendHeartbeat();
   void Send(const Message& m);
