@@ -415,6 +415,8 @@ int TrainRun(PretrainRun& run) {
   const auto t0 = Clock::now();
   auto elapsed = [&] { return resume.seconds + std::chrono::duration<double>(Clock::now() - t0).count(); };
   StepTimes times;
+  // The completion head for SaveRun, null for a 3D run (an empty holder's get() throws).
+  train::CompletionHeadImpl* head = run.head ? run.head.get() : nullptr;
   double loss_acc = 0;
   int acc_n = 0, step = resume.step;
   for (; step < o.steps; ++step) {
@@ -444,13 +446,13 @@ int TrainRun(PretrainRun& run) {
       acc_n = 0;
     }
     if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
-      if (auto st = SaveRun(*run.net, run.head ? run.head.get() : nullptr, *run.opt, o, step + 1, elapsed(), run.device); !st.ok())
+      if (auto st = SaveRun(*run.net, head, *run.opt, o, step + 1, elapsed(), run.device); !st.ok())
         spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
     }
   }
   EvaluateHeldOut(run, step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
   if (!o.out.empty() && o.steps > 0) {
-    if (auto st = SaveRun(*run.net, run.head ? run.head.get() : nullptr, *run.opt, o, step, elapsed(), run.device); !st.ok()) {
+    if (auto st = SaveRun(*run.net, head, *run.opt, o, step, elapsed(), run.device); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
       return kExitFailed;
     }
