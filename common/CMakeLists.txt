@@ -7,6 +7,7 @@ add_library(fleetcal_common STATIC
   ids.cc
   geometry.cc
   protocol.cc
+  assign_message.cc
   segment_list.cc
   curve.cc
   trajectory_alignment.cc

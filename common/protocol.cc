@@ -5,8 +5,15 @@
 
 #include <zmq.hpp>
 
+#include "common/assign_message.h"
+#include "common/protocol_fields.h"
+
 namespace fleetcal::protocol {
 namespace {
+
+using fields::ExpectFrames;
+using fields::Fields;
+using fields::Kind;
 
 using nlohmann::json;
 
@@ -19,73 +26,6 @@ constexpr std::array<std::pair<Type, const char*>, 19> kTypeNames = {{
     {Type::kLogs, "LOGS"},       {Type::kPromote, "PROMOTE"}, {Type::kAdapters, "ADAPTERS"},
     {Type::kError, "ERROR"},
 }};
-
-enum class Kind { kString, kInt, kNumber, kBool, kObject, kArray };
-
-const char* KindName(Kind k) {
-  switch (k) {
-    case Kind::kString: return "a string";
-    case Kind::kInt: return "an integer";
-    case Kind::kNumber: return "a number";
-    case Kind::kBool: return "a boolean";
-    case Kind::kObject: return "an object";
-    case Kind::kArray: return "an array";
-  }
-  return "?";
-}
-
-bool IsKind(const json& v, Kind k) {
-  switch (k) {
-    case Kind::kString: return v.is_string();
-    case Kind::kInt: return v.is_number_integer();
-    case Kind::kNumber: return v.is_number();
-    case Kind::kBool: return v.is_boolean();
-    case Kind::kObject: return v.is_object();
-    case Kind::kArray: return v.is_array();
-  }
-  return false;
-}
-
-// Field checks on one JSON object; `where` names it in the message.
-class Fields {
- public:
-  Fields(const json& obj, std::string where) : obj_(obj), where_(std::move(where)) {}
-  Status Need(const char* name, Kind kind) const { return Check(name, kind, true); }
-  Status May(const char* name, Kind kind) const { return Check(name, kind, false); }
-  Status NonNegative(const char* name) const {
-    auto it = obj_.find(name);
-    if (it != obj_.end() && it->is_number() && it->get<double>() < 0) {
-      return InvalidArgument(where_ + ": field '" + name + "' must not be negative");
-    }
-    return Status::Ok();
-  }
-  Status Strings(const char* name, bool required) const {
-    RETURN_IF_ERROR(Check(name, Kind::kArray, required));
-    auto it = obj_.find(name);
-    if (it == obj_.end()) return Status::Ok();
-    for (const auto& s : *it) {
-      if (!s.is_string()) {
-        return InvalidArgument(where_ + ": field '" + name + "' must hold only strings");
-      }
-    }
-    return Status::Ok();
-  }
-
- private:
-  Status Check(const char* name, Kind kind, bool required) const {
-    auto it = obj_.find(name);
-    if (it == obj_.end()) {
-      if (!required) return Status::Ok();
-      return InvalidArgument(where_ + ": missing field '" + name + "'");
-    }
-    if (!IsKind(*it, kind)) {
-      return InvalidArgument(where_ + ": field '" + name + "' must be " + KindName(kind));
-    }
-    return Status::Ok();
-  }
-  const json& obj_;
-  std::string where_;
-};
 
 bool IsHex64(const std::string& s) {
   if (s.size() != 64) return false;
@@ -176,14 +116,6 @@ Status ValidateResult(const Message& m, const std::string& where) {
                              std::to_string(m.frames[i].size()) + " bytes, artifact says " +
                              std::to_string(inline_sizes[i]));
     }
-  }
-  return Status::Ok();
-}
-
-Status ExpectFrames(const Message& m, size_t lo, size_t hi, const std::string& where) {
-  if (m.frames.size() < lo || m.frames.size() > hi) {
-    return InvalidArgument(where + ": unexpected number of binary frames (" +
-                           std::to_string(m.frames.size()) + ")");
   }
   return Status::Ok();
 }
@@ -375,13 +307,7 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
     case Type::kPull:
       return ExpectFrames(m, 0, 1, where);
     case Type::kAssign:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("job", Kind::kString));
-      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-      RETURN_IF_ERROR(f.Need("kind", Kind::kString));
-      RETURN_IF_ERROR(f.Need("spec", Kind::kObject));
-      RETURN_IF_ERROR(f.May("seq", Kind::kInt));  // see JobTable::Hello
-      return f.Strings("scenes", false);
+      return AssignMessage::Decode(m).status();
     case Type::kCancel:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.May("attempt", Kind::kInt));

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include "common/assign_message.h"
+
 namespace fleetcal::protocol {
 namespace {
 
@@ -99,6 +101,52 @@ TEST(ProtocolTest, WrongTypesAreErrors) {
   }
   EXPECT_TRUE(Decode(Frames("HELLO", R"({"worker":"w","slots":2,"device":"cpu"})"), true,
                      Direction::kToScheduler).ok());
+}
+
+TEST(AssignMessageTest, EncodeThenDecodeGivesBackEveryFieldAndTheCodecAcceptsIt) {
+  AssignMessage a{"j.calibrate.1", 2, "calibrate", {"s1", "s2"}, 41, {{"run", "r"}, {"segments", json::array()}}};
+  Message m = a.Encode();
+  EXPECT_EQ(m.type, Type::kAssign);
+  auto wire = Decode(Encode(m, false), false, Direction::kFromScheduler);
+  ASSERT_TRUE(wire.ok()) << wire.status();
+  auto back = AssignMessage::Decode(*wire);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->job, a.job);
+  EXPECT_EQ(back->attempt, 2);
+  EXPECT_EQ(back->kind, "calibrate");
+  EXPECT_EQ(back->scenes, a.scenes);
+  EXPECT_EQ(back->seq, 41);
+  EXPECT_EQ(back->spec, a.spec);
+}
+
+TEST(AssignMessageTest, DecodingIsTheValidationAndNamesTheField) {
+  // What the codec says of a bad ASSIGN is what decoding it says.
+  const std::pair<const char*, const char*> bad[] = {
+      {R"({"attempt":1,"kind":"k","spec":{}})", "missing field 'job'"},
+      {R"({"job":"j","attempt":"1","kind":"k","spec":{}})", "field 'attempt' must be an integer"},
+      {R"({"job":"j","attempt":1,"kind":"k","spec":[]})", "field 'spec' must be an object"},
+      {R"({"job":"j","attempt":1,"kind":"k","spec":{},"scenes":[1]})", "field 'scenes' must hold only strings"},
+      {R"({"job":"j","attempt":1,"kind":"k","spec":{},"seq":1.5})", "field 'seq' must be an integer"},
+  };
+  for (const auto& [body, error] : bad) {
+    auto wire = Decode({kProtocol, "ASSIGN", body}, false, Direction::kFromScheduler);
+    ASSERT_FALSE(wire.ok()) << body;
+    EXPECT_NE(wire.status().message().find(error), std::string::npos) << wire.status();
+    Message m;
+    m.type = Type::kAssign;
+    m.body = json::parse(body);
+    auto decoded = AssignMessage::Decode(m);
+    ASSERT_FALSE(decoded.ok()) << body;
+    EXPECT_EQ(decoded.status().message(), wire.status().message());
+  }
+  // Absent seq and scenes read as 0 and none.
+  Message m;
+  m.type = Type::kAssign;
+  m.body = json::parse(R"({"job":"j","attempt":1,"kind":"k","spec":{}})");
+  auto minimal = AssignMessage::Decode(m);
+  ASSERT_TRUE(minimal.ok()) << minimal.status();
+  EXPECT_EQ(minimal->seq, 0);
+  EXPECT_TRUE(minimal->scenes.empty());
 }
 
 TEST(ProtocolTest, ResultFramesMustMatchArtifacts) {

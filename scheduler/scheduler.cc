@@ -7,6 +7,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "common/assign_message.h"
 #include "common/fs.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -287,12 +288,8 @@ void Scheduler::Impl::SendAssignments() {
   unsent.clear();
   ops->OnDispatch(assignments);
   for (const auto& a : assignments) {
-    Message m = protocol::Make(Type::kAssign, {{"job", a.job.id},
-                                               {"attempt", a.job.attempt},
-                                               {"kind", a.job.kind},
-                                               {"scenes", a.job.scenes},
-                                               {"seq", a.seq},
-                                               {"spec", WithInputs(a.job)}});
+    Message m = protocol::AssignMessage{a.job.id, a.job.attempt, a.job.kind, a.job.scenes, a.seq, WithInputs(a.job)}
+                    .Encode();
     m.identity = a.worker;
     Send(std::move(m));
   }

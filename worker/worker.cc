@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "common/assign_message.h"
 #include "worker/worker_impl.h"
 
 namespace fleetcal::worker {
@@ -199,13 +200,18 @@ void Worker::Impl::HandleMessage(const Message& m) {
 }
 
 void Worker::Impl::StartJob(const Message& m) {
+  auto assign = protocol::AssignMessage::Decode(m);
+  if (!assign.ok()) {  // RecvMessage decoded it once already
+    spdlog::warn("worker {}: {}", options.id, assign.status().message());
+    return;
+  }
   JobSpec spec;
-  spec.job = m.body["job"].get<std::string>();
-  spec.attempt = m.body["attempt"].get<int>();
-  assigned_seq = std::max(assigned_seq, m.body.value("seq", int64_t{0}));
-  spec.kind = m.body["kind"].get<std::string>();
-  spec.scenes = m.body.value("scenes", std::vector<std::string>{});
-  spec.spec = m.body["spec"];
+  spec.job = std::move(assign->job);
+  spec.attempt = assign->attempt;
+  assigned_seq = std::max(assigned_seq, assign->seq);
+  spec.kind = std::move(assign->kind);
+  spec.scenes = std::move(assign->scenes);
+  spec.spec = std::move(assign->spec);
   if (options.on_assign) options.on_assign(spec.job, spec.attempt);
   const std::string key = Key(spec.job, spec.attempt);
   std::lock_guard<std::mutex> l(mu);
