@@ -1,5 +1,6 @@
-// Internals of the Scheduler shared by its two source files: scheduler.cc (the
-// loop and the worker side) and scheduler_requests.cc (client requests).
+// Internals of the Scheduler: the Impl's state and the types its source files
+// (scheduler.cc for the loop and the workers, scheduler_*.cc each for the
+// messages its first lines name) share.
 #pragma once
 
 #include <array>
@@ -81,6 +82,14 @@ struct Scheduler::Impl {
   Status Recover();
   Status Bind();
   Status Loop(const std::atomic<bool>& stop);
+  // Loop's stages, in the order of one iteration.
+  StatusOr<bool> WaitForWork(zmq::pollitem_t* items);  // false: interrupted by a signal
+  void ReceiveMessages();                              // at most kMessagesPerIteration, each handled
+  Status CommitAndDispatch();                          // durable transitions, timers, new assignments
+  void BackOffFailedWrites(const Status& st, const std::atomic<bool>& stop);
+  void NoteWritesWorkAgain();
+  void SendAssignments();
+  void SweepClientBudgets();                           // once a second
   void Handle(protocol::Message& m);
   nlohmann::json WithInputs(const storage::JobRecord& job);
   void HandleHello(const protocol::Message& m);
@@ -161,7 +170,7 @@ struct Scheduler::Impl {
   int64_t rate_limited = 0;          // client requests refused by the budget
   int64_t budget_swept_ms = 0;       // when idle peers last left client_budget
   int64_t undelivered = 0;           // replies dropped (a peer's queue full or the peer gone)
-  std::unique_ptr<Ops> ops;  // issue 8: metrics, snapshots, HTTP; last: stops first
+  std::unique_ptr<Ops> ops;  // metrics, snapshots, HTTP; last member: destroyed (stopped) first
 };
 
 }  // namespace fleetcal::scheduler
