@@ -27,7 +27,7 @@ target_link_libraries(fleetcal_scheduler PUBLIC fleetcal_common fleetcal_storage
 
 fleetcal_add_test(scheduler_test
   SOURCES job_table_test.cc job_table_counts_test.cc status_pages_test.cc scheduler_loop_test.cc
-          client_flood_test.cc late_result_test.cc adapters_request_test.cc
+          client_flood_test.cc late_result_test.cc adapters_request_test.cc assign_spec_test.cc
   LIBS fleetcal_scheduler fleetcal_worker)
 
 # CURVE with the ZAP handler in-process on loopback; SUBMIT: idempotency and

@@ -38,7 +38,7 @@ void JobTable::Insert(const JobRecord& rec) {
   if (jobs_.count(rec.id)) return;
   Entry e;
   e.rec = rec;
-  // The spec (segments and a run config: kilobytes of JSON per job) stays in
+  // The spec (segments, and the run's config the store fills in) stays in
   // the store; the scheduler reads it when it dispatches the job (WithInputs).
   e.rec.spec = nullptr;
   e.order = next_order_++;
@@ -193,12 +193,20 @@ void JobTable::MakeReady(Entry& e) {
   if (e.rec.not_before_ms > clock_->NowMs()) {
     delayed_.emplace(e.rec.not_before_ms, e.rec.id);
   } else {
-    ready_.insert(KeyOf(e));
+    AddReady(e);
   }
 }
 
+void JobTable::AddReady(const Entry& e) {
+  if (ready_[e.rec.kind].insert(KeyOf(e)).second) ++ready_count_;
+}
+
 void JobTable::Unready(const Entry& e) {
-  ready_.erase(KeyOf(e));
+  auto of_kind = ready_.find(e.rec.kind);
+  if (of_kind != ready_.end() && of_kind->second.erase(KeyOf(e)) > 0) {
+    --ready_count_;
+    if (of_kind->second.empty()) ready_.erase(of_kind);
+  }
   delayed_.erase({e.rec.not_before_ms, e.rec.id});
 }
 

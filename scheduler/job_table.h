@@ -155,7 +155,11 @@ class JobTable {
   // --- introspection (status, metrics, tests) ---------------------------
   const Progress* GetProgress(const std::string& job) const;
   const std::map<std::string, WorkerInfo>& workers() const { return workers_; }
-  size_t ReadyCount() const { return ready_.size(); }
+  size_t ReadyCount() const { return ready_count_; }
+  // Ready jobs Dispatch has looked at, over the table's life: a pass looks
+  // at the jobs it can assign, not at a queue of jobs no worker with room
+  // takes (tests).
+  int64_t DispatchExamined() const { return examined_; }
   size_t RunningCount() const { return running_.size(); }
   int64_t BackoffMs(int attempt);  // the delay after failed attempt `attempt`
   // One page of a run's jobs that pass `filter`, in submit order: from the
@@ -210,6 +214,7 @@ class JobTable {
   std::string FinalRunState(const RunInfo& run) const;
   void PushWrite(const JobRecord& rec, const std::string& event);
   void MakeReady(Entry& e);         // queued: into ready_ or delayed_
+  void AddReady(const Entry& e);    // into ready_ (due now)
   void Unready(const Entry& e);     // out of ready_/delayed_
   void Release(Entry& e);           // out of running_ and its worker
   bool DepsSucceeded(const JobRecord& rec) const;
@@ -228,7 +233,13 @@ class JobTable {
   std::unordered_map<std::string, Entry> jobs_;
   std::unordered_map<std::string, std::vector<std::string>> dependents_;
   std::map<std::string, RunInfo> runs_;
-  std::set<ReadyKey> ready_;
+  // Ready jobs by kind, each kind's in dispatch order (KeyOf). Dispatch
+  // merges the kinds some worker with room takes, in that order, so queued
+  // jobs of a kind no connected worker takes (a large run waiting for its
+  // workers) cost a pass nothing.
+  std::map<std::string, std::set<ReadyKey>> ready_;
+  size_t ready_count_ = 0;
+  int64_t examined_ = 0;
   std::set<std::pair<int64_t, std::string>> delayed_;  // not_before, id
   std::set<std::string> running_;
   std::map<std::string, WorkerInfo> workers_;

@@ -437,5 +437,56 @@ TEST_F(JobTableTest, AHelloDoesNotRequeueJobsWhoseAssignCrossedIt) {
   EXPECT_GT(third[0].seq, second[0].seq);
 }
 
+// A large queue of a kind no connected worker takes costs a dispatch pass
+// nothing: the pass looks at the jobs it can assign, and the order across
+// kinds stays the one priority, critical path and FIFO give.
+class DispatchByKindTest : public JobTableTest {
+ protected:
+  // `n` dispatches of one job each, every one succeeding before the next:
+  // the jobs in the order they went.
+  std::vector<std::string> OneAtATime(int n) {
+    std::vector<std::string> order;
+    for (int i = 0; i < n; ++i) {
+      auto a = table_.Dispatch();
+      EXPECT_EQ(a.size(), 1u);
+      if (a.size() != 1) break;
+      order.push_back(a[0].job.id);
+      table_.ApplySucceeded(table_.SucceededRecord(a[0].job.id));
+    }
+    return order;
+  }
+};
+
+TEST_F(DispatchByKindTest, QueuedJobsOfAKindNoWorkerTakesAreNotWalked) {
+  std::vector<JobRecord> parked;
+  for (int i = 0; i < 5000; ++i) parked.push_back(Job("p" + std::to_string(i), "r1", 0, {}, "parked"));
+  table_.AddJobs(parked);
+  table_.AddJobs({Job("a0", "r2", 0, {}, "a"), Job("a1", "r2", 0, {}, "a"), Job("a2", "r2", 0, {}, "a")});
+  table_.Hello(Worker("w1", 1, {"a"}), {});
+  const int64_t before = table_.DispatchExamined();
+  EXPECT_EQ(OneAtATime(3), (std::vector<std::string>{"a0", "a1", "a2"}));
+  // Three passes, each assigning one job (and the prefetch pass looking at
+  // one more): never the 5,000 parked jobs ahead of them.
+  EXPECT_LE(table_.DispatchExamined() - before, 12);
+  EXPECT_EQ(table_.ReadyCount(), 5000u);
+  // A worker that takes them arrives: they go, in FIFO order.
+  table_.Hello(Worker("w2", 2, {"parked"}), {});
+  std::vector<std::string> first;
+  for (const auto& a : table_.Dispatch()) first.push_back(a.job.id);
+  ASSERT_GE(first.size(), 2u);
+  EXPECT_EQ(first[0], "p0");
+  EXPECT_EQ(first[1], "p1");
+}
+
+TEST_F(DispatchByKindTest, AWorkerOfSeveralKindsGetsThemInPriorityThenFifoOrder) {
+  table_.AddJobs({Job("x0", "r1", 0, {}, "x"), Job("y0", "r1", 0, {}, "y"),
+                  Job("x1", "r1", 5, {}, "x"), Job("z0", "r1", 9, {}, "z"),
+                  Job("y1", "r1", 5, {}, "y")});
+  table_.Hello(Worker("w1", 1, {"x", "y"}), {});
+  EXPECT_EQ(OneAtATime(4), (std::vector<std::string>{"x1", "y1", "x0", "y0"}));
+  EXPECT_TRUE(table_.Dispatch().empty());
+  EXPECT_EQ(table_.ReadyCount(), 1u);  // z0: no worker takes it
+}
+
 }  // namespace
 }  // namespace fleetcal::scheduler

@@ -112,8 +112,30 @@ std::vector<Assignment> JobTable::Dispatch() {
     for (WorkerInfo* w : eligible) {
       room += std::max(0, capacity(*w) - static_cast<int>(w->jobs.size()));
     }
-    for (const auto& key : ready_) {
-      if (room == 0) break;
+    // The kinds some worker with room takes, each at its next ready job;
+    // a kind leaves once no worker with room takes it.
+    struct Cursor {
+      const std::string* kind;
+      std::set<ReadyKey>::const_iterator at, end;
+    };
+    auto has_taker = [&](const std::string& kind) {
+      for (WorkerInfo* w : eligible) {
+        if (capacity(*w) > static_cast<int>(w->jobs.size()) && WorkerTakes(*w, kind)) return true;
+      }
+      return false;
+    };
+    std::vector<Cursor> cursors;
+    for (const auto& [kind, keys] : ready_) {
+      if (has_taker(kind)) cursors.push_back({&kind, keys.begin(), keys.end()});
+    }
+    while (room > 0) {
+      Cursor* next = nullptr;  // the kind whose next job comes first
+      for (Cursor& c : cursors) {
+        if (c.at != c.end && (!next || *c.at < *next->at)) next = &c;
+      }
+      if (!next) break;
+      const ReadyKey& key = *next->at++;
+      ++examined_;
       const std::string& id = std::get<3>(key);
       if (chosen.count(id)) continue;
       const Entry& e = jobs_.at(id);
@@ -135,6 +157,11 @@ std::vector<Assignment> JobTable::Dispatch() {
       chosen_jobs.push_back(id);
       chosen_workers.push_back(best);
       chosen_seqs.push_back(best->assigned_seq);
+      if (capacity(*best) <= static_cast<int>(best->jobs.size())) {
+        cursors.erase(std::remove_if(cursors.begin(), cursors.end(),
+                                     [&](const Cursor& c) { return !has_taker(*c.kind); }),
+                      cursors.end());
+      }
     }
   };
   pass([](const WorkerInfo& w) { return w.slots; });
@@ -142,7 +169,7 @@ std::vector<Assignment> JobTable::Dispatch() {
   // Only while the queue still has a job for every worker: then no worker
   // that frees up later lacks work because one was held elsewhere (near the
   // end of a run, when it matters, held jobs would wait while others idle).
-  if (ready_.size() - chosen.size() >= eligible.size()) {
+  if (ready_count_ - chosen.size() >= eligible.size()) {
     pass([](const WorkerInfo& w) { return w.slots + w.prefetch; });
   }
   for (size_t i = 0; i < chosen_jobs.size(); ++i) {
@@ -184,7 +211,7 @@ void JobTable::Tick() {
     std::string id = delayed_.begin()->second;
     delayed_.erase(delayed_.begin());
     const Entry& e = jobs_.at(id);
-    if (e.rec.state == JobState::kQueued) ready_.insert(KeyOf(e));
+    if (e.rec.state == JobState::kQueued) AddReady(e);
   }
   std::vector<std::string> expired;
   for (const auto& id : running_) {

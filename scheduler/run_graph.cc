@@ -83,7 +83,10 @@ StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, 
     }
     cal.state = JobState::kQueued;
     cal.timings["queued"] = now_ms;
-    cal.spec = {{"run", run_id}, {"segments", segments}, {"config", g.run.config}};
+    // The config is the run's: stored once, in the run, and put back into
+    // the spec as the job is read (JobRecord::spec_has_run_config).
+    cal.spec = {{"run", run_id}, {"segments", segments}};
+    cal.spec_has_run_config = true;
     g.jobs.push_back(cal);
     if (eval_kind.empty()) continue;
     for (size_t i = first; i < last; ++i) {
@@ -94,8 +97,8 @@ StatusOr<RunGraph> BuildRunGraph(const json& submit, const std::string& run_id, 
       ev.state = JobState::kPending;
       ev.spec = {{"run", run_id},
                  {"segments", json::array({segments[i - first]})},
-                 {"calibrate_job", cal.id},
-                 {"config", g.run.config}};
+                 {"calibrate_job", cal.id}};
+      ev.spec_has_run_config = true;
       g.jobs.push_back(ev);
     }
   }

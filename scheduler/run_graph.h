@@ -26,7 +26,8 @@ struct RunGraph {
 // evaluate kind means calibrate jobs only (tests and benchmarks). When a kind
 // is a product one (calibrate, evaluate), `config` must be a valid run config
 // (jobs/run_config.h; InvalidArgument naming the field) and the graph carries
-// its canonical form.
+// its canonical form. The run carries the config; every job takes it
+// (spec_has_run_config) rather than a copy in its spec.
 StatusOr<RunGraph> BuildRunGraph(const nlohmann::json& submit, const std::string& run_id,
                                  int64_t now_ms, int default_max_attempts);
 

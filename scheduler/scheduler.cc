@@ -290,7 +290,8 @@ Status Scheduler::Impl::Loop(const std::atomic<bool>& stop) {
 json Scheduler::Impl::WithInputs(const JobRecord& job) {
   // A dependent job (evaluate) gets its dependencies' artifacts (the adapter)
   // as inputs by id and checksum; the worker fetches and verifies them.
-  // The table holds no specs (JobTable::Insert): the store has it.
+  // The table holds no specs (JobTable::Insert): the store has it, and puts
+  // the run's config into it (GetJob), so a worker receives the whole spec.
   json spec = job.spec;
   if (spec.is_null()) {
     auto stored = store->GetJob(job.id);

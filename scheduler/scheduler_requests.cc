@@ -80,14 +80,15 @@ StatusOr<std::string> RunIdForSubmitKey(const json& key) {
   return "run-" + Sha256Hex("fleetcal submit key\n" + k).substr(0, 24);
 }
 
-// Whether two job lists are the same graph (ids, kinds, scenes, specs);
+// Whether two job lists are the same graph (ids, kinds, scenes, specs as
+// stored: without the run's config, which the caller compares once);
 // max_attempts is left out: RETRY raises it.
 bool SameJobs(const std::vector<JobRecord>& a, const std::vector<JobRecord>& b) {
   if (a.size() != b.size()) return false;
   for (size_t i = 0; i < a.size(); ++i) {
     if (a[i].id != b[i].id || a[i].kind != b[i].kind || a[i].scenes != b[i].scenes ||
         a[i].priority != b[i].priority || a[i].depends_on != b[i].depends_on ||
-        a[i].spec != b[i].spec) {
+        a[i].spec_has_run_config != b[i].spec_has_run_config || a[i].spec != b[i].spec) {
       return false;
     }
   }
@@ -111,9 +112,10 @@ json SubmitReply(const std::string& run_id, const std::vector<JobRecord>& jobs) 
   return reply;
 }
 
-// A stored run's jobs in the order the SUBMIT made them.
+// A stored run's jobs in the order the SUBMIT made them, their specs as
+// stored (no copy of the run's config per job).
 StatusOr<std::vector<JobRecord>> StoredJobsInOrder(storage::Store& store, const std::string& run) {
-  ASSIGN_OR_RETURN(auto stored, store.ListJobs(run));
+  ASSIGN_OR_RETURN(auto stored, store.ListJobs(run, storage::RunConfigInSpec::kLeftOut));
   std::sort(stored.begin(), stored.end(),
             [](const JobRecord& a, const JobRecord& b) { return a.seq < b.seq; });
   return stored;
@@ -224,8 +226,8 @@ void Scheduler::Impl::QueueSubmittedRun(const Message& m, json body, const std::
   // on a run that exists.
   Message reply = protocol::Make(Type::kSubmit, SubmitReply(run_id, graph->jobs));
   reply.identity = m.identity;
-  // Before the reply: a large run's graph holds a spec with the run config
-  // per job (about a gigabyte for 200,000 jobs). Freed and handed back to the
+  // Before the reply: a large run's graph holds a spec per job (a few
+  // hundred megabytes for 200,000 jobs). Freed and handed back to the
   // system here, it is not the scheduler's resident size once the client
   // sees its run; freed after, it would be for the seconds that takes.
   const bool large = graph->jobs.size() >= kLargeRunJobs;

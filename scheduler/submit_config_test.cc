@@ -71,6 +71,10 @@ TEST_F(SubmitConfigTest, AGoodConfigIsStoredInItsCanonicalForm) {
   auto jobs = store->ListJobs(run);
   ASSERT_TRUE(jobs.ok()) << jobs.status();
   for (const auto& j : *jobs) EXPECT_EQ(j.spec["config"], canonical) << j.id;
+  // Stored once, in the run: no job's stored spec carries a copy.
+  auto as_stored = store->ListJobs(run, storage::RunConfigInSpec::kLeftOut);
+  ASSERT_TRUE(as_stored.ok()) << as_stored.status();
+  for (const auto& j : *as_stored) EXPECT_FALSE(j.spec.contains("config")) << j.id;
 }
 
 TEST_F(SubmitConfigTest, AConfigOfTestKindsPassesUnread) {

@@ -16,4 +16,5 @@ target_link_libraries(fleetcal_storage
 fleetcal_add_test(storage_test
   SOURCES store_test.cc store_results_test.cc store_aliases_test.cc
           migrations_test.cc store_bench_test.cc store_job_pages_test.cc
+          store_run_config_test.cc
   LIBS fleetcal_storage SQLite::SQLite3)

@@ -145,12 +145,27 @@ constexpr const char* kV4 = R"sql(
 CREATE INDEX jobs_by_run_state ON jobs (run, state, seq);
 )sql";
 
+// v5: a job's spec no longer holds a copy of its run's config (kilobytes of
+// JSON per job, a gigabyte in a run of 200,000 jobs): spec_has_run_config
+// says the job takes runs.config, which the store puts back into the spec as
+// it reads the job. Stored jobs whose config is their run's (what every
+// SUBMIT made) lose the copy; any other spec stays as it was.
+constexpr const char* kV5 = R"sql(
+ALTER TABLE jobs ADD COLUMN spec_has_run_config INTEGER NOT NULL DEFAULT 0;
+UPDATE jobs SET spec = json_remove(spec, '$.config'), spec_has_run_config = 1
+  WHERE CASE WHEN json_valid(spec) THEN
+          (spec -> '$.config') = (SELECT CASE WHEN json_valid(r.config) THEN json(r.config) END
+                                  FROM runs r WHERE r.id = jobs.run)
+        ELSE 0 END;
+)sql";
+
 const std::vector<Migration>& Migrations() {
   static const std::vector<Migration> migrations = {
       {1, "base schema", kV1},
       {2, "backoff, retryable errors, artifact attempts, logs", kV2},
       {3, "adapter lineage, champion and candidate aliases", kV3},
       {4, "jobs by run and state", kV4},
+      {5, "the run config once per run, not in each job's spec", kV5},
   };
   return migrations;
 }

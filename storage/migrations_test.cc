@@ -8,18 +8,34 @@
 namespace fleetcal::storage {
 namespace {
 
+using nlohmann::json;
+
 class MigrationTest : public StoreTest, public ::testing::WithParamInterface<int> {};
+
+// Before v5 a SUBMIT's jobs each held the run's config in their spec.
+constexpr const char* kSpecWithRunConfig =
+    R"({"calibrate_job":"old-job","config":{"lr":1e-07,"rank":8},"run":"old-run",)"
+    R"("segments":[{"path":"/d/s","scene":"s"}]})";
+// A spec whose config is not its run's (a job made by other means): kept.
+constexpr const char* kSpecWithOwnConfig = R"({"config":{"sleep_ms":5},"run":"old-run"})";
 
 // Rows as a binary at `version` would have written them (v1 has no
 // not_before_ms, error_retryable, artifacts.attempt or logs).
 void WriteRowsAtVersion(Db& db, int version) {
   if (version < 1) return;
   ASSERT_TRUE(db.Exec("INSERT INTO runs (id, created_ms, tag, status, config) "
-                      "VALUES ('old-run', 100, 'legacy', 'active', '{\"rank\":8}')").ok());
+                      "VALUES ('old-run', 100, 'legacy', 'active', "
+                      "'{\"lr\":1e-07,\"rank\":8}')").ok());
   ASSERT_TRUE(db.Exec("INSERT INTO scenes (id, path, meta) VALUES ('s', '/d/s', '{}')").ok());
   ASSERT_TRUE(db.Exec("INSERT INTO jobs (id, run, kind, scenes, state, priority, attempt) "
                       "VALUES ('old-job', 'old-run', 'calibrate', '[\"s\"]', 'succeeded', 3, 1)")
                   .ok());
+  ASSERT_TRUE(db.Exec(std::string("INSERT INTO jobs (id, run, kind, scenes, state, depends_on, spec) "
+                                  "VALUES ('old-eval', 'old-run', 'evaluate', '[\"s\"]', 'queued', "
+                                  "'[\"old-job\"]', '") + kSpecWithRunConfig + "')").ok());
+  ASSERT_TRUE(db.Exec(std::string("INSERT INTO jobs (id, run, kind, state, spec) VALUES "
+                                  "('old-other', 'old-run', 'sleep', 'queued', '") +
+                      kSpecWithOwnConfig + "')").ok());
   ASSERT_TRUE(db.Exec("INSERT INTO artifacts (job, kind, name, sha256, bytes, created_ms) VALUES "
                       "('old-job', 'adapter', 'adapter.safetensors', '" + std::string(64, 'a') +
                       "', 10, 200)").ok());
@@ -58,13 +74,24 @@ TEST_P(MigrationTest, OpensAndMigratesFromVersion) {
   if (from >= 1) {
     auto run = store->GetRun("old-run");
     ASSERT_TRUE(run.ok()) << run.status();
-    EXPECT_EQ(run->config["rank"], 8);
+    EXPECT_EQ(run->config, json({{"lr", 1e-07}, {"rank", 8}}));
     auto job = store->GetJob("old-job");
     ASSERT_TRUE(job.ok()) << job.status();
     EXPECT_EQ(job->state, JobState::kSucceeded);
     EXPECT_EQ(job->priority, 3);
     EXPECT_EQ(job->not_before_ms, 0);  // v2 default
     EXPECT_FALSE(job->error_retryable);
+    // v5: the run's config, stored once, is in the spec as before; a config
+    // of the job's own is its own.
+    auto eval = store->GetJob("old-eval");
+    ASSERT_TRUE(eval.ok()) << eval.status();
+    EXPECT_EQ(eval->spec, json::parse(kSpecWithRunConfig));
+    EXPECT_TRUE(eval->spec_has_run_config);
+    EXPECT_EQ(store->ListJobs("old-run", RunConfigInSpec::kLeftOut)->at(1).spec.count("config"), 0u);
+    auto other = store->GetJob("old-other");
+    ASSERT_TRUE(other.ok()) << other.status();
+    EXPECT_EQ(other->spec, json::parse(kSpecWithOwnConfig));
+    EXPECT_FALSE(other->spec_has_run_config);
     auto adapter = store->LatestAdapterForScene("s");
     ASSERT_TRUE(adapter.ok()) << adapter.status();
     EXPECT_EQ(adapter->attempt, 0);

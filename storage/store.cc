@@ -92,7 +92,8 @@ StatusOr<std::vector<std::string>> ParseStringArray(const std::string& text,
 
 const char* const kJobColumns =
     "id, run, kind, scenes, state, priority, attempt, max_attempts, lease_owner, "
-    "lease_expires_ms, depends_on, not_before_ms, timings, error, error_retryable, spec, seq";
+    "lease_expires_ms, depends_on, not_before_ms, timings, error, error_retryable, spec, seq, "
+    "spec_has_run_config";
 
 StatusOr<JobRecord> ReadJobRow(const Stmt& stmt) {
   JobRecord job;
@@ -114,7 +115,30 @@ StatusOr<JobRecord> ReadJobRow(const Stmt& stmt) {
   job.error_retryable = stmt.Int(14) != 0;
   ASSIGN_OR_RETURN(job.spec, ParseJsonColumn(stmt.Text(15), "job " + job.id + " spec"));
   job.seq = stmt.Int(16);
+  job.spec_has_run_config = stmt.Int(17) != 0;
   return job;
+}
+
+StatusOr<const json*> Store::Impl::RunConfig(const std::string& run) {
+  if (run == config_run) return &config_of_run;
+  ASSIGN_OR_RETURN(Stmt stmt, db.Prepare("SELECT config FROM runs WHERE id = ?"));
+  ASSIGN_OR_RETURN(bool row, stmt.Bind(1, run).Step());
+  if (!row) return DataLoss("run " + run + " is not in the store, and its jobs take its config");
+  ASSIGN_OR_RETURN(config_of_run, ParseJsonColumn(stmt.Text(0), "run " + run + " config"));
+  config_run = run;
+  return &config_of_run;
+}
+
+Status Store::Impl::FillRunConfigs(std::vector<JobRecord>* jobs) {
+  for (JobRecord& job : *jobs) {
+    if (!job.spec_has_run_config) continue;
+    if (!job.spec.is_object()) {
+      return DataLoss("job " + job.id + " spec is not a JSON object in the store");
+    }
+    ASSIGN_OR_RETURN(const json* config, RunConfig(job.run));
+    job.spec["config"] = *config;
+  }
+  return Status::Ok();
 }
 
 Status InsertEvent(Db& db, const std::string& job, const std::string& what, int64_t now_ms) {
@@ -276,11 +300,23 @@ StatusOr<std::unique_ptr<Store>> Store::Open(const StoreOptions& options) {
 
 namespace {
 
+// The spec as the jobs table keeps it: without the run's config when the
+// job takes it (the runs row has it).
+std::string StoredSpecText(const JobRecord& job) {
+  if (!job.spec_has_run_config || !job.spec.is_object() || !job.spec.contains("config")) {
+    return JsonText(job.spec);
+  }
+  json own = job.spec;
+  own.erase("config");
+  return JsonText(own);
+}
+
 Status InsertJob(Db& db, const JobRecord& job, const std::string& run, int64_t now_ms) {
   ASSIGN_OR_RETURN(Stmt stmt, db.Prepare(
       "INSERT INTO jobs (id, run, kind, scenes, state, priority, attempt, max_attempts, "
       "lease_owner, lease_expires_ms, depends_on, not_before_ms, timings, error, "
-      "error_retryable, spec) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
+      "error_retryable, spec, spec_has_run_config) "
+      "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
   json timings = job.timings.is_object() ? job.timings : json::object();
   if (!timings.contains("created")) timings["created"] = now_ms;
   Status status = stmt.Bind(1, job.id)
@@ -298,7 +334,8 @@ Status InsertJob(Db& db, const JobRecord& job, const std::string& run, int64_t n
                       .Bind(13, JsonText(timings))
                       .Bind(14, job.error)
                       .Bind(15, job.error_retryable ? 1 : 0)
-                      .Bind(16, JsonText(job.spec))
+                      .Bind(16, StoredSpecText(job))
+                      .Bind(17, job.spec_has_run_config ? 1 : 0)
                       .Run();
   if (status.code() == StatusCode::kAlreadyExists) {
     return AlreadyExists("job " + job.id + " already exists: job ids must be unique");
@@ -330,6 +367,16 @@ Status Store::CreateRun(const RunRecord& run, const std::vector<SceneRecord>& sc
     }
     if (!ids.insert(job.id).second) {
       return AlreadyExists("run " + run.id + " lists job " + job.id + " twice");
+    }
+    if (job.spec_has_run_config) {
+      if (!job.spec.is_object()) {
+        return InvalidArgument("job " + job.id + " takes the run's config, but its spec is not "
+                               "a JSON object");
+      }
+      if (job.spec.contains("config") && job.spec["config"] != run.config) {
+        return InvalidArgument("job " + job.id + " takes the config of run " + run.id +
+                               ", but its spec holds a different config");
+      }
     }
   }
   Db& db = impl_->db;
@@ -429,7 +476,11 @@ StatusOr<JobRecord> Store::GetJob(const std::string& id) {
                                                 " FROM jobs WHERE id = ?"));
   ASSIGN_OR_RETURN(bool row, stmt.Bind(1, id).Step());
   if (!row) return NotFound("job " + id + " does not exist");
-  return ReadJobRow(stmt);
+  ASSIGN_OR_RETURN(JobRecord job, ReadJobRow(stmt));
+  std::vector<JobRecord> one;
+  one.push_back(std::move(job));
+  RETURN_IF_ERROR(impl_->FillRunConfigs(&one));
+  return std::move(one.front());
 }
 
 StatusOr<std::vector<JobRecord>> CollectJobs(Stmt& stmt) {
@@ -443,11 +494,13 @@ StatusOr<std::vector<JobRecord>> CollectJobs(Stmt& stmt) {
   return jobs;
 }
 
-StatusOr<std::vector<JobRecord>> Store::ListJobs(const std::string& run) {
+StatusOr<std::vector<JobRecord>> Store::ListJobs(const std::string& run, RunConfigInSpec config) {
   ASSIGN_OR_RETURN(Stmt stmt, impl_->db.Prepare(std::string("SELECT ") + kJobColumns +
                                                 " FROM jobs WHERE run = ? ORDER BY seq"));
   stmt.Bind(1, run);
-  return CollectJobs(stmt);
+  ASSIGN_OR_RETURN(auto jobs, CollectJobs(stmt));
+  if (config == RunConfigInSpec::kFilledIn) RETURN_IF_ERROR(impl_->FillRunConfigs(&jobs));
+  return jobs;
 }
 
 StatusOr<std::array<int64_t, 6>> Store::CountJobs(const std::string& run) {
@@ -473,7 +526,9 @@ StatusOr<std::vector<JobRecord>> Store::ListJobsInStates(const std::vector<JobSt
   for (size_t i = 0; i < states.size(); ++i) {
     stmt.Bind(static_cast<int>(i + 1), JobStateName(states[i]));
   }
-  return CollectJobs(stmt);
+  ASSIGN_OR_RETURN(auto jobs, CollectJobs(stmt));
+  RETURN_IF_ERROR(impl_->FillRunConfigs(&jobs));
+  return jobs;
 }
 
 Status Store::UpdateJobs(const std::vector<std::pair<JobRecord, std::string>>& jobs_and_events) {

@@ -65,7 +65,19 @@ struct JobRecord {
   bool error_retryable = false;
   nlohmann::json spec = nlohmann::json::object();  // what the handler needs
   int64_t seq = 0;                  // insertion order, set by the store
+  // The spec's `config` is the run's config (RunRecord::config). The store
+  // keeps that config once, in the run's row, not in each job's spec (a
+  // config is kilobytes of JSON; a run has up to 200,000 jobs), and puts it
+  // back into `spec` as it reads the job. A job to be created may leave
+  // `config` out of its spec and set this: BuildRunGraph does.
+  bool spec_has_run_config = false;
 };
+
+// Whether a read fills the run's config into the spec of each job that takes
+// it (JobRecord::spec_has_run_config): the spec as the handler receives it.
+// kLeftOut gives the spec as stored, for a caller comparing or walking many
+// jobs without a copy of the config each.
+enum class RunConfigInSpec { kFilledIn, kLeftOut };
 
 // Which of a run's jobs a listing shows; an empty field does not filter.
 struct JobFilter {
@@ -199,6 +211,8 @@ class Store {
 
   // --- runs, scenes, jobs -------------------------------------------------
   // A run with all its scenes and jobs in one transaction: all or nothing.
+  // A job with spec_has_run_config whose spec holds a `config` other than
+  // the run's is refused (InvalidArgument naming it).
   Status CreateRun(const RunRecord& run, const std::vector<SceneRecord>& scenes,
                    const std::vector<JobRecord>& jobs);
   StatusOr<RunRecord> GetRun(const std::string& id);
@@ -208,7 +222,8 @@ class Store {
   StatusOr<SceneRecord> GetScene(const std::string& id);
 
   StatusOr<JobRecord> GetJob(const std::string& id);
-  StatusOr<std::vector<JobRecord>> ListJobs(const std::string& run);
+  StatusOr<std::vector<JobRecord>> ListJobs(const std::string& run,
+                                            RunConfigInSpec config = RunConfigInSpec::kFilledIn);
   // How many jobs of `run` are in each state (index: JobState), by one
   // aggregate query rather than reading every row.
   StatusOr<std::array<int64_t, 6>> CountJobs(const std::string& run);

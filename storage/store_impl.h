@@ -35,6 +35,15 @@ struct Store::Impl {
   Status StartCheckpointer();
   void StopCheckpointer();
 
+  // The config of the run read last (a run's config never changes once
+  // stored): dispatching a run's jobs one after another reads it once.
+  std::string config_run;
+  nlohmann::json config_of_run;
+  StatusOr<const nlohmann::json*> RunConfig(const std::string& run);
+  // Puts the run's config into the spec of each job that takes it
+  // (JobRecord::spec_has_run_config).
+  Status FillRunConfigs(std::vector<JobRecord>* jobs);
+
   Status CheckWritable() const {
     if (options.read_only) {
       return FailedPrecondition("store " + options.path + " is open read-only; this needs a "
@@ -59,7 +68,8 @@ nlohmann::json StringArray(const std::vector<std::string>& items);
 StatusOr<std::vector<std::string>> ParseStringArray(const std::string& text,
                                                     const std::string& what);
 
-// The column list that ReadJobRow expects, in order.
+// The column list that ReadJobRow expects, in order. ReadJobRow gives the
+// spec as stored: without the run's config (Impl::FillRunConfigs).
 extern const char* const kJobColumns;
 StatusOr<JobRecord> ReadJobRow(const Stmt& stmt);
 // Every row a statement selecting kJobColumns yields, as records.

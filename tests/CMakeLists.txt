@@ -112,6 +112,11 @@ endif()
 add_test(NAME bench_scheduler_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_scheduler_check.sh ${CMAKE_BINARY_DIR})
 set_tests_properties(bench_scheduler_check PROPERTIES TIMEOUT 120)
 
+# Issue 17: `fleetcal bench scale --json` prints every figure of a queued run
+# (a run of 300 segments here; the benchmark's own size is --segments 100000).
+add_test(NAME bench_scale_check COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/bench_scale_check.sh ${CMAKE_BINARY_DIR})
+set_tests_properties(bench_scale_check PROPERTIES TIMEOUT 300)
+
 # The fault-injecting TCP proxy the lossy-network tests put between workers
 # and the scheduler (latency, jitter, bandwidth cap, resets, partitions).
 add_library(fleetcal_fault_proxy STATIC fault_proxy.cc)

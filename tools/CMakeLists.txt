@@ -19,6 +19,8 @@ add_library(fleetcal_cli_common OBJECT main.cc run_client.cc local_cluster.cc
             ${FLEETCAL_FRONT_CMD_SOURCES})
 target_link_libraries(fleetcal_cli_common PUBLIC fleetcal_common CLI11::CLI11 fleetcal_jobs_config
                       fleetcal_storage fleetcal_scheduler fleetcal_worker fleetcal_tools_report)
+# bench scale reads the scheduler's web page.
+target_link_libraries(fleetcal_cli_common PRIVATE PkgConfig::HTTPLIB)
 
 # The build id workers tell in HELLO (and `fleetcal --version` prints):
 # version and commit, regenerated at every build, recompiled when it changes.

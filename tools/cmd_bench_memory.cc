@@ -32,6 +32,7 @@
 #include "scheduler/scheduler.h"
 #include "tools/command.h"
 #include "tools/local_cluster.h"
+#include "tools/proc_status.h"
 #include "tools/run_client.h"
 #include "worker/worker.h"
 
@@ -48,16 +49,6 @@ struct MemoryOptions {
   bool json = false;
   int timeout_s = 1800;
 };
-
-// kB from a /proc/PID/status line ("VmRSS:", "VmHWM:"); -1 when unreadable.
-int64_t ProcStatusKb(pid_t pid, const std::string& key) {
-  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind(key, 0) == 0) return std::stoll(line.substr(key.size()));
-  }
-  return -1;
-}
 
 // Releases every waiter once `n` have arrived (or after `timeout`).
 class Barrier {

@@ -29,6 +29,7 @@
 #include "scheduler/client.h"
 #include "scheduler/scheduler.h"
 #include "scheduler/submit_request.h"
+#include "tools/bench_workers.h"
 #include "tools/command.h"
 #include "worker/worker.h"
 
@@ -138,22 +139,12 @@ class Harness {
     scheduler_ = std::move(*s);
     endpoint_ = scheduler_->endpoint();
     sched_thread_ = std::thread([this] { (void)scheduler_->Run(stop_sched_); });
-    for (int i = 0; i < workers; ++i) {
-      worker::WorkerOptions wo;
-      wo.connect = endpoint_;
-      wo.id = "bench-w" + std::to_string(i);
-      wo.slots = 1;
-      wo.heartbeat_ms = 500;
-      wo.scratch_root = (dir_ / wo.id).string();
-      wo.curve_keys = worker_keys;
-      wo.prefetch = prefetch_;
-      tune(wo, i);
-      workers_.push_back(std::make_unique<worker::Worker>(wo, registry));
-    }
-    for (auto& w : workers_) {
-      worker::Worker* p = w.get();
-      threads_.emplace_back([this, p] { (void)p->Run(stop_workers_); });
-    }
+    workers_.Start(endpoint_, workers, registry, "bench-w", dir_,
+                   [&](worker::WorkerOptions& wo, int i) {
+                     wo.curve_keys = worker_keys;
+                     wo.prefetch = prefetch_;
+                     tune(wo, i);
+                   });
     return Status::Ok();
   }
   // Submits `segments` fake scenes with the given kinds (in parts when the
@@ -196,8 +187,7 @@ class Harness {
     return DeadlineExceeded("bench run did not finish in time");
   }
   ~Harness() {
-    stop_workers_ = true;
-    for (auto& t : threads_) t.join();
+    workers_.Stop();
     stop_sched_ = true;
     if (sched_thread_.joinable()) sched_thread_.join();
     scheduler_.reset();
@@ -212,10 +202,8 @@ class Harness {
   curve::ClientKeys client_keys_;  // empty: no CURVE
   std::unique_ptr<scheduler::Scheduler> scheduler_;
   std::atomic<bool> stop_sched_{false};
-  std::atomic<bool> stop_workers_{false};
   std::thread sched_thread_;
-  std::vector<std::unique_ptr<worker::Worker>> workers_;
-  std::vector<std::thread> threads_;
+  BenchWorkers workers_;
   int prefetch_;
 };
 
