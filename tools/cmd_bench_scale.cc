@@ -139,10 +139,42 @@ StatusOr<json> RunCounts(scheduler::Client& client, const std::string& run) {
   return reply.body;
 }
 
-// `jobs` no-op jobs from their submit to the run's end: persisted
-// transitions per second (two per job: dispatch and commit).
-StatusOr<double> NoopThroughput(const std::string& endpoint, int jobs, int timeout_s) {
+// Until the scheduler lists `count` workers named "<prefix>N".
+Status WaitForWorkers(scheduler::Client& client, const std::string& prefix, int count,
+                      int timeout_s) {
+  const auto t0 = Clock::now();
+  while (Seconds(t0) < timeout_s) {
+    ASSIGN_OR_RETURN(auto reply, client.Request(protocol::Make(protocol::Type::kStatus,
+                                                               {{"limit", 1}})));
+    int seen = 0;
+    for (const auto& w : reply.body["workers"]) {
+      if (w.value("id", "").rfind(prefix, 0) == 0) ++seen;
+    }
+    if (seen >= count) return Status::Ok();
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return DeadlineExceeded("the bench's workers did not all join in " + std::to_string(timeout_s) +
+                          " s");
+}
+
+// `jobs` no-op jobs from their submit to the run's end, through `workers`
+// fresh in-process workers named "<prefix>N" that run only the no-op kind
+// (their HELLO lists it, so the scheduler hands them nothing else):
+// persisted transitions per second (two per job: dispatch and commit).
+// Fresh workers for each measurement: a worker that sat through a long
+// SUBMIT (the loop busy for seconds) reconnects with a backoff, which would
+// be measured as dispatch time.
+StatusOr<double> NoopThroughput(const ScaleOptions& o, const std::string& endpoint,
+                                const std::string& prefix, const fs::path& dir) {
+  HandlerRegistry registry;
+  registry.Register(kNoopKind, [](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
+    return JobResult{};
+  });
+  BenchWorkers workers;
+  workers.Start(endpoint, o.workers, &registry, prefix, dir);
+  const int jobs = o.jobs, timeout_s = o.timeout_s;
   ASSIGN_OR_RETURN(auto client, scheduler::Client::Connect(endpoint, 600'000));
+  RETURN_IF_ERROR(WaitForWorkers(*client, prefix, o.workers, timeout_s));
   json body = {{"segments", json::array()}, {"tag", "bench-scale-dispatch"},
                {"kinds", {{"calibrate", kNoopKind}, {"evaluate", ""}}}};
   for (int i = 0; i < jobs; ++i) {
@@ -214,16 +246,7 @@ StatusOr<ScaleFigures> MeasureScale(const ScaleOptions& o, const fs::path& dir) 
   LocalCluster cluster(co);
   RETURN_IF_ERROR(cluster.Start());
   const pid_t sched = cluster.scheduler_pid();
-  // Workers of the no-op kind only: their HELLO lists it, so the scheduler
-  // hands them none of the run's jobs.
-  HandlerRegistry registry;
-  registry.Register(kNoopKind, [](const JobSpec&, JobContext&) -> StatusOr<JobResult> {
-    return JobResult{};
-  });
-  BenchWorkers workers;
-  workers.Start(cluster.endpoint(), o.workers, &registry, "scale-w", dir);
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the workers' HELLO
-  ASSIGN_OR_RETURN(f.empty_queue_tps, NoopThroughput(cluster.endpoint(), o.jobs, o.timeout_s));
+  ASSIGN_OR_RETURN(f.empty_queue_tps, NoopThroughput(o, cluster.endpoint(), "empty-w", dir));
 
   f.rss_before_mb = MbOfKb(ProcStatusKb(sched, "VmRSS:"));
   ASSIGN_OR_RETURN(const std::string run,
@@ -236,7 +259,7 @@ StatusOr<ScaleFigures> MeasureScale(const ScaleOptions& o, const fs::path& dir) 
     f.queued_jobs = status["counts"].value("queued", int64_t{0});
   }
   RETURN_IF_ERROR(MeasureReads(o, http_port, cluster.endpoint(), run, dir, &f));
-  ASSIGN_OR_RETURN(f.full_queue_tps, NoopThroughput(cluster.endpoint(), o.jobs, o.timeout_s));
+  ASSIGN_OR_RETURN(f.full_queue_tps, NoopThroughput(o, cluster.endpoint(), "full-w", dir));
   cluster.Stop();
   return f;
 }
