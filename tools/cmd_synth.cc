@@ -16,6 +16,7 @@ struct SynthCliOptions {
   std::string out;
   int segments = 1;
   int frames = 200;
+  double fps = 10;
   std::string size = "512x384";
   std::string domain = "day";
   std::string scenery = "street";
@@ -48,13 +49,14 @@ int RunSynth(const SynthCliOptions& o) {
   opt.width = w;
   opt.height = h;
   opt.frames = o.frames;
+  opt.fps = o.fps;
   opt.domain = *domain;
   opt.seed = o.seed;
   opt.moving_cars = o.moving_cars;
   opt.threads = o.threads;
   opt.overwrite = o.force;
   if (auto st = opt.Validate(); !st.ok()) {
-    std::cerr << "synth: " << st.message() << "\n";
+    std::cerr << st.message() << "\n";  // names the command and the option
     return kExitUsage;
   }
   auto t0 = std::chrono::steady_clock::now();
@@ -78,7 +80,10 @@ Command kSynth("synth", "Render synthetic driving segments with ground-truth dep
                  auto o = std::make_shared<SynthCliOptions>();
                  app->add_option("--out", o->out, "output folder (segments + segments.txt)")->required();
                  app->add_option("--segments", o->segments, "number of segments")->capture_default_str();
-                 app->add_option("--frames", o->frames, "frames per segment (10 fps)")->capture_default_str();
+                 app->add_option("--frames", o->frames, "frames per segment")->capture_default_str();
+                 app->add_option("--fps", o->fps,
+                                 "frames per second (the same drive at a lower rate: more motion between frames)")
+                     ->capture_default_str();
                  app->add_option("--size", o->size, "image size WxH")->capture_default_str();
                  app->add_option("--domain", o->domain, "day, dusk, night, fog or truck")->capture_default_str();
                  app->add_option("--scenery", o->scenery, "street, or clutter (objects of every size: depth needs both views)")

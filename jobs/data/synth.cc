@@ -51,9 +51,9 @@ Status SynthOptions::Validate() const {
   if (frames < 1 || frames > 100000) return InvalidArgument("synth: --frames must be in [1, 100000]");
   if (width < 16 || height < 16 || width > 8192 || height > 8192)
     return InvalidArgument("synth: --size must be between 16x16 and 8192x8192");
-  if (fps <= 0) return InvalidArgument("synth: fps must be positive");
-  if (moving_cars > 20) return InvalidArgument("synth: at most 20 moving cars");
-  if (threads < 1) return InvalidArgument("synth: threads must be >= 1");
+  if (fps <= 0) return InvalidArgument("synth: --fps must be positive");
+  if (moving_cars > 20) return InvalidArgument("synth: --moving-cars: at most 20");
+  if (threads < 1) return InvalidArgument("synth: --threads must be >= 1");
   return Status::Ok();
 }
 

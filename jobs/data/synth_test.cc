@@ -137,6 +137,26 @@ TEST(SynthTest, TruckIsTheSameStreetInDaylightFromAHigherCameraWithALongerLens) 
   EXPECT_STREQ(SynthDomainName(*ParseSynthDomain("truck")), "truck");
 }
 
+TEST(SynthTest, HalfTheFrameRateIsTheSameDriveWithTwiceTheMotionBetweenFrames) {
+  SynthOptions slow = Tiny();
+  slow.fps = 5;
+  SynthOptions fast = Tiny();
+  fast.frames = 40;  // the same 4 s at 10 fps
+  for (uint64_t seed : {9u, 10u}) {
+    auto a = SynthScene::Generate(seed, slow);
+    auto b = SynthScene::Generate(seed, fast);
+    for (int k : {0, 3, 11, 19}) {
+      EXPECT_LT((a->WorldFromCam(k) - b->WorldFromCam(2 * k)).norm(), 1e-6) << "seed " << seed << " frame " << k;
+    }
+    EXPECT_GT((a->WorldFromCam(10) - b->WorldFromCam(10)).norm(), 1.0);
+  }
+  SynthOptions none = Tiny();
+  none.fps = 0;
+  Status st = none.Validate();
+  EXPECT_FALSE(st.ok());
+  EXPECT_NE(st.message().find("--fps"), std::string::npos) << st.message();
+}
+
 TEST(SynthTest, DepthHasRoadNearAndSkyFar) {
   SynthOptions o = Tiny();
   auto s = SynthScene::Generate(1, o);
