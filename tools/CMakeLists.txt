@@ -35,7 +35,8 @@ set_source_files_properties(${FLEETCAL_BUILD_INFO} PROPERTIES SKIP_PRECOMPILE_HE
 if(FLEETCAL_WITH_TORCH)
   set(FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_CMD_SOURCES})
   list(REMOVE_ITEM FLEETCAL_TORCH_CMD_SOURCES ${FLEETCAL_FRONT_CMD_SOURCES})
-  add_executable(fleetcal-torch ${FLEETCAL_TORCH_CMD_SOURCES} forward_none.cc ${FLEETCAL_BUILD_INFO})
+  add_executable(fleetcal-torch ${FLEETCAL_TORCH_CMD_SOURCES} pretrain_checkpoint.cc forward_none.cc
+                 ${FLEETCAL_BUILD_INFO})
   set_target_properties(fleetcal-torch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
   target_link_libraries(fleetcal-torch PRIVATE fleetcal_cli_common fleetcal_jobs)
   fleetcal_use_torch(fleetcal-torch)

@@ -27,7 +27,6 @@
 #include <random>
 #include <sstream>
 
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
@@ -37,71 +36,15 @@
 #include "jobs/train/finetune.h"
 #include "jobs/train/loss.h"
 #include "tools/command.h"
+#include "tools/pretrain_checkpoint.h"
+#include "tools/pretrain_options.h"
 #include "tools/pretrain_pairs.h"
 
 namespace fleetcal::tools {
 namespace {
 
 namespace fs = std::filesystem;
-using nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-struct PretrainOptions {
-  std::string train_list;
-  std::vector<std::string> eval_lists;
-  std::string out;   // prefix: <out>.safetensors, .json, .optim.pt, .state.json, _curve.csv
-  std::string init;  // start from these weights (a new run: fresh optimizer, step 0)
-  bool resume = false;
-  int steps = 3000;  // planned steps of the schedule
-  int batch = 8;
-  double lr = 3e-4;
-  double min_lr = 1e-6;
-  int warmup = 100;
-  double weight_decay = 0.05;
-  double conf_alpha = 0.2;
-  int width = 128;
-  int height = 96;
-  bool size_given = false;  // --size with --init: the loaded model's input changes to it
-  GapSampler gaps;
-  PairOrder order = PairOrder::kRandom;
-  std::string order_name = "random";
-  int max_frames = 0;  // per segment, 0 = all
-  std::vector<int> eval_gaps = {1, 5, 10, 20};
-  int eval_pairs = 32;  // per gap
-  int eval_every = 500;
-  int log_every = 25;
-  int save_every = 250;
-  double max_minutes = 0;  // stop (and save) after this much training in this process
-  uint64_t seed = 0;
-  int threads = 2;
-  std::string device = "cpu";
-  int enc_dim = 192, enc_depth = 4, enc_heads = 4;
-  int dec_dim = 128, dec_depth = 3, dec_heads = 4;
-  // "3d": DUSt3R's confidence-aware 3D loss (Eq. 13). "croco": cross-view
-  // completion (jobs/train/croco.h), which teaches the decoder to match before
-  // a 3D run starts from its weights.
-  std::string objective = "3d";
-  double mask_ratio = 0.9;  // croco: share of view 1's patches masked
-  bool completion() const { return objective == "croco"; }
-};
-
-std::string CommandLine(const PretrainOptions& o) {
-  std::ostringstream s;
-  s << "fleetcal pretrain --train " << o.train_list;
-  for (const auto& e : o.eval_lists) s << " --eval " << e;
-  s << " --out " << o.out << " --steps " << o.steps << " --batch " << o.batch << " --lr " << o.lr << " --min-lr "
-    << o.min_lr << " --warmup " << o.warmup << " --weight-decay " << o.weight_decay << " --conf-alpha "
-    << o.conf_alpha << " --size " << o.width << "x" << o.height << " --min-gap " << o.gaps.min_gap << " --max-gap "
-    << o.gaps.max_gap << " --gap-power " << o.gaps.power << " --order " << o.order_name << " --seed " << o.seed << " --threads " << o.threads
-    << " --enc " << o.enc_dim << "/" << o.enc_depth << "/" << o.enc_heads << " --dec " << o.dec_dim << "/"
-    << o.dec_depth << "/" << o.dec_heads;
-  if (o.max_frames > 0) s << " --max-frames " << o.max_frames;
-  s << " --eval-pairs " << o.eval_pairs << " --eval-every " << o.eval_every << " --save-every " << o.save_every;
-  if (!o.init.empty()) s << " --init " << o.init;
-  if (o.max_minutes > 0) s << " --max-minutes " << o.max_minutes;
-  if (o.completion()) s << " --objective croco --mask-ratio " << o.mask_ratio;
-  return s.str();
-}
 
 model::Dust3rConfig TinyConfig(const PretrainOptions& o) {
   model::Dust3rConfig c;
@@ -122,92 +65,6 @@ double ScheduledLr(const PretrainOptions& o, int step) {
   if (step < o.warmup) return o.lr * (step + 1) / o.warmup;
   const double t = double(step - o.warmup) / std::max(1, o.steps - o.warmup);
   return o.min_lr + 0.5 * (o.lr - o.min_lr) * (1 + std::cos(M_PI * std::min(1.0, t)));
-}
-
-// Where a run keeps its state; written to temporary names and renamed, so a
-// kill mid-save leaves the previous checkpoint whole.
-struct CheckpointFiles {
-  std::string weights, config, optimizer, state, curve;
-  std::string completion_head;  // croco: the pixel head, not part of the model's state dict
-  explicit CheckpointFiles(const std::string& out)
-      : weights(out + ".safetensors"),
-        config(out + ".json"),
-        optimizer(out + ".optim.pt"),
-        state(out + ".state.json"),
-        curve(out + "_curve.csv"),
-        completion_head(out + ".completion_head.pt") {}
-};
-
-// Writes what `what` (a torch module or optimizer) saves to `path`, as one
-// torch archive.
-template <typename T>
-Status SaveArchive(T& what, const std::string& path) {
-  try {
-    torch::serialize::OutputArchive archive;
-    what.save(archive);
-    archive.save_to(path);
-  } catch (const c10::Error& e) {
-    return Internal(path + ": " + e.what_without_backtrace());
-  }
-  return Status::Ok();
-}
-
-// Loads `what` from the archive at `path`, its tensors onto `device`.
-template <typename T>
-Status LoadArchive(T& what, const std::string& path, const torch::Device& device) {
-  try {
-    torch::serialize::InputArchive archive;
-    archive.load_from(path, device);
-    what.load(archive);
-  } catch (const c10::Error& e) {
-    return InvalidArgument(path + ": " + e.what_without_backtrace());
-  }
-  return Status::Ok();
-}
-
-Status SaveRun(model::Dust3rImpl& net, train::CompletionHeadImpl* head, torch::optim::AdamW& opt,
-               const PretrainOptions& o, int step, double seconds, const torch::Device& device) {
-  CheckpointFiles f(o.out);
-  if (auto parent = fs::path(o.out).parent_path(); !parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
-  net.to(torch::kCPU);
-  // fleetcal_conf_alpha: the jobs fine-tune with the alpha the model learnt
-  // its confidence under (jobs::BaseModel::conf_alpha).
-  std::map<std::string, std::string> meta = {{"fleetcal_pretrain_steps", std::to_string(step)},
-                                             {"fleetcal_pretrain_command", CommandLine(o)},
-                                             {"fleetcal_conf_alpha", std::to_string(o.conf_alpha)}};
-  Status st = model::SaveCheckpoint(net, f.weights + ".tmp", meta);
-  if (st.ok()) st = SaveArchive(opt, f.optimizer + ".tmp").WithContext("optimizer state");
-  if (st.ok() && head) st = SaveArchive(*head, f.completion_head + ".tmp").WithContext("completion head");
-  net.to(device);
-  RETURN_IF_ERROR(st);
-  json state = {{"step", step}, {"steps", o.steps}, {"seconds", seconds}, {"seed", o.seed}, {"command", CommandLine(o)}};
-  RETURN_IF_ERROR(WriteFileAtomic(f.config, net.config().ToJson() + "\n"));
-  std::error_code ec;
-  std::vector<std::string> written = {f.weights, f.optimizer};
-  if (head) written.push_back(f.completion_head);
-  for (const auto& name : written) {
-    fs::rename(name + ".tmp", name, ec);
-    if (ec) return Internal("checkpoint: rename " + name + ".tmp: " + ec.message());
-  }
-  // The step last: a state file always names weights at least that far on.
-  return WriteFileAtomic(f.state, state.dump(2) + "\n");
-}
-
-struct ResumeState {
-  int step = 0;
-  double seconds = 0;
-};
-
-StatusOr<ResumeState> ReadResumeState(const PretrainOptions& o) {
-  CheckpointFiles f(o.out);
-  ASSIGN_OR_RETURN(std::string text, ReadFile(f.state));
-  json j = json::parse(text, nullptr, false);
-  if (!j.is_object() || !j.contains("step") || !j["step"].is_number_integer())
-    return InvalidArgument(f.state + ": not a pretraining state (no integer \"step\")");
-  ResumeState r;
-  r.step = j["step"].get<int>();
-  r.seconds = j.value("seconds", 0.0);
-  return r;
 }
 
 // The held-out measurement at one step: the mean point error over the fixed
