@@ -15,6 +15,7 @@
 // share of segments with a lower ATE, median ATE and AFE change) is printed at
 // the end, or alone with --summary-only.
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -173,6 +174,9 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
   std::map<std::string, std::vector<double>> ate_change, afe_change, pe_change;
   std::map<std::string, int> improved, counted;
   std::vector<double> ate_pre_all, afe_pre_all, ate_collapsed_all;
+  // The ATE split along and across the travel, and the step-length error
+  // (eval::AteResult), per model: "pretrained" and each variant's key.
+  std::map<std::string, std::vector<double>> along_all, cross_all, step_all;
   // Label over prediction error (label_quality.h): view 1 and view 2 on the
   // selected pixels, view 2 on all its pixels.
   const char* lq_keys[3] = {"view1_selected", "view2_selected", "view2_all"};
@@ -188,6 +192,7 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
     if (!r.is_object()) continue;
     double ate_pre = NAN, afe_pre = NAN, pe_pre = NAN, cover = NAN, calib_ga = NAN;
     double lq[3] = {NAN, NAN, NAN};
+    std::array<double, 3> split_pre = {NAN, NAN, NAN};  // along, cross, step of the pretrained model
     std::map<std::string, double> ate, afe, pe;
     for (const auto& v : variants) {
       if (!r.contains(v.key)) continue;
@@ -199,6 +204,10 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
       afe_pre = metric("pretrained/afe_pct");
       pe_pre = metric("pretrained/point_err");
       ate[v.key] = metric("calibrated/ate_m");
+      split_pre = {metric("pretrained/ate_along_m"), metric("pretrained/ate_cross_m"), metric("pretrained/step_err")};
+      along_all[v.key].push_back(metric("calibrated/ate_along_m"));
+      cross_all[v.key].push_back(metric("calibrated/ate_cross_m"));
+      step_all[v.key].push_back(metric("calibrated/step_err"));
       afe[v.key] = metric("calibrated/afe_pct");
       pe[v.key] = metric("calibrated/point_err");
       if (v.key == "calibrated") {
@@ -220,6 +229,9 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
       if (std::isfinite(pe_pre) && std::isfinite(pe[v.key])) pe_change[v.key].push_back(100.0 * (pe[v.key] - pe_pre) / pe_pre);
     }
     ate_pre_all.push_back(ate_pre);
+    along_all["pretrained"].push_back(split_pre[0]);
+    cross_all["pretrained"].push_back(split_pre[1]);
+    step_all["pretrained"].push_back(split_pre[2]);
     afe_pre_all.push_back(afe_pre);
     auto val = [](const std::map<std::string, double>& m, const std::string& k) {
       auto it = m.find(k);
@@ -266,6 +278,19 @@ json Summarize(const std::vector<SegmentEntry>& segments, const std::string& res
                 "median label/prediction error: view 1 selected %.2f, view 2 selected %.2f, view 2 all %.2f\n",
                 eval::MedianOfFinite(ate_pre_all), eval::MedianOfFinite(ate_collapsed_all), eval::MedianOfFinite(afe_pre_all), eval::MedianOfFinite(lq_all[0]),
                 eval::MedianOfFinite(lq_all[1]), eval::MedianOfFinite(lq_all[2]));
+  std::vector<std::pair<std::string, std::string>> models = {{"pretrained", "pretrained"}};
+  for (const auto& v : variants) models.emplace_back(v.key, v.label);
+  for (const auto& [key, label] : models) {
+    if (along_all[key].empty()) continue;
+    const double along = eval::MedianOfFinite(along_all[key]), cross = eval::MedianOfFinite(cross_all[key]),
+                 step = eval::MedianOfFinite(step_all[key]);
+    agg["trajectory_" + key] = {{"median_ate_along_m", along}, {"median_ate_cross_m", cross},
+                                {"median_step_err", step}};
+    if (print)
+      std::printf("%-22s ATE along the travel %.2f m, across it %.2f m, test-frame step lengths off by %.0f %% "
+                  "(medians)\n",
+                  label.c_str(), along, cross, 100.0 * step);
+  }
   summary["aggregate"] = agg;
   return summary;
 }

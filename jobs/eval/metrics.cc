@@ -64,6 +64,37 @@ std::vector<double> NearestDistances(const Eigen::Matrix3Xd& query, const Eigen:
   return out;
 }
 
+// Fills the along-track, cross-track and step-length figures of `r` from the
+// aligned estimate and the truth (same sizes, at least 2).
+void SplitAlongTrack(const std::vector<Eigen::Vector3d>& aligned, const std::vector<Eigen::Vector3d>& gt,
+                     AteResult* r) {
+  const double n = static_cast<double>(gt.size());
+  const Eigen::Vector3d travel = gt.back() - gt.front();
+  if (travel.norm() > 0) {
+    const Eigen::Vector3d u = travel.normalized();
+    double along = 0, cross = 0;
+    for (size_t k = 0; k < gt.size(); ++k) {
+      const Eigen::Vector3d d = aligned[k] - gt[k];
+      const double a = d.dot(u);
+      along += a * a / n;
+      cross += (d - a * u).squaredNorm() / n;
+    }
+    r->along_rmse = std::sqrt(along);
+    r->cross_rmse = std::sqrt(cross);
+  } else {
+    r->along_rmse = r->cross_rmse = std::nan("");
+  }
+  double sum = 0;
+  int steps = 0;
+  for (size_t k = 0; k + 1 < gt.size(); ++k) {
+    const double truth = (gt[k + 1] - gt[k]).norm();
+    if (truth <= 0) continue;
+    sum += std::abs((aligned[k + 1] - aligned[k]).norm() / truth - 1);
+    ++steps;
+  }
+  r->step_length_err = steps ? sum / steps : std::nan("");
+}
+
 }  // namespace
 
 StatusOr<AteResult> ComputeAte(const std::vector<Eigen::Vector3d>& est, const std::vector<Eigen::Vector3d>& gt) {
@@ -106,9 +137,12 @@ StatusOr<AteResult> ComputeAte(const std::vector<Eigen::Vector3d>& est, const st
     }
     r.gt_from_est.translation = mean_g - r.gt_from_est.scale * r.gt_from_est.rotation * mean_e;
   }
+  std::vector<Eigen::Vector3d> aligned;
+  for (const auto& e : est) aligned.push_back(r.gt_from_est * e);
   double sq = 0.0;
-  for (size_t k = 0; k < est.size(); ++k) sq += (r.gt_from_est * est[k] - gt[k]).squaredNorm();
+  for (size_t k = 0; k < est.size(); ++k) sq += (aligned[k] - gt[k]).squaredNorm();
   r.rmse = std::sqrt(sq / n);
+  SplitAlongTrack(aligned, gt, &r);
   return r;
 }
 

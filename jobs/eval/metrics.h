@@ -16,6 +16,17 @@ namespace fleetcal::eval {
 struct AteResult {
   double rmse = 0.0;  // metres (ground-truth units)
   Sim3d gt_from_est;  // the Umeyama similarity applied to the estimate
+  // The residuals split along the ground truth's direction of travel (first
+  // to last centre) and across it: along^2 + cross^2 = rmse^2. A driving
+  // segment's ATE is mostly along-track when the estimate gets the speed
+  // profile wrong and mostly cross-track when it gets the heading wrong.
+  // NaN when the first and last true centres coincide.
+  double along_rmse = 0.0;
+  double cross_rmse = 0.0;
+  // Mean of | |aligned step| / |true step| - 1 | over consecutive cameras
+  // (steps of true length 0 skipped; NaN when all are): how far the distance
+  // between neighbouring cameras is off, once the similarity fixed the scale.
+  double step_length_err = 0.0;
 };
 
 // Absolute trajectory error: RMSE of camera centres after the least-squares

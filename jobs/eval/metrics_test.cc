@@ -40,6 +40,34 @@ TEST(AteTest, MatchesHandComputedValueForKnownPerturbation) {
   EXPECT_NEAR(ate->gt_from_est.scale, 2.0 / 3.0, 1e-12);
 }
 
+TEST(AteTest, SplitsTheResidualsAlongAndAcrossTheTravelAndMeasuresTheSteps) {
+  // The square of the test above: the aligned estimate is 2/3 of it, so the
+  // residuals are (-+1/3, -+1/3, +-2/3). The travel (first to last true
+  // centre) is -x: 1/3 of each residual is along it. The true steps are
+  // 2 sqrt 2, 2 and 2 sqrt 2; the aligned ones 4 sqrt 2 / 3 each.
+  const std::vector<Eigen::Vector3d> gt = {{1, 1, 0}, {-1, -1, 0}, {1, -1, 0}, {-1, 1, 0}};
+  const std::vector<Eigen::Vector3d> est = {{1, 1, 1}, {-1, -1, 1}, {1, -1, -1}, {-1, 1, -1}};
+  auto ate = ComputeAte(est, gt);
+  ASSERT_TRUE(ate.ok()) << ate.status();
+  EXPECT_NEAR(ate->along_rmse, 1.0 / 3.0, 1e-12);
+  EXPECT_NEAR(ate->cross_rmse, std::sqrt(5.0) / 3.0, 1e-12);
+  EXPECT_NEAR(ate->step_length_err, (2.0 / 3.0 + 1.0 - 2.0 * std::sqrt(2.0) / 3.0) / 3.0, 1e-12);
+  // A straight drive whose estimate gets the spacing wrong: all along-track.
+  std::vector<Eigen::Vector3d> line, spaced;
+  for (double z : {0.0, 1.0, 2.0, 3.0}) line.emplace_back(0, 0, z);
+  for (double z : {0.0, 1.5, 2.0, 3.0}) spaced.emplace_back(0, 0, z);
+  auto drive = ComputeAte(spaced, line);
+  ASSERT_TRUE(drive.ok()) << drive.status();
+  EXPECT_GT(drive->rmse, 0.05);
+  EXPECT_NEAR(drive->along_rmse, drive->rmse, 1e-12);
+  EXPECT_NEAR(drive->cross_rmse, 0.0, 1e-12);
+  EXPECT_GT(drive->step_length_err, 0.2);
+  // No travel: no direction to split along.
+  auto still = ComputeAte(est, {{1, 1, 0}, {-1, -1, 0}, {1, -1, 0}, {1, 1, 0}});
+  ASSERT_TRUE(still.ok()) << still.status();
+  EXPECT_TRUE(std::isnan(still->along_rmse));
+}
+
 TEST(AteTest, CollinearTrajectoryAndBadInput) {
   std::vector<Eigen::Vector3d> gt, est;
   for (int k = 0; k < 5; ++k) {

@@ -52,6 +52,12 @@ StatusOr<VariantResult> EvaluateModel(model::Dust3rImpl& net, const ViewSet& vie
   if (views.gt_world_from_cam.size() == views.images.size()) {
     ASSIGN_OR_RETURN(eval::AteResult ate, eval::ComputeAteFromPoses(est, views.gt_world_from_cam));
     r.metrics["ate_m"] = ate.rmse;
+    // NaN where the truth does not move: no direction, no step to compare.
+    for (const auto& [name, value] : {std::pair<const char*, double>{"ate_along_m", ate.along_rmse},
+                                      {"ate_cross_m", ate.cross_rmse},
+                                      {"step_err", ate.step_length_err}}) {
+      if (std::isfinite(value)) r.metrics[name] = value;
+    }
     ASSIGN_OR_RETURN(eval::RotationErrorStats rre, eval::RelativeRotationError(est, views.gt_world_from_cam));
     r.metrics["rre_deg"] = rre.mean_deg;
   }

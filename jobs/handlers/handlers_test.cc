@@ -219,6 +219,11 @@ TEST_F(HandlersTest, CalibrateThenEvaluateAreConsistent) {
   auto ate = eval::ComputeAteFromPoses(a, b);
   ASSERT_TRUE(ate.ok());
   EXPECT_NEAR(ate->rmse, calib["ate_m"], 1e-6 + 1e-6 * calib["ate_m"]);
+  // So do its split along and across the travel, and the step-length error.
+  ASSERT_TRUE(calib.count("ate_along_m") && calib.count("ate_cross_m") && calib.count("step_err"));
+  EXPECT_NEAR(ate->along_rmse, calib["ate_along_m"], 1e-6 + 1e-6 * calib["ate_m"]);
+  EXPECT_NEAR(ate->cross_rmse, calib["ate_cross_m"], 1e-6 + 1e-6 * calib["ate_m"]);
+  EXPECT_NEAR(ate->step_length_err, calib["step_err"], 1e-6);
 
   // A rerun takes the pretrained result from the cache, with the same numbers.
   TestContext ectx2(root_ + "/scratch_ev2");
