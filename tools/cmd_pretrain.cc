@@ -8,20 +8,33 @@
 // targets as in DUSt3R training: view 1's points in view 1's frame and view
 // 2's points in view 1's frame, from GT depth and poses, valid where depth > 0.
 // Frames come through the jobs' own loader (tools/pretrain_pairs.h), so the
-// model trains on exactly what calibrate and evaluate feed it. The loss and
-// the optimisation step are jobs/train's (DUSt3R's confidence-aware
-// regression, paper App. A.1, Eq. 11-13), all base parameters trained.
+// model trains on exactly what calibrate and evaluate feed it. The losses and
+// the optimisation steps are jobs/train's, all base parameters trained, by
+// --objective:
+//   3d        DUSt3R's confidence-aware regression (paper App. A.1, Eq.
+//             11-13; train::TrainStep);
+//   croco     cross-view completion: view 1's patches masked at --mask-ratio
+//             and rebuilt from view 2 by a pixel head (train::CompletionStep);
+//   3d+croco  both in one AdamW step: the 3D loss of the pair plus
+//             --croco-weight times the completion loss of its masked copy
+//             (train::JointStep), so the decoder keeps the partner while it
+//             learns 3D (a 3D run after croco forgets it: training/c3d1).
+// Held-out figures per list: the point error and the motion ratio (3d), the
+// completion loss with the partner and with a stranger (croco), all four
+// (3d+croco).
 //
 // A run is resumable: every --save-every steps it writes the weights
 // (<out>.safetensors, config in <out>.json), the AdamW state
-// (<out>.optim.pt) and the step (<out>.state.json); --resume continues from
-// them with the same warm-up + cosine schedule over --steps, appending to
+// (<out>.optim.pt), the completion head (<out>.completion_head.pt, croco and
+// 3d+croco) and the step (<out>.state.json); --resume continues from them
+// with the same warm-up + cosine schedule over --steps, appending to
 // <out>_curve.csv.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <memory>
 #include <random>
@@ -110,7 +123,7 @@ struct PretrainRun {
   std::ofstream curve;  // closed: no curve is written
   train::FinetuneOptions fo;
   std::vector<torch::Tensor> params;
-  train::CompletionHead head{nullptr};  // croco only
+  train::CompletionHead head{nullptr};  // croco and 3d+croco
   std::unique_ptr<torch::optim::AdamW> opt;
 };
 
@@ -136,6 +149,17 @@ Status LoadStartingModel(PretrainRun& run) {
     RETURN_IF_ERROR(config.Check());
     run.net = std::make_shared<model::Dust3rImpl>(config);
   }
+  // The command line the checkpoint records names the model's own input and
+  // shape, so that it restarts the same model (--init's, at its size).
+  const model::Dust3rConfig& mc = run.net->config();
+  run.o.width = mc.img_size_w;
+  run.o.height = mc.img_size_h;
+  run.o.enc_dim = mc.enc_embed_dim;
+  run.o.enc_depth = mc.enc_depth;
+  run.o.enc_heads = mc.enc_num_heads;
+  run.o.dec_dim = mc.dec_embed_dim;
+  run.o.dec_depth = mc.dec_depth;
+  run.o.dec_heads = mc.dec_num_heads;
   run.net->to(run.device);
   run.net->train();
   int64_t n_params = 0;
@@ -167,8 +191,22 @@ Status LoadSegments(PretrainRun& run) {
   return Status::Ok();
 }
 
+// The curve's columns after step, seconds and lr: the mean loss (for
+// 3d+croco also its two terms), then per held-out list the 3D figures (3d,
+// 3d+croco) and the completion figures (croco, 3d+croco).
+std::vector<std::string> CurveColumns(const PretrainRun& run) {
+  const PretrainOptions& o = run.o;
+  std::vector<std::string> columns = {"loss"};
+  if (o.joint()) columns.insert(columns.end(), {"loss_3d", "loss_completion"});
+  for (const auto& e : run.evals) {
+    if (o.regression()) columns.insert(columns.end(), {"eval:" + e.first, "motion:" + e.first});
+    if (o.completion()) columns.insert(columns.end(), {"completion:" + e.first, "stranger:" + e.first});
+  }
+  return columns;
+}
+
 // <out>_curve.csv: appended to when resuming a run that has one, else new
-// with its header (a loss column, then two per held-out list).
+// with its header (CurveColumns).
 Status OpenCurve(PretrainRun& run) {
   const PretrainOptions& o = run.o;
   if (o.out.empty() || o.steps <= 0) return Status::Ok();
@@ -177,17 +215,16 @@ Status OpenCurve(PretrainRun& run) {
   run.curve.open(run.files.curve, append ? std::ios::app : std::ios::trunc);
   if (!run.curve) return IoError("cannot write " + run.files.curve);
   if (!append) {
-    run.curve << "step,seconds,lr,loss";
-    for (const auto& e : run.evals)
-      run.curve << (o.completion() ? ",completion:" : ",eval:") << e.first
-                << (o.completion() ? ",stranger:" : ",motion:") << e.first;
+    run.curve << "step,seconds,lr";
+    for (const auto& column : CurveColumns(run)) run.curve << "," << column;
     run.curve << "\n";
   }
   return Status::Ok();
 }
 
-// Every base parameter (and, for croco, the completion head's) under one
-// AdamW; a resumed run reloads the head and the optimizer state it saved.
+// Every base parameter (and, for croco and 3d+croco, the completion head's)
+// under one AdamW; a resumed run reloads the head and the optimizer state it
+// saved, a new one starts from --init-head's head when given.
 Status MakeRunOptimizer(PretrainRun& run) {
   const PretrainOptions& o = run.o;
   run.fo.trainable = train::Trainable::kAll;
@@ -203,6 +240,8 @@ Status MakeRunOptimizer(PretrainRun& run) {
     if (o.resume)
       RETURN_IF_ERROR(LoadArchive(*run.head, run.files.completion_head, run.device)
                           .WithContext("--resume: completion head"));
+    else if (!o.init_head.empty())
+      RETURN_IF_ERROR(LoadArchive(*run.head, o.init_head, run.device).WithContext("--init-head"));
     run.head->to(run.device);
     for (const auto& p : run.head->parameters()) run.params.push_back(p);
   }
@@ -212,27 +251,43 @@ Status MakeRunOptimizer(PretrainRun& run) {
   return Status::Ok();
 }
 
-// The held-out measurement at `step`: one log line and one stdout line per
-// list, and one curve row with the step's lr and mean loss.
-void EvaluateHeldOut(PretrainRun& run, int step, double secs, double lr, double loss) {
+// The mean loss of the steps since the last curve row (for 3d+croco, also
+// its two terms).
+struct LossSums {
+  double total = 0, regression = 0, completion = 0;
+  int steps = 0;
+  // The curve's loss columns: the mean total, and its terms when `joint`.
+  std::string Columns(bool joint) const {
+    std::ostringstream s;
+    s << (steps ? total / steps : NAN);
+    if (joint) s << "," << (steps ? regression / steps : NAN) << "," << (steps ? completion / steps : NAN);
+    return s.str();
+  }
+};
+
+// The held-out measurement at `step`: log and stdout lines per list and
+// figure kind, and one curve row with the step's lr and mean losses.
+void EvaluateHeldOut(PretrainRun& run, int step, double secs, double lr, const LossSums& losses) {
   const PretrainOptions& o = run.o;
   std::ostringstream line;
-  line << step << "," << secs << "," << lr << "," << loss;
+  line << step << "," << secs << "," << lr << "," << losses.Columns(o.joint());
   for (const auto& [name, segs] : run.evals) {
-    if (run.head) {
+    if (o.regression()) {
+      EvalFigures f = EvaluateList(*run.net, segs, o, run.device);
+      spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
+                   step, name, f.error, f.motion_ratio);
+      std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
+      line << "," << f.error << "," << f.motion_ratio;
+    }
+    if (o.completion()) {
       CompletionFigures c = MeasureCompletion(*run.net, *run.head, segs, o.eval_gaps, o.eval_pairs, o.order, o.batch,
                                               o.mask_ratio, run.device);
       spdlog::info("pretrain: step {} eval {}: completion loss {:.4f} with the partner, {:.4f} with a stranger", step,
                    name, c.with_partner, c.with_stranger);
-      std::cout << "eval\t" << step << "\t" << name << "\t" << c.with_partner << "\t" << c.with_stranger << "\n";
+      std::cout << (o.regression() ? "completion\t" : "eval\t") << step << "\t" << name << "\t" << c.with_partner
+                << "\t" << c.with_stranger << "\n";
       line << "," << c.with_partner << "," << c.with_stranger;
-      continue;
     }
-    EvalFigures f = EvaluateList(*run.net, segs, o, run.device);
-    spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
-                 step, name, f.error, f.motion_ratio);
-    std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
-    line << "," << f.error << "," << f.motion_ratio;
   }
   if (run.curve.is_open()) run.curve << line.str() << "\n" << std::flush;
 }
@@ -243,27 +298,39 @@ struct StepTimes {
   double steps = 0;    // forward, backward, optimizer step
 };
 
-// One optimizer step on a fresh batch of pairs: its loss.
-StatusOr<double> TrainOneStep(PretrainRun& run, std::mt19937_64& rng, StepTimes* times) {
+// One optimizer step on a fresh batch of pairs (masked for the completion
+// loss with masks from `rng` too): adds its losses to `sums`.
+Status TrainOneStep(PretrainRun& run, std::mt19937_64& rng, StepTimes* times, LossSums* sums) {
   const PretrainOptions& o = run.o;
   auto td = Clock::now();
   std::vector<PairRef> pairs;
   for (int b = 0; b < o.batch; ++b) pairs.push_back(SamplePair(run.train, o.gaps, o.order, rng));
   PairBatch b = MakePairBatch(run.train, pairs, run.device);
   auto ts = Clock::now();
-  StatusOr<double> loss = 0.0;
-  if (run.head) {
+  torch::Tensor visible;
+  if (o.completion()) {
     const int patch = run.net->config().patch_size;
     const int64_t patches = (b.img1.size(2) / patch) * (b.img1.size(3) / patch);
-    auto visible = train::SampleVisiblePatches(b.img1.size(0), patches, o.mask_ratio, rng);
-    loss = train::CompletionStep(*run.net, *run.head, *run.opt, b.img1, b.img2, visible, run.params,
-                                 run.fo.grad_clip);
+    visible = train::SampleVisiblePatches(b.img1.size(0), patches, o.mask_ratio, rng);
+  }
+  train::JointLoss loss;
+  if (o.joint()) {
+    train::JointOptions jo{run.fo.loss, o.croco_weight, run.fo.grad_clip};
+    ASSIGN_OR_RETURN(loss, train::JointStep(*run.net, *run.head, *run.opt, b.img1, b.img2, b.target, visible, jo,
+                                            run.params));
+  } else if (o.completion()) {
+    ASSIGN_OR_RETURN(loss.total, train::CompletionStep(*run.net, *run.head, *run.opt, b.img1, b.img2, visible,
+                                                       run.params, run.fo.grad_clip));
   } else {
-    loss = train::TrainStep(*run.net, *run.opt, b.img1, b.img2, b.target, run.fo, run.params);
+    ASSIGN_OR_RETURN(loss.total, train::TrainStep(*run.net, *run.opt, b.img1, b.img2, b.target, run.fo, run.params));
   }
   times->batches += std::chrono::duration<double>(ts - td).count();
   times->steps += std::chrono::duration<double>(Clock::now() - ts).count();
-  return loss;
+  sums->total += loss.total;
+  sums->regression += loss.regression;
+  sums->completion += loss.completion;
+  ++sums->steps;
+  return Status::Ok();
 }
 
 // The schedule's remaining steps (or until --max-minutes), with held-out
@@ -279,8 +346,9 @@ int TrainRun(PretrainRun& run) {
   StepTimes times;
   // The completion head for SaveRun, null for a 3D run (an empty holder's get() throws).
   train::CompletionHeadImpl* head = run.head ? run.head.get() : nullptr;
-  double loss_acc = 0;
-  int acc_n = 0, step = resume.step;
+  LossSums losses;
+  const bool joint = o.joint();
+  int step = resume.step;
   for (; step < o.steps; ++step) {
     if (o.max_minutes > 0 && elapsed() - resume.seconds > o.max_minutes * 60) {
       spdlog::warn("pretrain: time budget of {} min reached at step {}", o.max_minutes, step);
@@ -289,30 +357,31 @@ int TrainRun(PretrainRun& run) {
     const double lr = ScheduledLr(o, step);
     for (auto& g : run.opt->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     if (step % o.eval_every == 0 && !(o.resume && step == resume.step))
-      EvaluateHeldOut(run, step, elapsed(), lr, acc_n ? loss_acc / acc_n : NAN);
-    StatusOr<double> loss = TrainOneStep(run, rng, &times);
-    if (!loss.ok()) {
-      spdlog::error("pretrain: step {}: {}", step, loss.status().ToString());
+      EvaluateHeldOut(run, step, elapsed(), lr, losses);
+    if (Status st = TrainOneStep(run, rng, &times, &losses); !st.ok()) {
+      spdlog::error("pretrain: step {}: {}", step, st.ToString());
       return kExitFailed;
     }
-    loss_acc += *loss;
-    ++acc_n;
     if ((step + 1) % o.log_every == 0) {
-      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f} ({:.1f} s; batches {:.1f} s, forward/backward/step {:.1f} s)",
-                   step + 1, lr, loss_acc / acc_n, elapsed(), times.batches, times.steps);
+      std::ostringstream terms;
+      if (joint)
+        terms << std::fixed << std::setprecision(4) << " (3d " << losses.regression / losses.steps << ", completion "
+              << losses.completion / losses.steps << ")";
+      spdlog::info("pretrain: step {} lr {:.2e} loss {:.4f}{} ({:.1f} s; batches {:.1f} s, forward/backward/step "
+                   "{:.1f} s)",
+                   step + 1, lr, losses.total / losses.steps, terms.str(), elapsed(), times.batches, times.steps);
       if (run.curve.is_open())
-        run.curve << step + 1 << "," << elapsed() << "," << lr << "," << loss_acc / acc_n
-                  << std::string(2 * run.evals.size(), ',') << "\n"
+        run.curve << step + 1 << "," << elapsed() << "," << lr << "," << losses.Columns(joint)
+                  << std::string(CurveColumns(run).size() - (joint ? 3 : 1), ',') << "\n"
                   << std::flush;
-      loss_acc = 0;
-      acc_n = 0;
+      losses = LossSums();
     }
     if (o.save_every > 0 && !o.out.empty() && (step + 1) % o.save_every == 0) {
       if (auto st = SaveRun(*run.net, head, *run.opt, o, step + 1, elapsed(), run.device); !st.ok())
         spdlog::warn("pretrain: checkpoint at step {}: {}", step + 1, st.ToString());
     }
   }
-  EvaluateHeldOut(run, step, elapsed(), 0, acc_n ? loss_acc / acc_n : NAN);
+  EvaluateHeldOut(run, step, elapsed(), 0, losses);
   if (!o.out.empty() && o.steps > 0) {
     if (auto st = SaveRun(*run.net, head, *run.opt, o, step, elapsed(), run.device); !st.ok()) {
       spdlog::error("pretrain: {}", st.ToString());
@@ -362,6 +431,9 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     app->add_option("--out", o->out,
                                     "output prefix (.safetensors, .json, .optim.pt, .state.json, _curve.csv)");
                     app->add_option("--init", o->init, "start a new run from these weights");
+                    app->add_option("--init-head", o->init_head,
+                                    "croco, 3d+croco: start a new run from this completion head (a run's "
+                                    "<out>.completion_head.pt; default a fresh one)");
                     app->add_flag("--resume", o->resume, "continue the run saved at --out (weights, optimizer, step)");
                     app->add_option("--steps", o->steps, "planned optimizer steps of the schedule (0: evaluate only)")
                         ->capture_default_str();
@@ -404,10 +476,16 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                     app->add_option("--enc", *enc, "encoder dim/depth/heads (a new model)")->capture_default_str();
                     app->add_option("--dec", *dec, "decoder dim/depth/heads (a new model)")->capture_default_str();
                     app->add_option("--objective", o->objective,
-                                    "3d (DUSt3R's confidence-aware loss) or croco (cross-view completion: rebuild "
-                                    "view 1's masked patches from view 2, CroCo's pretraining)")
+                                    "3d (DUSt3R's confidence-aware loss), croco (cross-view completion: rebuild "
+                                    "view 1's masked patches from view 2, CroCo's pretraining) or 3d+croco (one "
+                                    "step on the 3D loss of each pair plus --croco-weight x the completion loss "
+                                    "of its masked copy)")
                         ->capture_default_str();
-                    app->add_option("--mask-ratio", o->mask_ratio, "croco: share of view 1's patches masked")
+                    app->add_option("--mask-ratio", o->mask_ratio,
+                                    "croco, 3d+croco: share of view 1's patches masked")
+                        ->capture_default_str();
+                    app->add_option("--croco-weight", o->croco_weight,
+                                    "3d+croco: weight of the completion loss beside the 3D loss (> 0)")
                         ->capture_default_str();
                     return [o, size, enc, dec, size_option]() -> int {
                       o->size_given = size_option->count() > 0;
@@ -443,8 +521,18 @@ Command kPretrain("pretrain", "Train the tiny DUSt3R base model on synthetic seg
                                      "be >= 1, --save-every >= 0, --conf-alpha > 0\n";
                         return kExitUsage;
                       }
-                      if (o->objective != "3d" && o->objective != "croco") {
-                        std::cerr << "pretrain: --objective must be 3d or croco, got '" << o->objective << "'\n";
+                      if (!o->regression() && !o->completion()) {
+                        std::cerr << "pretrain: --objective must be 3d, croco or 3d+croco, got '" << o->objective
+                                  << "'\n";
+                        return kExitUsage;
+                      }
+                      if (!(o->croco_weight > 0) || !std::isfinite(o->croco_weight)) {
+                        std::cerr << "pretrain: --croco-weight must be > 0, got " << o->croco_weight << "\n";
+                        return kExitUsage;
+                      }
+                      if (!o->init_head.empty() && (!o->completion() || o->resume)) {
+                        std::cerr << "pretrain: --init-head starts a new croco or 3d+croco run (its completion "
+                                     "head; --resume reloads the run's own)\n";
                         return kExitUsage;
                       }
                       if (!(o->mask_ratio >= 0 && o->mask_ratio < 1)) {

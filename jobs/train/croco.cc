@@ -58,22 +58,33 @@ torch::Tensor CompletionLoss(model::Dust3rImpl& net, CompletionHeadImpl& head, c
 StatusOr<double> CompletionStep(model::Dust3rImpl& net, CompletionHeadImpl& head, torch::optim::Optimizer& optimizer,
                                 const torch::Tensor& img1, const torch::Tensor& img2, const torch::Tensor& visible1,
                                 const std::vector<torch::Tensor>& params, double grad_clip) {
-  try {
+  return GuardTorchStep<double>("completion step", [&]() -> StatusOr<double> {
     net.train();
     head.train();
     optimizer.zero_grad();
-    auto loss = CompletionLoss(net, head, img1, img2, visible1);
-    const double value = loss.item<double>();
-    if (!std::isfinite(value))
-      return Internal("completion training diverged: the loss is " + std::to_string(value) +
-                      " (lower the learning rate)");
-    loss.backward();
-    if (grad_clip > 0) torch::nn::utils::clip_grad_norm_(params, grad_clip);
-    optimizer.step();
+    return BackwardAndStep(optimizer, CompletionLoss(net, head, img1, img2, visible1), params, grad_clip,
+                           "completion training");
+  });
+}
+
+StatusOr<JointLoss> JointStep(model::Dust3rImpl& net, CompletionHeadImpl& head, torch::optim::Optimizer& optimizer,
+                              const torch::Tensor& img1, const torch::Tensor& img2, const PairTargets& target,
+                              const torch::Tensor& visible1, const JointOptions& options,
+                              const std::vector<torch::Tensor>& params) {
+  return GuardTorchStep<JointLoss>("3d+croco step", [&]() -> StatusOr<JointLoss> {
+    net.train();
+    head.train();
+    optimizer.zero_grad();
+    LossValue regression = ConfidenceAwareLoss(net.forward(img1, img2), target, options.loss);
+    torch::Tensor completion = CompletionLoss(net, head, img1, img2, visible1);
+    JointLoss value;
+    value.regression = regression.total.item<double>();  // 0 without a labelled pixel
+    value.completion = completion.item<double>();
+    ASSIGN_OR_RETURN(value.total,
+                     BackwardAndStep(optimizer, regression.total + options.completion_weight * completion, params,
+                                     options.grad_clip, "3d+croco training"));
     return value;
-  } catch (const c10::Error& e) {
-    return Internal("completion step: " + std::string(e.what_without_backtrace()));
-  }
+  });
 }
 
 }  // namespace fleetcal::train

@@ -9,6 +9,10 @@
 //   CompletionHead head(net->config().dec_embed_dim, net->config().patch_size);
 //   torch::Tensor visible = SampleVisiblePatches(batch, patches, 0.9, rng);
 //   torch::Tensor loss = CompletionLoss(*net, *head, img1, img2, visible);
+//
+// JointStep trains both objectives at once (`fleetcal pretrain --objective
+// 3d+croco`): the 3D loss alone lets the decoder forget the partner that
+// completion taught it to use (training/c3d1), so completion stays beside it.
 #pragma once
 
 #include <cstdint>
@@ -19,6 +23,8 @@
 
 #include "common/status.h"
 #include "jobs/model/dust3r.h"
+#include "jobs/train/finetune.h"
+#include "jobs/train/loss.h"
 
 namespace fleetcal::train {
 
@@ -55,5 +61,25 @@ torch::Tensor CompletionLoss(model::Dust3rImpl& net, CompletionHeadImpl& head, c
 StatusOr<double> CompletionStep(model::Dust3rImpl& net, CompletionHeadImpl& head, torch::optim::Optimizer& optimizer,
                                 const torch::Tensor& img1, const torch::Tensor& img2, const torch::Tensor& visible1,
                                 const std::vector<torch::Tensor>& params, double grad_clip);
+
+// One optimizer step on DUSt3R's confidence-aware 3D loss of the whole pair
+// (ConfidenceAwareLoss, as TrainStep) plus `completion_weight` times the
+// completion loss of the same pair with view 1 masked to `visible1`
+// (CompletionLoss, as CompletionStep), over `params` (the model's and the
+// head's), gradients clipped to `grad_clip` when positive.
+struct JointOptions {
+  ConfLossOptions loss;
+  double completion_weight = 1.0;
+  double grad_clip = 0;
+};
+struct JointLoss {
+  double total = 0;       // regression + completion_weight * completion, before the update
+  double regression = 0;  // the 3D loss (0 when the batch has no labelled pixel)
+  double completion = 0;
+};
+StatusOr<JointLoss> JointStep(model::Dust3rImpl& net, CompletionHeadImpl& head, torch::optim::Optimizer& optimizer,
+                              const torch::Tensor& img1, const torch::Tensor& img2, const PairTargets& target,
+                              const torch::Tensor& visible1, const JointOptions& options,
+                              const std::vector<torch::Tensor>& params);
 
 }  // namespace fleetcal::train

@@ -83,6 +83,27 @@ StatusOr<double> TrainStep(model::Dust3rImpl& model, torch::optim::Optimizer& op
                            const PairTargets& target, const FinetuneOptions& options,
                            const std::vector<torch::Tensor>& params);
 
+// The end of every training step (TrainStep, CompletionStep, JointStep):
+// refuses a non-finite loss as divergence (`what` names the objective), else
+// backward from `loss`, gradients clipped to `grad_clip` when positive, one
+// optimizer step. Returns the loss before the update.
+StatusOr<double> BackwardAndStep(torch::optim::Optimizer& optimizer, const torch::Tensor& loss,
+                                 const std::vector<torch::Tensor>& params, double grad_clip,
+                                 const std::string& what);
+
+// Runs a training step's body, a torch error as a Status naming `what`
+// (out of memory as ResourceExhausted: retryable on another worker).
+template <typename T, typename Body>
+StatusOr<T> GuardTorchStep(const std::string& what, Body&& body) {
+  try {
+    return body();
+  } catch (const c10::Error& e) {
+    std::string message = what + ": " + e.what_without_backtrace();
+    if (message.find("out of memory") != std::string::npos) return ResourceExhausted(message);
+    return Internal(message);
+  }
+}
+
 // AdamW over `params` with the options' betas and weight decay.
 std::unique_ptr<torch::optim::AdamW> MakeOptimizer(const std::vector<torch::Tensor>& params,
                                                    const FinetuneOptions& options);

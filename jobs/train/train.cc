@@ -160,32 +160,30 @@ void MakeBatch(const std::vector<PairSample>& samples, const std::vector<size_t>
   target->mask2 = torch::stack(m2).to(device, torch::kBool);
 }
 
+StatusOr<double> BackwardAndStep(torch::optim::Optimizer& optimizer, const torch::Tensor& loss,
+                                 const std::vector<torch::Tensor>& params, double grad_clip,
+                                 const std::string& what) {
+  const double value = loss.item<double>();
+  if (!std::isfinite(value)) {
+    return Internal(what + " diverged: the loss is " + std::to_string(value) + " (lower the learning rate)");
+  }
+  loss.backward();
+  if (grad_clip > 0) torch::nn::utils::clip_grad_norm_(params, grad_clip);
+  optimizer.step();
+  return value;
+}
+
 StatusOr<double> TrainStep(model::Dust3rImpl& model, torch::optim::Optimizer& optimizer,
                            const torch::Tensor& img1, const torch::Tensor& img2,
                            const PairTargets& target, const FinetuneOptions& options,
                            const std::vector<torch::Tensor>& params) {
-  try {
+  return GuardTorchStep<double>("training step", [&]() -> StatusOr<double> {
     model.train();
     optimizer.zero_grad();
-    auto out = model.forward(img1, img2);
-    LossValue loss = ConfidenceAwareLoss(out, target, options.loss);
+    LossValue loss = ConfidenceAwareLoss(model.forward(img1, img2), target, options.loss);
     if (!loss.total.requires_grad()) return 0.0;  // no labelled pixel in this batch
-    const double value = loss.total.item<double>();
-    if (!std::isfinite(value)) {
-      return Internal("training diverged: the loss is " + std::to_string(value) +
-                      " (lower the learning rate)");
-    }
-    loss.total.backward();
-    if (options.grad_clip > 0) torch::nn::utils::clip_grad_norm_(params, options.grad_clip);
-    optimizer.step();
-    return value;
-  } catch (const c10::Error& e) {
-    std::string what = e.what_without_backtrace();
-    if (what.find("out of memory") != std::string::npos) {
-      return ResourceExhausted("training step: " + what);  // retryable on another worker
-    }
-    return Internal("training step: " + what);
-  }
+    return BackwardAndStep(optimizer, loss.total, params, options.grad_clip, "training");
+  });
 }
 
 StatusOr<FinetuneResult> Finetune(model::Dust3rImpl& model, const std::vector<PairSample>& samples,
