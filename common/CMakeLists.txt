@@ -8,6 +8,14 @@ add_library(fleetcal_common STATIC
   geometry.cc
   protocol.cc
   assign_message.cc
+  result_message.cc
+  running_entry.cc
+  hello_message.cc
+  heartbeat_message.cc
+  chunk_message.cc
+  log_message.cc
+  credit_message.cc
+  ack_message.cc
   segment_list.cc
   curve.cc
   trajectory_alignment.cc
@@ -22,7 +30,7 @@ fleetcal_add_test(common_test
 
 # The wire codec and the segment list.
 fleetcal_add_test(common_protocol_test
-  SOURCES protocol_test.cc segment_list_test.cc
+  SOURCES protocol_test.cc worker_messages_test.cc segment_list_test.cc
   LIBS fleetcal_common)
 
 fleetcal_add_test(geometry_test SOURCES geometry_test.cc trajectory_alignment_test.cc

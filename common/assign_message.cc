@@ -6,8 +6,7 @@ namespace fleetcal::protocol {
 
 StatusOr<AssignMessage> AssignMessage::Decode(const Message& m) {
   const std::string where = TypeName(Type::kAssign);
-  if (m.type != Type::kAssign) return InvalidArgument(where + ": got a " + TypeName(m.type));
-  if (!m.body.is_object()) return InvalidArgument(where + ": body must be a JSON object");
+  RETURN_IF_ERROR(fields::ExpectMessage(m, Type::kAssign));
   using fields::Kind;
   const fields::Fields f(m.body, where);
   RETURN_IF_ERROR(fields::ExpectFrames(m, 0, 0, where));

@@ -5,13 +5,22 @@
 
 #include <zmq.hpp>
 
+#include "common/ack_message.h"
 #include "common/assign_message.h"
+#include "common/chunk_message.h"
+#include "common/credit_message.h"
+#include "common/heartbeat_message.h"
+#include "common/hello_message.h"
+#include "common/log_message.h"
 #include "common/protocol_fields.h"
+#include "common/result_message.h"
 
 namespace fleetcal::protocol {
 namespace {
 
+using fields::EachObject;
 using fields::ExpectFrames;
+using fields::IsHex64;
 using fields::Fields;
 using fields::Kind;
 
@@ -26,99 +35,6 @@ constexpr std::array<std::pair<Type, const char*>, 19> kTypeNames = {{
     {Type::kLogs, "LOGS"},       {Type::kPromote, "PROMOTE"}, {Type::kAdapters, "ADAPTERS"},
     {Type::kError, "ERROR"},
 }};
-
-bool IsHex64(const std::string& s) {
-  if (s.size() != 64) return false;
-  for (char c : s) {
-    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
-  }
-  return true;
-}
-
-// Each element of body[name] must be an object passing `check`.
-template <typename F>
-Status EachObject(const json& body, const char* name, const std::string& where, F check,
-                  int64_t first_index = 0) {
-  auto it = body.find(name);
-  if (it == body.end()) return Status::Ok();
-  for (size_t i = 0; i < it->size(); ++i) {
-    const json& e = (*it)[i];
-    std::string w = where + "." + name + "[" + std::to_string(first_index + static_cast<int64_t>(i)) + "]";
-    if (!e.is_object()) return InvalidArgument(w + ": must be an object");
-    RETURN_IF_ERROR(check(Fields(e, w), e, w));
-  }
-  return Status::Ok();
-}
-
-Status ValidateRunning(const json& body, const std::string& where, bool required) {
-  auto it = body.find("running");
-  if (it == body.end()) {
-    return required ? InvalidArgument(where + ": missing field 'running'") : Status::Ok();
-  }
-  if (!it->is_array()) return InvalidArgument(where + ": field 'running' must be an array");
-  return EachObject(body, "running", where, [](const Fields& f, const json&, const std::string&) {
-    RETURN_IF_ERROR(f.Need("job", Kind::kString));
-    RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-    RETURN_IF_ERROR(f.May("stage", Kind::kString));
-    RETURN_IF_ERROR(f.May("queued", Kind::kBool));  // prefetched, not started
-    return f.May("progress", Kind::kNumber);
-  });
-}
-
-Status ValidateResult(const Message& m, const std::string& where) {
-  const json& b = m.body;
-  Fields f(b, where);
-  RETURN_IF_ERROR(f.Need("job", Kind::kString));
-  RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-  RETURN_IF_ERROR(f.Need("ok", Kind::kBool));
-  RETURN_IF_ERROR(f.May("error", Kind::kString));
-  RETURN_IF_ERROR(f.May("retryable", Kind::kBool));
-  RETURN_IF_ERROR(f.May("metrics", Kind::kArray));
-  RETURN_IF_ERROR(f.May("artifacts", Kind::kArray));
-  RETURN_IF_ERROR(EachObject(b, "metrics", where, [](const Fields& g, const json&, const std::string&) {
-    RETURN_IF_ERROR(g.Need("name", Kind::kString));
-    RETURN_IF_ERROR(g.Need("value", Kind::kNumber));
-    RETURN_IF_ERROR(g.May("scene", Kind::kString));
-    return g.May("variant", Kind::kString);
-  }));
-  size_t inline_count = 0;
-  std::vector<int64_t> inline_sizes;
-  RETURN_IF_ERROR(EachObject(b, "artifacts", where,
-                             [&](const Fields& g, const json& e, const std::string& w) -> Status {
-    RETURN_IF_ERROR(g.Need("name", Kind::kString));
-    RETURN_IF_ERROR(g.Need("kind", Kind::kString));
-    RETURN_IF_ERROR(g.Need("sha256", Kind::kString));
-    RETURN_IF_ERROR(g.Need("bytes", Kind::kInt));
-    RETURN_IF_ERROR(g.NonNegative("bytes"));
-    RETURN_IF_ERROR(g.May("inline", Kind::kBool));
-    RETURN_IF_ERROR(g.Strings("scenes", false));
-    if (!IsHex64(e["sha256"].get<std::string>())) {
-      return InvalidArgument(w + ": sha256 must be 64 lowercase hex characters");
-    }
-    const std::string& name = e["name"].get_ref<const std::string&>();
-    if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..") {
-      return InvalidArgument(w + ": artifact name must be a plain file name");
-    }
-    if (e.value("inline", true)) {
-      ++inline_count;
-      inline_sizes.push_back(e["bytes"].get<int64_t>());
-    }
-    return Status::Ok();
-  }));
-  if (m.frames.size() != inline_count) {
-    return InvalidArgument(where + ": " + std::to_string(inline_count) +
-                           " inline artifacts but " + std::to_string(m.frames.size()) +
-                           " binary frames");
-  }
-  for (size_t i = 0; i < inline_count; ++i) {
-    if (static_cast<int64_t>(m.frames[i].size()) != inline_sizes[i]) {
-      return InvalidArgument(where + ": binary frame " + std::to_string(i) + " has " +
-                             std::to_string(m.frames[i].size()) + " bytes, artifact says " +
-                             std::to_string(inline_sizes[i]));
-    }
-  }
-  return Status::Ok();
-}
 
 // PULL's alias, when given, is one the store keeps.
 Status ValidateAliasName(const json& body, const std::string& where) {
@@ -142,45 +58,15 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
   Fields f(b, where);
   switch (m.type) {
     case Type::kHello:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("worker", Kind::kString));
-      RETURN_IF_ERROR(f.Need("slots", Kind::kInt));
-      RETURN_IF_ERROR(f.NonNegative("slots"));
-      if (b["slots"].get<int64_t>() > 1024) return InvalidArgument(where + ": slots > 1024");
-      RETURN_IF_ERROR(f.May("prefetch", Kind::kInt));
-      if (b.contains("prefetch")) {
-        RETURN_IF_ERROR(f.NonNegative("prefetch"));
-        if (b["prefetch"].get<int64_t>() > 64) return InvalidArgument(where + ": prefetch > 64");
-      }
-      RETURN_IF_ERROR(f.May("host", Kind::kString));
-      RETURN_IF_ERROR(f.May("device", Kind::kString));
-      RETURN_IF_ERROR(f.May("gpu_mem_mb", Kind::kNumber));
-      RETURN_IF_ERROR(f.May("build", Kind::kString));
-      RETURN_IF_ERROR(f.May("draining", Kind::kBool));
-      RETURN_IF_ERROR(f.May("assigned_seq", Kind::kInt));  // the highest ASSIGN seq received
-      RETURN_IF_ERROR(f.NonNegative("assigned_seq"));
-      RETURN_IF_ERROR(f.Strings("kinds", false));
-      return ValidateRunning(b, where, false);
+      return HelloMessage::Decode(m).status();
     case Type::kHeartbeat:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.May("draining", Kind::kBool));
-      RETURN_IF_ERROR(f.May("beat", Kind::kInt));  // the worker's count of beats
-      RETURN_IF_ERROR(f.NonNegative("beat"));
-      return ValidateRunning(b, where, true);
+      return HeartbeatMessage::Decode(m).status();
     case Type::kResult:
-      return ValidateResult(m, where);
+      return ResultMessage::Decode(m).status();
     case Type::kChunk:
-      RETURN_IF_ERROR(ExpectFrames(m, 1, 1, where));
-      RETURN_IF_ERROR(f.Need("job", Kind::kString));
-      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-      RETURN_IF_ERROR(f.Need("name", Kind::kString));
-      RETURN_IF_ERROR(f.Need("offset", Kind::kInt));
-      return f.NonNegative("offset");
+      return ChunkMessage::Decode(m).status();
     case Type::kLog:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("job", Kind::kString));
-      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-      return f.Strings("lines", true);
+      return LogMessage::Decode(m).status();
     case Type::kBye:
       return ExpectFrames(m, 0, 0, where);
     case Type::kSubmit:
@@ -314,18 +200,9 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("cancelled", Kind::kInt));
       return f.May("job", Kind::kString);
     case Type::kAck:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("job", Kind::kString));
-      return f.Need("attempt", Kind::kInt);
+      return AckMessage::Decode(m).status();
     case Type::kCredit:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("job", Kind::kString));
-      RETURN_IF_ERROR(f.Need("attempt", Kind::kInt));
-      RETURN_IF_ERROR(f.Need("name", Kind::kString));
-      RETURN_IF_ERROR(f.Need("offset", Kind::kInt));
-      RETURN_IF_ERROR(f.NonNegative("offset"));
-      RETURN_IF_ERROR(f.Need("chunks", Kind::kInt));
-      return f.NonNegative("chunks");
+      return CreditMessage::Decode(m).status();
     case Type::kError:
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.Need("code", Kind::kString));

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -80,6 +81,40 @@ class Fields {
   std::string where_;
 };
 
+// Each element of obj[name] (an array, when present) must be an object passing
+// `check(fields, element, where)`; `first_index` numbers the elements in errors
+// (a request sent in parts counts from where its part starts).
+template <typename F>
+Status EachObject(const nlohmann::json& obj, const char* name, const std::string& where, F check,
+                  int64_t first_index = 0) {
+  auto it = obj.find(name);
+  if (it == obj.end()) return Status::Ok();
+  for (size_t i = 0; i < it->size(); ++i) {
+    const nlohmann::json& e = (*it)[i];
+    std::string w = where + "." + name + "[" + std::to_string(first_index + static_cast<int64_t>(i)) + "]";
+    if (!e.is_object()) return InvalidArgument(w + ": must be an object");
+    RETURN_IF_ERROR(check(Fields(e, w), e, w));
+  }
+  return Status::Ok();
+}
+
+// A SHA-256 as the store keeps it: 64 lower-case hex digits.
+inline bool IsHex64(const std::string& s) {
+  if (s.size() != 64) return false;
+  for (char c : s) {
+    if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+  }
+  return true;
+}
+
+// What a message struct's Decode checks first: `m` is a `type` message with
+// an object body (the codec checked both already; a direct caller may not have).
+inline Status ExpectMessage(const Message& m, Type type) {
+  const std::string where = TypeName(type);
+  if (m.type != type) return InvalidArgument(where + ": got a " + TypeName(m.type));
+  if (!m.body.is_object()) return InvalidArgument(where + ": body must be a JSON object");
+  return Status::Ok();
+}
 
 inline Status ExpectFrames(const Message& m, size_t lo, size_t hi, const std::string& where) {
   if (m.frames.size() < lo || m.frames.size() > hi) {

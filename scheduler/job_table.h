@@ -24,6 +24,7 @@
 
 #include "common/status.h"
 #include "common/clock.h"
+#include "common/running_entry.h"
 #include "storage/store.h"
 
 namespace fleetcal::scheduler {
@@ -69,13 +70,8 @@ struct Progress {
   int64_t updated_ms = 0;
 };
 
-struct HeartbeatEntry {
-  std::string job;
-  int attempt = 0;
-  std::string stage;
-  double progress = 0;
-  bool queued = false;  // prefetched on the worker, not started
-};
+// One job a worker reports holding, as HELLO and HEARTBEAT carry it.
+using HeartbeatEntry = protocol::RunningEntry;
 
 class JobTable {
  public:

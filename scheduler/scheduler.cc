@@ -8,6 +8,9 @@
 #include <spdlog/spdlog.h>
 
 #include "common/assign_message.h"
+#include "common/heartbeat_message.h"
+#include "common/hello_message.h"
+#include "common/log_message.h"
 #include "common/fs.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -385,35 +388,24 @@ void Scheduler::Impl::Handle(Message& m) {
   }
 }
 
-namespace {
-
-std::vector<HeartbeatEntry> RunningEntries(const json& body) {
-  std::vector<HeartbeatEntry> out;
-  if (!body.contains("running")) return out;
-  for (const auto& r : body["running"]) {
-    out.push_back({r["job"].get<std::string>(), r["attempt"].get<int>(), r.value("stage", ""),
-                   r.value("progress", 0.0), r.value("queued", false)});
-  }
-  return out;
-}
-
-}  // namespace
-
 void Scheduler::Impl::HandleHello(const Message& m) {
+  auto hello = protocol::HelloMessage::Decode(m);
+  // RecvMessage decoded it once already: this does not fail.
+  if (!hello.ok()) return ReplyError(m, "bad_request", hello.status().message());
   WorkerInfo w;
   w.id = m.identity;  // the routing id is the worker's name on this socket
-  w.host = m.body.value("host", "");
-  w.device = m.body.value("device", "");
-  w.gpu_mem_mb = m.body.value("gpu_mem_mb", 0.0);
-  w.build = m.body.value("build", "");
-  w.slots = m.body["slots"].get<int>();
-  w.prefetch = m.body.value("prefetch", 0);
+  w.host = std::move(hello->host);
+  w.device = std::move(hello->device);
+  w.gpu_mem_mb = hello->gpu_mem_mb;
+  w.build = std::move(hello->build);
+  w.slots = hello->slots;
+  w.prefetch = hello->prefetch;
   // A worker that lists its kinds gets only those (none when it has none).
-  w.any_kind = !m.body.contains("kinds");
-  w.kinds = m.body.value("kinds", std::vector<std::string>{});
-  w.draining = m.body.value("draining", false);
+  w.any_kind = !hello->kinds;
+  w.kinds = hello->kinds.value_or(std::vector<std::string>{});
+  w.draining = hello->draining;
   bool known = table.IsWorkerKnown(w.id);
-  table.Hello(w, RunningEntries(m.body), m.body.value("assigned_seq", int64_t{-1}));
+  table.Hello(w, hello->running, hello->assigned_seq);
   spdlog::info("scheduler: worker {} {} (host {}, device {}, {} slots)", w.id,
                known ? "reconnected" : "joined", w.host, w.device, w.slots);
   Reply(m, protocol::Make(Type::kWelcome, {{"heartbeat_ms", options.heartbeat_ms},
@@ -421,16 +413,19 @@ void Scheduler::Impl::HandleHello(const Message& m) {
 }
 
 void Scheduler::Impl::HandleHeartbeat(const Message& m) {
+  auto beat_in = protocol::HeartbeatMessage::Decode(m);
+  // RecvMessage decoded it once already: this does not fail.
+  if (!beat_in.ok()) return ReplyError(m, "bad_request", beat_in.status().message());
   std::vector<std::string> stale;
-  auto entries = RunningEntries(m.body);
-  auto verdict = table.Heartbeat(m.identity, entries, m.body.value("draining", false), &stale);
+  const std::vector<HeartbeatEntry>& entries = beat_in->running;
+  auto verdict = table.Heartbeat(m.identity, entries, beat_in->draining, &stale);
   if (verdict == JobTable::HeartbeatVerdict::kUnknownWorker) {
     // After a scheduler restart ZeroMQ reconnects the worker transparently:
     // ask it to introduce itself again.
     // The refused beat's number lets the worker ignore refusals of beats it
     // sent before its latest HELLO (see Worker::Impl::hello_after_beat).
     Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
-    if (m.body.contains("beat")) e.body["beat"] = m.body["beat"];
+    if (beat_in->beat) e.body["beat"] = *beat_in->beat;
     return Reply(m, std::move(e));
   }
   // At once, not after the iteration's writes: a heartbeat reply states
@@ -439,7 +434,7 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
   Message beat = protocol::Make(Type::kHeartbeat);
   beat.identity = m.identity;
   SendNow(beat);
-  if (m.body.value("draining", false)) {
+  if (beat_in->draining) {
     // A draining worker starts none of its prefetched jobs: they go back to
     // the queue now, at no cost of an attempt (the loop below cancels them there).
     for (const auto& e : entries) {
@@ -461,11 +456,10 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
 }
 
 void Scheduler::Impl::HandleLog(const Message& m) {
-  std::vector<std::string> lines = m.body["lines"].get<std::vector<std::string>>();
-  Status st = store->AppendLogs(m.body["job"].get<std::string>(), m.body["attempt"].get<int>(),
-                                lines);
-  if (!st.ok()) spdlog::warn("scheduler: logs of {}: {}", m.body["job"].get<std::string>(),
-                             st.ToString());
+  auto log = protocol::LogMessage::Decode(m);
+  if (!log.ok()) return;  // RecvMessage decoded it once already
+  Status st = store->AppendLogs(log->job, log->attempt, log->lines);
+  if (!st.ok()) spdlog::warn("scheduler: logs of {}: {}", log->job, st.ToString());
 }
 
 Status Scheduler::Impl::Flush() {

@@ -14,6 +14,7 @@
 #include <zmq.hpp>
 
 #include "common/protocol.h"
+#include "common/result_message.h"
 #include "scheduler/job_table.h"
 #include "scheduler/ops.h"
 #include "scheduler/request_budget.h"
@@ -50,7 +51,7 @@ struct PendingResult {
   std::string worker;
   std::string job;
   int attempt = 0;
-  nlohmann::json body;
+  std::vector<protocol::ResultMetric> metrics;
   std::vector<IncomingArtifact> artifacts;
   int64_t last_activity_ms = 0;
   bool credited = false;  // admitted: receiving chunks (see AdmitUploads)

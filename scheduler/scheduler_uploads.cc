@@ -3,52 +3,57 @@
 // durable by the SpoolFinisher), and the batched commit of complete results.
 #include <spdlog/spdlog.h>
 
+#include "common/ack_message.h"
+#include "common/chunk_message.h"
+#include "common/credit_message.h"
+#include "common/result_message.h"
 #include "common/sha256.h"
 #include "scheduler/scheduler_impl.h"
 
 namespace fleetcal::scheduler {
 
-using nlohmann::json;
 using protocol::Message;
-using protocol::Type;
 
 void Scheduler::Impl::HandleResult(Message& m) {
-  const std::string job = m.body["job"].get<std::string>();
-  const int attempt = m.body["attempt"].get<int>();
-  json ack = {{"job", job}, {"attempt", attempt}};
+  auto decoded = protocol::ResultMessage::Decode(m);
+  // RecvMessage decoded it once already: this does not fail.
+  if (!decoded.ok()) return ReplyError(m, "bad_request", decoded.status().message());
+  protocol::ResultMessage& r = *decoded;
+  const std::string& job = r.job;
+  const int attempt = r.attempt;
+  const Message ack = protocol::AckMessage{job, attempt}.Encode();
   if (!table.IsCurrent(m.identity, job, attempt)) {
     // Stale (requeued, cancelled, another attempt) or a duplicate of a result
     // already stored: acknowledged so the worker stops resending, and dropped.
-    const JobRecord* r = table.Find(job);
+    const JobRecord* rec = table.Find(job);
     spdlog::info("scheduler: stale result for {} attempt {} from {} dropped (job is {})", job,
-                 attempt, m.identity, r ? storage::JobStateName(r->state) : "unknown");
+                 attempt, m.identity, rec ? storage::JobStateName(rec->state) : "unknown");
     uploads.erase(job);
-    return Reply(m, protocol::Make(Type::kAck, ack));
+    return Reply(m, ack);
   }
-  if (!m.body["ok"].get<bool>()) {
+  if (!r.ok) {
     uploads.erase(job);
-    std::string error = m.body.value("error", "handler failed");
-    bool retryable = m.body.value("retryable", false);
+    const std::string error = r.error.value_or("handler failed");
     spdlog::info("scheduler: job {} attempt {} failed on {}: {}", job, attempt, m.identity, error);
-    table.ApplyFailed(job, error, retryable);
-    return Reply(m, protocol::Make(Type::kAck, ack));
+    table.ApplyFailed(job, error, r.retryable);
+    return Reply(m, ack);
   }
   // A resent RESULT restarts its upload: the worker restarts it too.
   PendingResult p;
   p.worker = m.identity;
   p.job = job;
   p.attempt = attempt;
-  p.body = m.body;
+  p.metrics = std::move(r.metrics);
   p.last_activity_ms = clock->NowMs();
   size_t frame = 0;
-  for (const auto& a : m.body.value("artifacts", json::array())) {
+  for (auto& a : r.artifacts) {
     IncomingArtifact in;
-    in.input.kind = a["kind"].get<std::string>();
-    in.input.name = a["name"].get<std::string>();
-    in.input.sha256 = a["sha256"].get<std::string>();
-    in.input.scenes = a.value("scenes", std::vector<std::string>{});
-    in.expected_bytes = a["bytes"].get<int64_t>();
-    in.chunked = !a.value("inline", true);
+    in.input.kind = std::move(a.kind);
+    in.input.name = std::move(a.name);
+    in.input.sha256 = std::move(a.sha256);
+    in.input.scenes = std::move(a.scenes);
+    in.expected_bytes = a.bytes;
+    in.chunked = !a.is_inline;
     if (!in.chunked) {
       in.input.bytes = std::move(m.frames[frame++]);
       in.complete = true;
@@ -60,7 +65,7 @@ void Scheduler::Impl::HandleResult(Message& m) {
         uploads.erase(job);
         table.ApplyFailed(job, "the scheduler cannot receive " + in.input.name + ": " +
                                    spool.status().message(), true);
-        return Reply(m, protocol::Make(Type::kAck, ack));
+        return Reply(m, ack);
       }
       in.spool = std::move(*spool);
       in.complete = false;
@@ -121,7 +126,7 @@ void Scheduler::Impl::OnSpoolsFinished() {
                                   ? "artifact " + d.name + " does not match its SHA-256"
                                   : "storing artifact " + d.name + " failed: " +
                                         d.status.message();
-      Message ack = protocol::Make(Type::kAck, {{"job", d.job}, {"attempt", d.attempt}});
+      Message ack = protocol::AckMessage{d.job, d.attempt}.Encode();
       ack.identity = p.worker;
       uploads.erase(it);
       table.ApplyFailed(d.job, why, true);
@@ -137,12 +142,8 @@ void Scheduler::Impl::GrantCredit(PendingResult& p) {
     // Credit-based flow control (ZeroMQ Guide ch. 7): the worker may have at
     // most `credit_chunks` chunks in flight beyond what has arrived, so one
     // big adapter never floods the peer queues.
-    Message c = protocol::Make(Type::kCredit,
-                               {{"job", p.job},
-                                {"attempt", p.attempt},
-                                {"name", a.input.name},
-                                {"offset", a.received},
-                                {"chunks", options.credit_chunks}});
+    Message c =
+        protocol::CreditMessage{p.job, p.attempt, a.input.name, a.received, options.credit_chunks}.Encode();
     c.identity = p.worker;
     Send(std::move(c));
     return;  // one artifact at a time
@@ -150,15 +151,16 @@ void Scheduler::Impl::GrantCredit(PendingResult& p) {
 }
 
 void Scheduler::Impl::HandleChunk(Message& m) {
-  const std::string job = m.body["job"].get<std::string>();
+  auto chunk = protocol::ChunkMessage::Decode(m);
+  if (!chunk.ok()) return;  // RecvMessage decoded it once already
+  const std::string job = chunk->job;
   auto it = uploads.find(job);
-  if (it == uploads.end() || it->second.attempt != m.body["attempt"].get<int>() ||
-      it->second.worker != m.identity) {
+  if (it == uploads.end() || it->second.attempt != chunk->attempt || it->second.worker != m.identity) {
     return;  // an abandoned upload: the worker learns from the ACK or CANCEL
   }
   PendingResult& p = it->second;
-  const std::string name = m.body["name"].get<std::string>();
-  const int64_t offset = m.body["offset"].get<int64_t>();
+  const std::string name = chunk->name;
+  const int64_t offset = chunk->offset;
   for (auto& a : p.artifacts) {
     if (!a.chunked || a.complete || a.finishing || a.input.name != name) continue;
     if (offset != a.received) return;  // duplicate or early
@@ -194,8 +196,7 @@ void Scheduler::Impl::CommitReady() {
     if (it == uploads.end() || !it->second.Complete()) continue;
     PendingResult p = std::move(it->second);
     uploads.erase(it);
-    json ack = {{"job", job}, {"attempt", p.attempt}};
-    Message reply = protocol::Make(Type::kAck, ack);
+    Message reply = protocol::AckMessage{job, p.attempt}.Encode();
     reply.identity = p.worker;
     if (!table.IsCurrent(p.worker, job, p.attempt)) {  // cancelled meanwhile
       Send(std::move(reply));
@@ -216,14 +217,14 @@ void Scheduler::Impl::CommitReady() {
     }
     const JobRecord* rec = table.Find(job);
     std::vector<storage::MetricRecord> metrics;
-    for (const auto& mt : p.body.value("metrics", json::array())) {
+    for (auto& mt : p.metrics) {
       storage::MetricRecord r;
       r.run = rec->run;
       r.job = job;
-      r.scene = mt.value("scene", rec->scenes.empty() ? "" : rec->scenes[0]);
-      r.variant = mt.value("variant", "");
-      r.name = mt["name"].get<std::string>();
-      r.value = mt["value"].get<double>();
+      r.scene = mt.scene.value_or(rec->scenes.empty() ? "" : rec->scenes[0]);
+      r.variant = std::move(mt.variant);
+      r.name = std::move(mt.name);
+      r.value = mt.value;
       metrics.push_back(std::move(r));
     }
     batch.push_back({table.SucceededRecord(job), std::move(artifacts), std::move(metrics)});

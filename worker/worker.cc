@@ -2,7 +2,12 @@
 
 #include <algorithm>
 
+#include "common/ack_message.h"
 #include "common/assign_message.h"
+#include "common/credit_message.h"
+#include "common/heartbeat_message.h"
+#include "common/hello_message.h"
+#include "common/log_message.h"
 #include "worker/worker_impl.h"
 
 namespace fleetcal::worker {
@@ -100,20 +105,16 @@ std::string Worker::Impl::LetGoOfHungHandlers(int64_t now) {
   return first;
 }
 
-json Worker::Impl::RunningList() {
-  json running = json::array();
+std::vector<protocol::RunningEntry> Worker::Impl::RunningList() {
+  std::vector<protocol::RunningEntry> running;
   std::lock_guard<std::mutex> l(mu);
   for (auto& [key, s] : slots) {
     if (s.dropped) continue;
     auto [stage, fraction] = s.ctx->Snapshot();
     if (s.finished) stage = "upload";
-    json entry = {{"job", s.spec.job}, {"attempt", s.spec.attempt}, {"stage", stage},
-                  {"progress", fraction}};
-    if (!s.started && !s.finished) {
-      entry["stage"] = "queued";
-      entry["queued"] = true;  // prefetched: a draining worker hands it back unstarted
-    }
-    running.push_back(std::move(entry));
+    // Prefetched: a draining worker hands it back unstarted.
+    const bool queued = !s.started && !s.finished;
+    running.push_back({s.spec.job, s.spec.attempt, queued ? "queued" : stage, fraction, queued});
   }
   return running;
 }
@@ -122,23 +123,28 @@ void Worker::Impl::SendHello() {
   hello_after_beat = beats_sent;
   char host[256] = {0};
   gethostname(host, sizeof(host) - 1);
-  Message hello = protocol::Make(Type::kHello, {{"worker", options.id},
-                                     {"host", host},
-                                     {"prefetch", options.prefetch},
-                                     {"device", options.device},
-                                     {"gpu_mem_mb", options.gpu_mem_mb},
-                                     {"slots", options.slots},
-                                     {"kinds", registry->Kinds()},
-                                     {"build", options.build},
-                                     {"draining", draining},
-                                     {"running", RunningList()}});
-  if (assigned_seq > 0) hello.body["assigned_seq"] = assigned_seq;
-  Send(hello);
+  protocol::HelloMessage hello;
+  hello.worker = options.id;
+  hello.host = host;
+  hello.prefetch = options.prefetch;
+  hello.device = options.device;
+  hello.gpu_mem_mb = options.gpu_mem_mb;
+  hello.slots = options.slots;
+  hello.kinds = registry->Kinds();
+  hello.build = options.build;
+  hello.draining = draining;
+  hello.running = RunningList();
+  // 0: none received, which is no highest seq to report.
+  if (assigned_seq > 0) hello.assigned_seq = assigned_seq;
+  Send(hello.Encode());
 }
 
 void Worker::Impl::SendHeartbeat() {
-  Send(protocol::Make(Type::kHeartbeat,
-                      {{"running", RunningList()}, {"draining", draining}, {"beat", ++beats_sent}}));
+  protocol::HeartbeatMessage beat;
+  beat.running = RunningList();
+  beat.draining = draining;
+  beat.beat = ++beats_sent;
+  Send(beat.Encode());
 }
 
 void Worker::Impl::HandleMessage(const Message& m) {
@@ -164,23 +170,24 @@ void Worker::Impl::HandleMessage(const Message& m) {
       return;
     }
     case Type::kAck: {
-      std::string job = m.body["job"].get<std::string>();
-      int attempt = m.body["attempt"].get<int>();
+      auto ack = protocol::AckMessage::Decode(m);
+      if (!ack.ok()) return;  // RecvMessage decoded it once already
       std::lock_guard<std::mutex> l(mu);
-      auto it = slots.find(Key(job, attempt));
+      auto it = slots.find(Key(ack->job, ack->attempt));
       if (it != slots.end()) it->second.dropped = true;  // done: nothing more to send
       return;
     }
     case Type::kCredit: {
-      std::string job = m.body["job"].get<std::string>();
-      auto it = slots.find(Key(job, m.body["attempt"].get<int>()));  // I/O thread owns the map
+      auto credit = protocol::CreditMessage::Decode(m);
+      if (!credit.ok()) return;  // RecvMessage decoded it once already
+      auto it = slots.find(Key(credit->job, credit->attempt));  // I/O thread owns the map
       if (it == slots.end()) return;
       bool finished;
       {
         std::lock_guard<std::mutex> l(mu);
         finished = it->second.finished && !it->second.dropped;
       }
-      if (finished) SendChunks(it->second, m.body);
+      if (finished) SendChunks(it->second, *credit);
       return;
     }
     case Type::kError:
@@ -338,8 +345,7 @@ void Worker::Impl::Pump() {
       // Logs go out before the result, so `fleetcal logs` has them all.
       auto lines = s.ctx->TakeLines();
       if (!lines.empty() && !s.dropped) {
-        Send(protocol::Make(Type::kLog, {{"job", s.spec.job}, {"attempt", s.spec.attempt},
-                                         {"lines", lines}}));
+        Send(protocol::LogMessage{s.spec.job, s.spec.attempt, std::move(lines)}.Encode());
       }
       if (!s.finished) continue;
       if (s.dropped) {

@@ -21,7 +21,9 @@
 
 #include "common/fs.h"
 #include "common/ids.h"
+#include "common/credit_message.h"
 #include "common/protocol.h"
+#include "common/running_entry.h"
 #include "common/sha256.h"
 
 namespace fleetcal::worker {
@@ -149,10 +151,10 @@ struct Worker::Impl {
   StatusOr<std::string> Fetch(const json& input);
   void Pump();                           // finished jobs -> results, logs
   void SendResult(Slot& s);
-  void SendChunks(Slot& s, const json& credit);
+  void SendChunks(Slot& s, const protocol::CreditMessage& credit);
   void Finish(const std::string& job);  // join, clean, forget
   void Wake();
-  json RunningList();
+  std::vector<protocol::RunningEntry> RunningList();
   // Started handlers silent past the stall timeout: dropped, cancelled and
   // named (mu not held). Returns the first one's job id, or "".
   std::string LetGoOfHungHandlers(int64_t now);

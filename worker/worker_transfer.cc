@@ -3,6 +3,8 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include "common/chunk_message.h"
+#include "common/result_message.h"
 #include "worker/worker_impl.h"
 
 namespace fleetcal::worker {
@@ -94,24 +96,23 @@ StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
 }
 
 void Worker::Impl::SendResult(Slot& s) {
-  json body = {{"job", s.spec.job}, {"attempt", s.spec.attempt}, {"ok", s.status.ok()}};
+  protocol::ResultMessage r;
+  r.job = s.spec.job;
+  r.attempt = s.spec.attempt;
+  r.ok = s.status.ok();
   std::vector<std::string> frames;
   if (!s.status.ok()) {
-    body["error"] = s.status.ToString();
-    body["retryable"] = s.status.retryable();
+    r.error = s.status.ToString();
+    r.retryable = s.status.retryable();
   } else {
-    json metrics = json::array();
     for (const auto& m : s.metrics) {
-      json o = {{"name", m.name}, {"value", m.value}};
-      if (!m.scene.empty()) o["scene"] = m.scene;
-      if (!m.variant.empty()) o["variant"] = m.variant;
-      metrics.push_back(o);
+      r.metrics.push_back({m.name, m.value,
+                           m.scene.empty() ? std::nullopt : std::optional<std::string>(m.scene),
+                           m.variant});
     }
-    json arts = json::array();
     for (auto& a : s.artifacts) {
       a.sent_up_to = 0;  // a resend restarts the upload
-      arts.push_back({{"name", a.art.name}, {"kind", a.art.kind}, {"sha256", a.sha256},
-                      {"bytes", a.bytes}, {"inline", !a.chunked}, {"scenes", a.art.scenes}});
+      r.artifacts.push_back({a.art.name, a.art.kind, a.sha256, a.bytes, !a.chunked, a.art.scenes});
       if (!a.chunked) {
         if (!a.art.path.empty()) {
           auto bytes = ReadRange(a.art.path, 0, a.bytes);
@@ -121,19 +122,17 @@ void Worker::Impl::SendResult(Slot& s) {
         }
       }
     }
-    body["metrics"] = metrics;
-    body["artifacts"] = arts;
   }
-  Send(protocol::Make(Type::kResult, body, std::move(frames)));
+  Send(r.Encode(std::move(frames)));
   s.result_sent = true;
   s.last_sent_ms = NowMs();
   if (options.on_result_sent) options.on_result_sent(s.spec.job, s.spec.attempt);
 }
 
-void Worker::Impl::SendChunks(Slot& s, const json& credit) {
-  const std::string name = credit["name"].get<std::string>();
-  const int64_t offset = credit["offset"].get<int64_t>();
-  const int64_t limit_chunks = credit["chunks"].get<int64_t>();
+void Worker::Impl::SendChunks(Slot& s, const protocol::CreditMessage& credit) {
+  const std::string& name = credit.name;
+  const int64_t offset = credit.offset;
+  const int64_t limit_chunks = credit.chunks;
   s.last_sent_ms = NowMs();  // an active upload is not resent from scratch
   for (auto& a : s.artifacts) {
     if (!a.chunked || a.art.name != name) continue;
@@ -155,9 +154,7 @@ void Worker::Impl::SendChunks(Slot& s, const json& credit) {
       } else {
         data = a.art.bytes.substr(static_cast<size_t>(a.sent_up_to), static_cast<size_t>(len));
       }
-      Send(protocol::Make(Type::kChunk, {{"job", s.spec.job}, {"attempt", s.spec.attempt},
-                                         {"name", name}, {"offset", a.sent_up_to}},
-                          {std::move(data)}));
+      Send(protocol::ChunkMessage{s.spec.job, s.spec.attempt, name, a.sent_up_to}.Encode(std::move(data)));
       a.sent_up_to += len;
     }
     return;

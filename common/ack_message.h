@@ -1,0 +1,23 @@
+// ACK (scheduler -> worker): the scheduler is done with this attempt's
+// RESULT, so the worker stops resending it and cleans up (docs/PROTOCOL.md).
+// The body's one typed form: the scheduler encodes it, the codec validates by
+// decoding it, and the worker reads the decoded fields.
+#pragma once
+
+#include <string>
+
+#include "common/protocol.h"
+#include "common/status.h"
+
+namespace fleetcal::protocol {
+
+struct AckMessage {
+  std::string job;
+  int attempt = 0;
+
+  // InvalidArgument naming the field when `m` is no well-formed ACK.
+  static StatusOr<AckMessage> Decode(const Message& m);
+  Message Encode() const;
+};
+
+}  // namespace fleetcal::protocol
