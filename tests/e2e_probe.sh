@@ -33,9 +33,15 @@ assert len(oracle["trajectories"]) == 2, oracle
 for t in oracle["trajectories"]:
     assert t["collapsed_m"] > 1, t
     assert t["ratio"] < 0.01, f"the ground truth's maps leave ATE {t['ate_m']} m: {t}"
+    # The ground truth's maps put each camera at its true distance, in every
+    # pair (before the alignment) and after it.
+    assert t["step_err"] < 0.01, t
+    assert sorted(t["pair_step_err"]) == ["1", "2"], t
+    assert all(e < 1e-3 for e in t["pair_step_err"].values()), t
 for t, o in zip(model["trajectories"], oracle["trajectories"]):
     assert t["scene"] == o["scene"]
     assert o["ate_m"] < t["ate_m"] < t["collapsed_m"], (t, o)
+    assert all(e > o["pair_step_err"][g] for g, e in t["pair_step_err"].items()), (t, o)
 rows = model["pairs"]
 assert [r["gap"] for r in rows] == [1, 10, 20], rows
 for r in rows:

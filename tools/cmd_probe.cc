@@ -13,18 +13,24 @@
 //    of a trajectory collapsed to one point (1: no motion recovered). With
 //    --oracle the same alignment runs on the ground truth's point maps instead
 //    of the model's: the ATE the pair graph and the aligner reach with perfect
-//    pairs, the floor under any base model or adapter.
+//    pairs, the floor under any base model or adapter. Beside the ATE, how far
+//    off the distance between neighbouring test frames is, after the alignment
+//    and in each pair's own prediction (by the pair's gap): whether the model
+//    measures how far the camera moved or the alignment loses it.
 #include <algorithm>
 #include <cmath>
 #include <iostream>
+#include <map>
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Dense>
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 #include <torch/torch.h>
 
 #include "common/segment_list.h"
+#include "jobs/align/init.h"
 #include "jobs/data/segment.h"
 #include "jobs/eval/metrics.h"
 #include "jobs/handlers/pipeline.h"
@@ -55,7 +61,57 @@ struct TrajectoryProbe {
   std::string scene;
   double ate_m = NAN;
   double collapsed_m = NAN;
+  double step_err = NAN;  // the aligned trajectory's (eval::AteResult::step_length_err)
+  // The same error of each pair's own prediction, before the alignment
+  // chains the pairs, by the edge's gap in test frames (1: neighbours).
+  std::map<int, double> pair_step_err;
 };
+
+// How far each pair's own prediction puts camera j from camera i, against
+// the truth, as a relative error, averaged per gap (j - i) of the edges.
+// The pair's scale is set by its view-1 map against the ground-truth depth
+// (the median ratio of z), and camera j's centre is the least-squares point
+// of its pixel rays through its predicted points (view 2, in camera i's
+// frame), the rays turned by the true relative rotation and cast with the
+// true focal: so only the length of the predicted motion is measured.
+std::map<int, double> PairStepErrors(const jobs::ViewSet& views, const align::AlignProblem& problem) {
+  std::map<int, std::pair<double, int>> sums;
+  const int W = problem.width, H = problem.height;
+  for (const auto& e : problem.edges) {
+    std::vector<float> gt;
+    std::vector<uint8_t> valid;
+    jobs::GtPointsInCam(views, e.i, e.i, &gt, &valid);
+    std::vector<double> ratios;
+    for (size_t k = 0; k < valid.size(); ++k)
+      if (valid[k] && e.pts_i[3 * k + 2] > 0) ratios.push_back(gt[3 * k + 2] / e.pts_i[3 * k + 2]);
+    if (ratios.empty()) continue;
+    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
+    const double scale = ratios[ratios.size() / 2];
+    const Eigen::Matrix4d& wi = views.gt_world_from_cam[e.i];
+    const Eigen::Matrix4d& wj = views.gt_world_from_cam[e.j];
+    const Eigen::Matrix3d i_from_j = wi.topLeftCorner<3, 3>().transpose() * wj.topLeftCorner<3, 3>();
+    const double truth = (wj.topRightCorner<3, 1>() - wi.topRightCorner<3, 1>()).norm();
+    // View j's pixels with a true depth only: the sky's far points, whatever
+    // their confidence, would pull the centre by their distance.
+    std::vector<float> gt_j;
+    std::vector<uint8_t> valid_j;
+    jobs::GtPointsInCam(views, e.i, e.j, &gt_j, &valid_j);
+    std::vector<float> weights(e.conf_j);
+    for (size_t k = 0; k < weights.size(); ++k)
+      if (!valid_j[k]) weights[k] = 0;
+    const std::vector<double> points(e.pts_j.begin(), e.pts_j.end());
+    const double predicted =
+        scale * align::CentreOfRays(i_from_j, views.gt_focal[e.j], W, H, points, weights).norm();
+    if (!(truth > 0) || !std::isfinite(predicted)) continue;
+    auto& [sum, n] = sums[e.j - e.i];
+    sum += std::abs(predicted / truth - 1);
+    ++n;
+    spdlog::debug("probe: edge {}-{}: predicted step {:.2f} m, true {:.2f} m", e.i, e.j, predicted, truth);
+  }
+  std::map<int, double> out;
+  for (const auto& [gap, s] : sums) out[gap] = s.first / s.second;
+  return out;
+}
 
 // Every edge's maps replaced by the ground truth's, in view i's frame, at a
 // confidence (log C = 3) near the top of what the model predicts; a pixel with
@@ -106,7 +162,10 @@ StatusOr<TrajectoryProbe> ProbeTrajectory(model::Dust3rImpl& net, const SegmentE
   for (const auto& v : aligned.views) est.push_back(v.world_from_cam);
   for (const auto& m : views.gt_world_from_cam) centres.push_back(m.topRightCorner<3, 1>());
   ASSIGN_OR_RETURN(eval::AteResult ate, eval::ComputeAteFromPoses(est, views.gt_world_from_cam));
-  return TrajectoryProbe{seg.id, ate.rmse, eval::CollapsedAte(centres)};
+  TrajectoryProbe t{seg.id, ate.rmse, eval::CollapsedAte(centres), ate.step_length_err, {}};
+  if (!views.gt_depth.empty() && views.gt_focal.size() == views.images.size())
+    t.pair_step_err = PairStepErrors(views, problem);
+  return t;
 }
 
 int RunProbe(const ProbeOptions& o) {
@@ -179,10 +238,11 @@ int RunProbe(const ProbeOptions& o) {
       return kExitUsage;
     }
     json rows = json::array();
-    std::vector<double> ratios;
+    std::vector<double> ratios, step_errs, pair_errs[2];
     if (!o.json)
-      std::printf("\ntest-frame trajectories of %s (pair graph %s%s)\n%-18s %8s %12s %8s\n", o.ate_list.c_str(),
-                  cfg.pair_graph.c_str(), o.oracle ? ", ground-truth point maps" : "", "scene", "ATE m", "collapsed m", "ratio");
+      std::printf("\ntest-frame trajectories of %s (pair graph %s%s)\n%-18s %8s %12s %8s %9s %9s %9s\n",
+                  o.ate_list.c_str(), cfg.pair_graph.c_str(), o.oracle ? ", ground-truth point maps" : "", "scene",
+                  "ATE m", "collapsed m", "ratio", "step err", "pair gap1", "pair gap2");
     for (const auto& e : *entries) {
       auto t = ProbeTrajectory(net, e, cfg, device, o.oracle);
       if (!t.ok()) {
@@ -191,13 +251,30 @@ int RunProbe(const ProbeOptions& o) {
       }
       const double ratio = t->ate_m / t->collapsed_m;
       ratios.push_back(ratio);
-      rows.push_back({{"scene", t->scene}, {"ate_m", t->ate_m}, {"collapsed_m", t->collapsed_m}, {"ratio", ratio}});
-      if (!o.json) std::printf("%-18s %8.3f %12.3f %8.3f\n", t->scene.c_str(), t->ate_m, t->collapsed_m, ratio);
+      auto pair_err = [&](int gap) {
+        auto it = t->pair_step_err.find(gap);
+        return it == t->pair_step_err.end() ? NAN : it->second;
+      };
+      step_errs.push_back(t->step_err);
+      pair_errs[0].push_back(pair_err(1));
+      pair_errs[1].push_back(pair_err(2));
+      json pair_json = json::object();
+      for (const auto& [gap, err] : t->pair_step_err) pair_json[std::to_string(gap)] = err;
+      rows.push_back({{"scene", t->scene}, {"ate_m", t->ate_m}, {"collapsed_m", t->collapsed_m}, {"ratio", ratio},
+                      {"step_err", t->step_err}, {"pair_step_err", pair_json}});
+      if (!o.json)
+        std::printf("%-18s %8.3f %12.3f %8.3f %9.3f %9.3f %9.3f\n", t->scene.c_str(), t->ate_m, t->collapsed_m, ratio,
+                    t->step_err, pair_err(1), pair_err(2));
     }
     out["trajectories"] = rows;
     out["oracle"] = o.oracle;
     out["median_ate_ratio"] = eval::MedianOfFinite(ratios);
-    if (!o.json) std::printf("median ATE / collapsed: %.3f\n", eval::MedianOfFinite(ratios));
+    out["median_step_err"] = eval::MedianOfFinite(step_errs);
+    if (!o.json)
+      std::printf("median ATE / collapsed: %.3f; step lengths off by %.3f aligned, by %.3f (neighbours) and %.3f "
+                  "(two apart) in each pair's own prediction\n",
+                  eval::MedianOfFinite(ratios), eval::MedianOfFinite(step_errs), eval::MedianOfFinite(pair_errs[0]),
+                  eval::MedianOfFinite(pair_errs[1]));
   }
   if (o.json) std::cout << out.dump() << "\n";
   return kExitOk;

@@ -75,6 +75,23 @@ StatusOr<std::vector<double>> EstimateFocals(const AlignProblem& problem, const 
 
 double EdgeScore(const PairPrediction& edge) { return Mean(edge.conf_i) * Mean(edge.conf_j); }
 
+Eigen::Vector3d CentreOfRays(const Eigen::Matrix3d& rotation, double focal, int width, int height,
+                             const std::vector<double>& points, const std::vector<float>& weights) {
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const size_t k = static_cast<size_t>(y) * width + x;
+      if (weights[k] == 0) continue;
+      const Eigen::Vector3d r = (rotation * BackProject(x, y, 1.0, focal, width, height)).normalized();
+      const Eigen::Vector3d p(points[3 * k], points[3 * k + 1], points[3 * k + 2]);
+      const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - r * r.transpose();
+      A += weights[k] * proj;
+      b += weights[k] * proj * p;
+    }
+  return A.ldlt().solve(b);
+}
+
 StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
                                                 const AlignOptions& options) {
   const int n_views = problem.num_views;
@@ -157,19 +174,8 @@ StatusOr<AlignmentState> InitializeSpanningTree(const AlignProblem& problem,
       if (problem.edges[e].j == v && (pick < 0 || score[e] > score[pick])) pick = e;
     const auto& ed = problem.edges[pick];
     const Eigen::Matrix3d R = state.world_from_cam[ed.i].rotation;
-    Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-    Eigen::Vector3d b = Eigen::Vector3d::Zero();
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        const size_t k = static_cast<size_t>(y) * W + x;
-        const Eigen::Vector3d r = (R * BackProject(x, y, 1.0, state.focal[v], W, H)).normalized();
-        const Eigen::Vector3d p(pts3d[v][3 * k], pts3d[v][3 * k + 1], pts3d[v][3 * k + 2]);
-        const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - r * r.transpose();
-        A += ed.conf_j[k] * proj;
-        b += ed.conf_j[k] * proj * p;
-      }
     state.world_from_cam[v].rotation = R;
-    state.world_from_cam[v].translation = A.ldlt().solve(b);
+    state.world_from_cam[v].translation = CentreOfRays(R, state.focal[v], W, H, pts3d[v], ed.conf_j);
   }
   for (int v = 0; v < n_views; ++v) {
     const Rigid3d& pose = state.world_from_cam[v];

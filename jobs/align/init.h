@@ -23,6 +23,13 @@ struct AlignmentState {
 // confidence, as the official edge_conf.
 double EdgeScore(const PairPrediction& edge);
 
+// The camera centre that puts a view's pixel rays closest to its points: the
+// least-squares point of the rays, sum_k w_k (I - r_k r_k^T) (p_k - c) = 0,
+// with r_k the pixel's ray at `focal` turned by `rotation` (world from
+// camera) and p_k the pixel's point ([H*W*3]); a zero weight drops a pixel.
+Eigen::Vector3d CentreOfRays(const Eigen::Matrix3d& rotation, double focal, int width, int height,
+                             const std::vector<double>& points, const std::vector<float>& weights);
+
 // REQUIRES: problem.Validate() is ok.
 // World frame: camera i of the highest-scoring edge. Focal of view v: median of
 // the Weiszfeld estimates over the edges (v, *). Pair similarities: Umeyama of
