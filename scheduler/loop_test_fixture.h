@@ -103,9 +103,15 @@ class LoopTest : public ::testing::Test {
     EXPECT_TRUE(r.ok()) << r.status();
     return r.ok() ? r->body["run"].get<std::string>() : "";
   }
+  // The run's status once it is no longer active, or the last one seen after
+  // three minutes (a loaded machine, a flood). A deadline in time, not a count
+  // of polls: each poll may wait its client's 5 s for a busy scheduler, and
+  // a count of them would outlast ctest's timeout instead of failing with the
+  // run's counts.
   json WaitRun(const std::string& run) {
     json b;
-    for (int i = 0; i < 1200; ++i) {  // up to a minute: a loaded machine, a flood
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(3);
+    while (std::chrono::steady_clock::now() < deadline) {
       auto r = Ask(protocol::Type::kStatus, {{"run", run}});
       if (r.ok()) {
         b = r->body;
