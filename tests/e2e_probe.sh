@@ -5,8 +5,9 @@
 #     is what makes the model's own ATE a measure of the model;
 #   - --ate with the model's maps recovers motion (ratio under 1) but not
 #     exactly (above the oracle's);
-#   - --pairs prints a row per gap with the motion-blind error, and the
-#     partner spread between the smallest and largest gap;
+#   - --pairs prints a row per gap with the motion-blind error and the
+#     motion-length figures, and the partner spread between the smallest and
+#     largest gap;
 #   - --oracle on a segment list without ground truth is refused, naming it.
 #   tests/e2e_probe.sh BUILD_DIR
 set -euo pipefail
@@ -46,6 +47,9 @@ rows = model["pairs"]
 assert [r["gap"] for r in rows] == [1, 10, 20], rows
 for r in rows:
     assert r["pairs"] > 0 and math.isfinite(r["view2"]) and r["view2_no_motion"] > 0, r
+    # How far off each pair's motion length is, beside the typical-length guess's.
+    assert math.isfinite(r["motion_length_err"]) and r["motion_length_guess_err"] >= 0, r
+    assert -1 <= r["motion_length_corr"] <= 1, r
 # The motion-blind error grows with the gap: the camera moves away from view 1.
 assert rows[0]["view2_no_motion"] < rows[-1]["view2_no_motion"], rows
 s = model["partner_spread"]

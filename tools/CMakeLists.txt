@@ -94,12 +94,13 @@ target_link_libraries(fleetcal_tools_report PUBLIC fleetcal_common fleetcal_web_
 fleetcal_add_test(nightly_report_test SOURCES nightly_report_test.cc LIBS fleetcal_tools_report)
 # The training and probe pairs of `pretrain` and `probe`.
 if(FLEETCAL_WITH_TORCH)
-  add_library(fleetcal_tools_pairs STATIC pretrain_pairs.cc)
+  add_library(fleetcal_tools_pairs STATIC pretrain_pairs.cc pair_distance.cc)
   target_link_libraries(fleetcal_tools_pairs PUBLIC fleetcal_common fleetcal_jobs)
   fleetcal_reuse_torch_pch(fleetcal_tools_pairs)
   target_link_libraries(fleetcal-torch PRIVATE fleetcal_tools_pairs)
   fleetcal_add_test(pretrain_pairs_test SOURCES pretrain_pairs_test.cc LIBS fleetcal_tools_pairs)
   fleetcal_reuse_torch_pch(pretrain_pairs_test)
+  fleetcal_add_test(pair_distance_test SOURCES pair_distance_test.cc LIBS fleetcal_tools_pairs)
 endif()
 
 # The scheduler's memory stays bounded under many large uploads at once.

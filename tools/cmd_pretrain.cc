@@ -86,6 +86,7 @@ double ScheduledLr(const PretrainOptions& o, int step) {
 struct EvalFigures {
   double error = 0;
   double motion_ratio = NAN;
+  std::vector<GapErrors> per_gap;
 };
 
 EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegment>& segs, const PretrainOptions& o,
@@ -104,6 +105,7 @@ EvalFigures EvaluateList(model::Dust3rImpl& net, const std::vector<CompactSegmen
   }
   f.error = n ? err / n : NAN;
   if (blind > 0) f.motion_ratio = v2 / blind;
+  f.per_gap = std::move(per_gap);
   return f;
 }
 
@@ -277,6 +279,10 @@ void EvaluateHeldOut(PretrainRun& run, int step, double secs, double lr, const L
       spdlog::info("pretrain: step {} eval {}: point error {:.4f}, view-2 error / motion-blind (gaps >= 10) {:.3f}",
                    step, name, f.error, f.motion_ratio);
       std::cout << "eval\t" << step << "\t" << name << "\t" << f.error << "\t" << f.motion_ratio << "\n";
+      for (const GapErrors& g : f.per_gap)
+        spdlog::info("pretrain: step {} eval {} gap {}: motion length off by {:.3f} (a typical-length guess: {:.3f}), "
+                     "correlation with the true length {:.2f} ({} pairs)",
+                     step, name, g.gap, g.motion.error, g.motion.guess_error, g.motion.correlation, g.motion.pairs);
       line << "," << f.error << "," << f.motion_ratio;
     }
     if (o.completion()) {

@@ -4,7 +4,10 @@
 //    of view 1 and view 2 on fixed pairs, beside the error of the best
 //    prediction that sees no motion (perfect depth, view 2 left in its own
 //    frame). A view-2 error well below the motion-blind one means the model
-//    predicts where the second camera is.
+//    predicts where the second camera is. Beside it, how far off each pair's
+//    motion length is against a guess of the typical length at that gap, and
+//    its correlation with the true length: whether the model measures how far
+//    the camera moved (tools/pair_distance.h).
 //  - partner spread: view 1's map beside a near and a far partner; how much
 //    it depends on the partner (the only thing a global alignment can fuse)
 //    against how wrong it is.
@@ -36,6 +39,7 @@
 #include "jobs/handlers/pipeline.h"
 #include "jobs/run_config.h"
 #include "tools/command.h"
+#include "tools/pair_distance.h"
 #include "tools/pretrain_pairs.h"
 
 namespace fleetcal::tools {
@@ -68,40 +72,24 @@ struct TrajectoryProbe {
 };
 
 // How far each pair's own prediction puts camera j from camera i, against
-// the truth, as a relative error, averaged per gap (j - i) of the edges.
-// The pair's scale is set by its view-1 map against the ground-truth depth
-// (the median ratio of z), and camera j's centre is the least-squares point
-// of its pixel rays through its predicted points (view 2, in camera i's
-// frame), the rays turned by the true relative rotation and cast with the
-// true focal: so only the length of the predicted motion is measured.
+// the truth, as a relative error averaged per gap (j - i) of the edges
+// (tools/pair_distance.h measures each pair's motion length).
 std::map<int, double> PairStepErrors(const jobs::ViewSet& views, const align::AlignProblem& problem) {
   std::map<int, std::pair<double, int>> sums;
-  const int W = problem.width, H = problem.height;
   for (const auto& e : problem.edges) {
-    std::vector<float> gt;
-    std::vector<uint8_t> valid;
-    jobs::GtPointsInCam(views, e.i, e.i, &gt, &valid);
-    std::vector<double> ratios;
-    for (size_t k = 0; k < valid.size(); ++k)
-      if (valid[k] && e.pts_i[3 * k + 2] > 0) ratios.push_back(gt[3 * k + 2] / e.pts_i[3 * k + 2]);
-    if (ratios.empty()) continue;
-    std::nth_element(ratios.begin(), ratios.begin() + ratios.size() / 2, ratios.end());
-    const double scale = ratios[ratios.size() / 2];
+    std::vector<float> gt_i, gt_j;
+    std::vector<uint8_t> valid_i, valid_j;
+    jobs::GtPointsInCam(views, e.i, e.i, &gt_i, &valid_i);
+    jobs::GtPointsInCam(views, e.i, e.j, &gt_j, &valid_j);
+    std::vector<float> gt_z(valid_i.size());
+    for (size_t k = 0; k < gt_z.size(); ++k) gt_z[k] = gt_i[3 * k + 2];
+    const PairMaps maps{problem.width, problem.height, e.pts_i.data(), e.pts_j.data(), e.conf_j.data(),
+                        gt_z.data(),   valid_i.data(), valid_j.data()};
     const Eigen::Matrix4d& wi = views.gt_world_from_cam[e.i];
     const Eigen::Matrix4d& wj = views.gt_world_from_cam[e.j];
     const Eigen::Matrix3d i_from_j = wi.topLeftCorner<3, 3>().transpose() * wj.topLeftCorner<3, 3>();
     const double truth = (wj.topRightCorner<3, 1>() - wi.topRightCorner<3, 1>()).norm();
-    // View j's pixels with a true depth only: the sky's far points, whatever
-    // their confidence, would pull the centre by their distance.
-    std::vector<float> gt_j;
-    std::vector<uint8_t> valid_j;
-    jobs::GtPointsInCam(views, e.i, e.j, &gt_j, &valid_j);
-    std::vector<float> weights(e.conf_j);
-    for (size_t k = 0; k < weights.size(); ++k)
-      if (!valid_j[k]) weights[k] = 0;
-    const std::vector<double> points(e.pts_j.begin(), e.pts_j.end());
-    const double predicted =
-        scale * align::CentreOfRays(i_from_j, views.gt_focal[e.j], W, H, points, weights).norm();
+    const double predicted = PredictedMotionLength(maps, i_from_j, views.gt_focal[e.j]);
     if (!(truth > 0) || !std::isfinite(predicted)) continue;
     auto& [sum, n] = sums[e.j - e.i];
     sum += std::abs(predicted / truth - 1);
@@ -205,14 +193,23 @@ int RunProbe(const ProbeOptions& o) {
     auto per_gap = MeasureAtGaps(net, *segs, o.gaps, o.pairs_per_gap, *order, o.batch, torch::Device(device));
     json rows = json::array();
     if (!o.json)
-      std::printf("pairs of %s (%zu segments)\n%5s %6s %8s %8s %14s %8s\n", o.pairs_list.c_str(), segs->size(), "gap",
-                  "pairs", "view 1", "view 2", "view 2 blind", "ratio");
+      std::printf("pairs of %s (%zu segments)\n%5s %6s %8s %8s %14s %8s %10s %10s %6s\n", o.pairs_list.c_str(),
+                  segs->size(), "gap", "pairs", "view 1", "view 2", "view 2 blind", "ratio", "length err", "guess err",
+                  "corr");
     for (const auto& g : per_gap) {
       const double ratio = g.view2_no_motion > 0 ? g.view2 / g.view2_no_motion : NAN;
-      rows.push_back({{"gap", g.gap}, {"pairs", g.pairs}, {"view1", g.view1}, {"view2", g.view2},
-                      {"view2_no_motion", g.view2_no_motion}, {"ratio", ratio}});
+      rows.push_back({{"gap", g.gap},
+                      {"pairs", g.pairs},
+                      {"view1", g.view1},
+                      {"view2", g.view2},
+                      {"view2_no_motion", g.view2_no_motion},
+                      {"ratio", ratio},
+                      {"motion_length_err", g.motion.error},
+                      {"motion_length_guess_err", g.motion.guess_error},
+                      {"motion_length_corr", g.motion.correlation}});
       if (!o.json)
-        std::printf("%5d %6d %8.4f %8.4f %14.4f %8.3f\n", g.gap, g.pairs, g.view1, g.view2, g.view2_no_motion, ratio);
+        std::printf("%5d %6d %8.4f %8.4f %14.4f %8.3f %10.3f %10.3f %6.2f\n", g.gap, g.pairs, g.view1, g.view2,
+                    g.view2_no_motion, ratio, g.motion.error, g.motion.guess_error, g.motion.correlation);
     }
     out["pairs"] = rows;
     // The partner spread at the largest and the smallest gap asked for.

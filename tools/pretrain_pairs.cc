@@ -170,6 +170,40 @@ PairBatch MakePairBatch(const std::vector<CompactSegment>& segments, const std::
   return out;
 }
 
+namespace {
+
+// Each pair's predicted and true motion lengths (tools/pair_distance.h),
+// appended to `predicted` and `truth`.
+void AddMotionLengths(const std::vector<CompactSegment>& segments, const std::vector<PairRef>& pairs,
+                      const model::Dust3rOutput& pred, const train::PairTargets& target, std::vector<double>* predicted,
+                      std::vector<double>* truth) {
+  const torch::Tensor pts1 = pred.pts3d1.to(torch::kCPU, torch::kFloat32).contiguous();
+  const torch::Tensor pts2 = pred.pts3d2.to(torch::kCPU, torch::kFloat32).contiguous();
+  const torch::Tensor conf2 = pred.conf2.to(torch::kCPU, torch::kFloat32).contiguous();
+  const torch::Tensor gt_z1 = target.pts1.select(3, 2).to(torch::kCPU, torch::kFloat32).contiguous();
+  const torch::Tensor valid1 = target.mask1.to(torch::kCPU, torch::kUInt8).contiguous();
+  const torch::Tensor valid2 = target.mask2.to(torch::kCPU, torch::kUInt8).contiguous();
+  const int H = static_cast<int>(pts1.size(1)), W = static_cast<int>(pts1.size(2));
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    const int64_t b = static_cast<int64_t>(k);
+    const CompactSegment& s = segments[pairs[k].segment];
+    const Eigen::Matrix4d i_from_j = s.frames[static_cast<size_t>(pairs[k].first)].world_from_cam.inverse() *
+                                     s.frames[static_cast<size_t>(pairs[k].second)].world_from_cam;
+    const PairMaps maps{W,
+                        H,
+                        pts1[b].data_ptr<float>(),
+                        pts2[b].data_ptr<float>(),
+                        conf2[b].data_ptr<float>(),
+                        gt_z1[b].data_ptr<float>(),
+                        valid1[b].data_ptr<uint8_t>(),
+                        valid2[b].data_ptr<uint8_t>()};
+    predicted->push_back(PredictedMotionLength(maps, i_from_j.topLeftCorner<3, 3>(), s.focal));
+    truth->push_back(i_from_j.topRightCorner<3, 1>().norm());
+  }
+}
+
+}  // namespace
+
 std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
                                      const std::vector<int>& gaps, int pairs_per_gap, PairOrder order, int batch,
                                      const torch::Device& device) {
@@ -180,6 +214,7 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
   for (int gap : gaps) {
     GapErrors g;
     g.gap = gap;
+    std::vector<double> predicted, truth;
     const std::vector<PairRef> pairs = FixedPairsAtGap(segments, gap, pairs_per_gap, order, /*seed=*/12345);
     for (size_t first = 0; first < pairs.size(); first += static_cast<size_t>(batch)) {
       std::vector<PairRef> chunk(pairs.begin() + static_cast<std::ptrdiff_t>(first),
@@ -192,7 +227,9 @@ std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<C
       g.view2 += err[1].item<double>();
       g.view2_no_motion += blind[1].item<double>();
       g.pairs += static_cast<int>(chunk.size());
+      AddMotionLengths(segments, chunk, pred, b.target, &predicted, &truth);
     }
+    g.motion = MeasureMotionLengthSkill(predicted, truth);
     if (g.pairs > 0) {
       g.view1 /= g.pairs;
       g.view2 /= g.pairs;

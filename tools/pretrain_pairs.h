@@ -20,6 +20,7 @@
 #include "jobs/model/dust3r.h"
 #include "jobs/train/croco.h"
 #include "jobs/train/loss.h"
+#include "tools/pair_distance.h"
 
 namespace fleetcal::tools {
 
@@ -101,6 +102,8 @@ struct GapErrors {
   double view1 = 0;
   double view2 = 0;
   double view2_no_motion = 0;
+  // How well the pairs measure how far the camera moved (tools/pair_distance.h).
+  MotionLengthSkill motion;
 };
 std::vector<GapErrors> MeasureAtGaps(model::Dust3rImpl& net, const std::vector<CompactSegment>& segments,
                                      const std::vector<int>& gaps, int pairs_per_gap, PairOrder order, int batch,
