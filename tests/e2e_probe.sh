@@ -8,7 +8,8 @@
 #   - --pairs prints a row per gap with the motion-blind error and the
 #     motion-length figures, and the partner spread between the smallest and
 #     largest gap;
-#   - --oracle on a segment list without ground truth is refused, naming it.
+#   - --oracle on a segment list without ground truth, and a --first-frame past
+#     a segment's end, are refused, naming the segment.
 #   tests/e2e_probe.sh BUILD_DIR
 set -euo pipefail
 source "$(dirname "$0")/e2e_lib.sh"
@@ -55,6 +56,13 @@ assert rows[0]["view2_no_motion"] < rows[-1]["view2_no_motion"], rows
 s = model["partner_spread"]
 assert (s["near_gap"], s["far_gap"]) == (1, 20) and s["spread"] > 0 and s["view1_error"] > 0, s
 PY
+
+# A frame window past a segment's end is refused, naming the segment.
+if "$fleetcal" probe --model "$model" --pairs "$work/data/segments.txt" --first-frame 59 --gaps 1 \
+  > "$work/window.out" 2> "$work/window.log"; then
+  fail "--first-frame past the end succeeded"
+fi
+grep -q "day-21-000" "$work/window.log" || fail "the window refusal does not name the segment"
 
 # Segments without ground-truth depth: --oracle names the segment it cannot use.
 mkdir -p "$work/nodepth"

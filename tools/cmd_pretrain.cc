@@ -179,10 +179,10 @@ Status LoadSegments(PretrainRun& run) {
   const int image_size = std::max(mc.img_size_w, mc.img_size_h);
   const auto t_load = Clock::now();
   if (o.steps > run.resume.step) {
-    ASSIGN_OR_RETURN(run.train, LoadCompactList(o.train_list, image_size, mc.patch_size, o.max_frames, o.threads));
+    ASSIGN_OR_RETURN(run.train, LoadCompactList(o.train_list, image_size, mc.patch_size, {0, o.max_frames}, o.threads));
   }
   for (const auto& list : o.eval_lists) {
-    ASSIGN_OR_RETURN(auto segments, LoadCompactList(list, image_size, mc.patch_size, o.max_frames, o.threads));
+    ASSIGN_OR_RETURN(auto segments, LoadCompactList(list, image_size, mc.patch_size, {0, o.max_frames}, o.threads));
     run.evals.emplace_back(list, std::move(segments));
   }
   size_t frames = 0;

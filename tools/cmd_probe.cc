@@ -54,6 +54,7 @@ struct ProbeOptions {
   std::string ate_list;
   std::vector<int> gaps = {1, 5, 10, 15, 20, 25};
   int pairs_per_gap = 32;
+  FrameWindow window;  // of each --pairs segment
   std::string order = "random";
   int batch = 8;
   int threads = 2;
@@ -180,7 +181,7 @@ int RunProbe(const ProbeOptions& o) {
   json out = {{"model", base->weights_path}, {"model_sha256", base->sha256}};
 
   if (!o.pairs_list.empty()) {
-    auto segs = LoadCompactList(o.pairs_list, std::max(mc.img_size_w, mc.img_size_h), mc.patch_size, 0, o.threads);
+    auto segs = LoadCompactList(o.pairs_list, std::max(mc.img_size_w, mc.img_size_h), mc.patch_size, o.window, o.threads);
     if (!segs.ok()) {
       std::cerr << "probe: " << segs.status().message() << "\n";
       return kExitUsage;
@@ -193,8 +194,8 @@ int RunProbe(const ProbeOptions& o) {
     auto per_gap = MeasureAtGaps(net, *segs, o.gaps, o.pairs_per_gap, *order, o.batch, torch::Device(device));
     json rows = json::array();
     if (!o.json)
-      std::printf("pairs of %s (%zu segments)\n%5s %6s %8s %8s %14s %8s %10s %10s %6s\n", o.pairs_list.c_str(),
-                  segs->size(), "gap", "pairs", "view 1", "view 2", "view 2 blind", "ratio", "length err", "guess err",
+      std::printf("pairs of %s (%zu segments, frames from %d)\n%5s %6s %8s %8s %14s %8s %10s %10s %6s\n",
+                  o.pairs_list.c_str(), segs->size(), o.window.first, "gap", "pairs", "view 1", "view 2", "view 2 blind", "ratio", "length err", "guess err",
                   "corr");
     for (const auto& g : per_gap) {
       const double ratio = g.view2_no_motion > 0 ? g.view2 / g.view2_no_motion : NAN;
@@ -212,6 +213,7 @@ int RunProbe(const ProbeOptions& o) {
                     g.view2_no_motion, ratio, g.motion.error, g.motion.guess_error, g.motion.correlation);
     }
     out["pairs"] = rows;
+    out["first_frame"] = o.window.first;
     // The partner spread at the largest and the smallest gap asked for.
     const int near_gap = *std::min_element(o.gaps.begin(), o.gaps.end());
     const int far_gap = *std::max_element(o.gaps.begin(), o.gaps.end());
@@ -286,6 +288,12 @@ Command kProbe("probe", "Measure whether a base model sees the motion between fr
                  app->add_option("--ate", o->ate_list, "segment list whose test frames are aligned (needs GT poses)");
                  app->add_option("--gaps", o->gaps, "frame gaps of the pairs")->delimiter(',')->capture_default_str();
                  app->add_option("--pairs-per-gap", o->pairs_per_gap, "pairs at each gap")->capture_default_str();
+                 app->add_option("--first-frame", o->window.first, "--pairs: frames from this one on")
+                     ->check(CLI::NonNegativeNumber)
+                     ->capture_default_str();
+                 app->add_option("--frames", o->window.count, "--pairs: this many frames (0: to the end)")
+                     ->check(CLI::NonNegativeNumber)
+                     ->capture_default_str();
                  app->add_option("--order", o->order, "view 1 of a pair: random (either frame) or time (the earlier)")
                      ->capture_default_str();
                  app->add_option("--batch", o->batch, "pairs per forward pass")->capture_default_str();

@@ -13,16 +13,21 @@
 namespace fleetcal::tools {
 
 StatusOr<CompactSegment> LoadCompactSegment(const std::string& path, int image_size, int patch_size,
-                                            int max_frames) {
+                                            FrameWindow window) {
   ASSIGN_OR_RETURN(data::Segment seg, data::ReadSegment(path));
   if (!seg.has_poses() || !seg.has_depth() || !seg.intrinsics) {
     return InvalidArgument(path + ": training pairs need ground-truth intrinsics, poses and depth");
   }
-  int n = static_cast<int>(seg.frames.size());
-  if (max_frames > 0) n = std::min(n, max_frames);
-  if (n < 2) return InvalidArgument(path + ": needs at least 2 frames");
+  const int total = static_cast<int>(seg.frames.size());
+  if (window.first < 0 || window.count < 0) return InvalidArgument(path + ": a frame window cannot be negative");
+  int n = total - window.first;
+  if (window.count > 0) n = std::min(n, window.count);
+  if (n < 2) {
+    return InvalidArgument(path + ": needs at least 2 frames from frame " + std::to_string(window.first) + " (it has " +
+                           std::to_string(total) + ")");
+  }
   std::vector<int> positions(static_cast<size_t>(n));
-  std::iota(positions.begin(), positions.end(), 0);
+  std::iota(positions.begin(), positions.end(), window.first);
   ASSIGN_OR_RETURN(jobs::ViewSet views, jobs::LoadViews(seg, positions, image_size, patch_size));
   if (views.gt_depth.size() != positions.size() || views.gt_focal.size() != positions.size())
     return InvalidArgument(path + ": a frame has no depth map");
@@ -41,14 +46,14 @@ StatusOr<CompactSegment> LoadCompactSegment(const std::string& path, int image_s
 }
 
 StatusOr<std::vector<CompactSegment>> LoadCompactList(const std::string& list, int image_size, int patch_size,
-                                                      int max_frames, int threads) {
+                                                      FrameWindow window, int threads) {
   ASSIGN_OR_RETURN(auto entries, ReadSegmentList(list));
   if (entries.empty()) return InvalidArgument(list + ": no segments");
   std::vector<StatusOr<CompactSegment>> loaded(entries.size(), Internal("not loaded"));
   std::atomic<size_t> next{0};
   auto work = [&] {
     for (size_t k; (k = next++) < entries.size();)
-      loaded[k] = LoadCompactSegment(entries[k].path, image_size, patch_size, max_frames);
+      loaded[k] = LoadCompactSegment(entries[k].path, image_size, patch_size, window);
   };
   std::vector<std::thread> pool;
   for (int t = 1; t < std::max(1, threads); ++t) pool.emplace_back(work);

@@ -36,15 +36,23 @@ struct CompactSegment {
   std::vector<CompactFrame> frames;
 };
 
-// Every frame (at most `max_frames`, 0 = all) of the segment at `path`, resized
-// to long side `image_size` with whole `patch_size` patches. The segment must
-// carry intrinsics, poses and depth.
+// Which frames of a segment to read: `count` frames (0: to the end) from
+// `first`. A window late in long segments asks whether a model holds up far
+// from where its training segments began.
+struct FrameWindow {
+  int first = 0;
+  int count = 0;
+};
+
+// The frames of `window` of the segment at `path`, resized to long side
+// `image_size` with whole `patch_size` patches. The segment must carry
+// intrinsics, poses and depth, and the window at least 2 frames.
 StatusOr<CompactSegment> LoadCompactSegment(const std::string& path, int image_size, int patch_size,
-                                            int max_frames);
+                                            FrameWindow window);
 // Every segment of a segment list, read by `threads` threads; an error names
 // the list line.
 StatusOr<std::vector<CompactSegment>> LoadCompactList(const std::string& list, int image_size, int patch_size,
-                                                      int max_frames, int threads);
+                                                      FrameWindow window, int threads);
 
 // Frame gaps d in [min_gap, max_gap] drawn with probability proportional to
 // d^power (power 0: uniform; 1: toward the large gaps the jobs' pair graphs

@@ -30,7 +30,7 @@ class PretrainPairsTest : public testing::Test {
   static void TearDownTestSuite() { jobs::testutil::RemoveSuiteRoot(root_); }
   // The suite's segment at 64x48, as the probes read it.
   static void LoadSegment(std::vector<CompactSegment>* segs) {
-    auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, 0);
+    auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, {});
     ASSERT_TRUE(seg.ok()) << seg.status();
     segs->assign(1, *seg);
   }
@@ -44,7 +44,7 @@ class PretrainPairsTest : public testing::Test {
 std::string PretrainPairsTest::root_;
 
 TEST_F(PretrainPairsTest, CompactFramesAreTheJobsPreprocessedFrames) {
-  auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, 0);
+  auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, {});
   ASSERT_TRUE(seg.ok()) << seg.status();
   ASSERT_EQ(seg->frames.size(), 24u);
   auto raw = data::ReadSegment(root_ + "/seg");
@@ -61,12 +61,30 @@ TEST_F(PretrainPairsTest, CompactFramesAreTheJobsPreprocessedFrames) {
   EXPECT_DOUBLE_EQ(seg->focal, views->gt_focal[0]);
   EXPECT_TRUE(f.world_from_cam.isApprox(views->gt_world_from_cam[0]));
   // Without depth there is nothing to train on: a clear error naming the segment.
-  auto missing = LoadCompactSegment(root_ + "/nowhere", 64, 16, 0);
+  auto missing = LoadCompactSegment(root_ + "/nowhere", 64, 16, {});
   EXPECT_FALSE(missing.ok());
 }
 
+TEST_F(PretrainPairsTest, AFrameWindowReadsThoseFramesOnly) {
+  auto all = LoadCompactSegment(root_ + "/seg", 64, 16, {});
+  ASSERT_TRUE(all.ok()) << all.status();
+  auto late = LoadCompactSegment(root_ + "/seg", 64, 16, {20, 0});
+  ASSERT_TRUE(late.ok()) << late.status();
+  ASSERT_EQ(late->frames.size(), 4u);
+  EXPECT_EQ(cv::norm(late->frames[0].rgb, all->frames[20].rgb, cv::NORM_INF), 0);
+  EXPECT_TRUE(late->frames[3].world_from_cam.isApprox(all->frames[23].world_from_cam));
+  auto middle = LoadCompactSegment(root_ + "/seg", 64, 16, {5, 3});
+  ASSERT_TRUE(middle.ok()) << middle.status();
+  ASSERT_EQ(middle->frames.size(), 3u);
+  EXPECT_EQ(cv::norm(middle->frames[2].rgb, all->frames[7].rgb, cv::NORM_INF), 0);
+  // A window with fewer than two frames is refused, naming the segment.
+  auto past_the_end = LoadCompactSegment(root_ + "/seg", 64, 16, {23, 0});
+  ASSERT_FALSE(past_the_end.ok());
+  EXPECT_NE(past_the_end.status().message().find(root_ + "/seg"), std::string::npos) << past_the_end.status();
+}
+
 TEST_F(PretrainPairsTest, TargetsPutViewTwoInViewOnesFrameAndTheMotionBlindReferenceDoesNot) {
-  auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, 0);
+  auto seg = LoadCompactSegment(root_ + "/seg", 64, 16, {});
   ASSERT_TRUE(seg.ok()) << seg.status();
   std::vector<CompactSegment> segs = {*seg};
   PairBatch same = MakePairBatch(segs, {{0, 5, 5}}, torch::kCPU);
