@@ -4,9 +4,12 @@
 # `fleetcal nightly --promote` twice against the same store:
 #   1. a good config: the first nightly; each scene's first adapter is its
 #      champion (a fresh store has nothing approved to protect)
-#   2. the planted regression of e2e_nightly.sh (a learning rate that wrecks
-#      the adapters); the scenes the gate flags keep night 1's adapter as
-#      champion, the others get night 2's (the test needs at least one of each)
+#   2. a planted regression milder than e2e_nightly.sh's (3x the good
+#      config's peak learning rate, held to the last step: it damages some
+#      scenes' adapters and not others, where one that wrecks them all would
+#      leave nothing to promote);
+#      the scenes the gate flags keep night 1's adapter as champion, the
+#      others get night 2's (the test needs at least one of each)
 # Then: `pull` of each scene returns those bytes (compared with the run's own
 # adapter), `fleetcal adapters` shows both nights with their aliases,
 # `fleetcal compare` names the regressed scene and metric in text and JSON,
@@ -18,7 +21,7 @@ e2e_init "${1:-build}" e2e-promote
 "$fleetcal" synth --out "$work/segs" --segments 2 --frames 40 --size 128x96 --domain dusk --seed 5 >/dev/null
 model=$(e2e_base_model)
 e2e_nightly_config "$model" 2 0.001 0.00001 > "$work/good.json"
-e2e_nightly_config "$model" 3 0.01 0.01 > "$work/bad.json"
+e2e_nightly_config "$model" 3 0.003 0.003 > "$work/bad.json"
 e2e_start_cluster
 
 nightly() {  # N CONFIG -> exit code; report N.html, summary N.json, stdout N.out

@@ -6,6 +6,8 @@
 #include <numeric>
 #include <thread>
 
+#include <spdlog/spdlog.h>
+
 #include "common/segment_list.h"
 #include "jobs/data/segment.h"
 #include "jobs/handlers/pipeline.h"
@@ -204,6 +206,8 @@ void AddMotionLengths(const std::vector<CompactSegment>& segments, const std::ve
                         valid2[b].data_ptr<uint8_t>()};
     predicted->push_back(PredictedMotionLength(maps, i_from_j.topLeftCorner<3, 3>(), s.focal));
     truth->push_back(i_from_j.topRightCorner<3, 1>().norm());
+    spdlog::debug("pairs: {} frames {}-{}: predicted motion {:.2f} m, true {:.2f} m", s.scene, pairs[k].first,
+                  pairs[k].second, predicted->back(), truth->back());
   }
 }
 

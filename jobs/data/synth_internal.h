@@ -59,6 +59,14 @@ struct Scene {
   float kerb = 0.15f;        // kerb height
   float lane_x = 2;          // camera lane centre
   float parking = 2.2f;      // parking strip width at each edge
+  // The road's own markings and asphalt, per street: where its dashes and stop
+  // lines fall and the seed of its texture. Anchored to the world instead,
+  // every street would share one road, and a model trained on their first
+  // stretches reads its position off the asphalt rather than measuring how
+  // far it moved (docs/STUDY.md).
+  uint32_t road_seed = 0;
+  float dash_offset = 0;  // metres, [0, 9): the centre dashes' phase
+  float stop_offset = 0;  // metres, [0, 47): the stop lines' phase
   std::vector<Prim> prims;
   std::vector<Eigen::Vector3f> lamps;  // lamp positions
   Lighting light;

@@ -94,12 +94,12 @@ struct Surface {
 Surface ShadeRoad(const Scene& s, const Vector3f& p) {
   Surface out;
   float ax = std::abs(p.x());
-  float g = 0.20f + 0.07f * ValueNoise(p.x() * 0.7f, p.z() * 0.7f, 11) +
-            0.06f * (HashF(int(std::floor(p.x() * 25)), int(std::floor(p.z() * 25)), 0, 7) - 0.5f);
-  if (ax < 0.075f && Frac(p.z() / 9.0f) < 0.35f) g = 0.72f;                      // centre dashes
+  float g = 0.20f + 0.07f * ValueNoise(p.x() * 0.7f, p.z() * 0.7f, s.road_seed) +
+            0.06f * (HashF(int(std::floor(p.x() * 25)), int(std::floor(p.z() * 25)), 0, s.road_seed ^ 7) - 0.5f);
+  if (ax < 0.075f && Frac((p.z() + s.dash_offset) / 9.0f) < 0.35f) g = 0.72f;  // centre dashes
   if (std::abs(ax - (s.road_half - s.parking)) < 0.07f) g = 0.68f;              // parking line
   if (ax > s.road_half - 0.3f) g *= 0.8f;                                        // gutter
-  if (Frac(p.z() / 47.0f) < 0.02f && ax < s.road_half - s.parking) g = 0.7f;    // stop lines
+  if (Frac((p.z() + s.stop_offset) / 47.0f) < 0.02f && ax < s.road_half - s.parking) g = 0.7f;  // stop lines
   out.albedo = Vector3f(g, g, g * 1.02f);
   if (ax < 0.075f) out.albedo = out.albedo.cwiseProduct(Vector3f(1.0f, 0.95f, 0.7f));
   return out;

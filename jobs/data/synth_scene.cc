@@ -173,6 +173,15 @@ std::pair<float, float> SceneryExtent(const Scene& s) {
 void AddStreet(Rng& rng, Scene* s);
 void AddClutter(uint64_t scene_seed, Scene* s);
 
+void SetRoadSurface(uint64_t scene_seed, Scene* s) {
+  // Its own stream, so that the street's geometry and camera path stay those
+  // its seed always gave.
+  Rng rng(scene_seed ^ 0x524F4144ULL);
+  s->road_seed = uint32_t(rng.Uniform() * 4e9);
+  s->dash_offset = float(rng.Uniform(0, 9));
+  s->stop_offset = float(rng.Uniform(0, 47));
+}
+
 void SetRig(uint64_t scene_seed, SynthDomain domain, Scene* s) {
   if (domain != SynthDomain::kTruck) return;
   // A truck's camera: mounted higher, with a longer lens (a narrower field of
@@ -214,6 +223,7 @@ void BuildScene(uint64_t scene_seed, const SynthOptions& options, Scene* s) {
   } else {
     AddStreet(rng, s);
   }
+  SetRoadSurface(scene_seed, s);
   SetLighting(scene_seed, options.domain, s);
   SetRig(scene_seed, options.domain, s);
 }

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "jobs/data/synth_internal.h"
 #include "jobs/data/test_util.h"
 
 namespace fleetcal::data {
@@ -155,6 +156,33 @@ TEST(SynthTest, HalfTheFrameRateIsTheSameDriveWithTwiceTheMotionBetweenFrames) {
   Status st = none.Validate();
   EXPECT_FALSE(st.ok());
   EXPECT_NE(st.message().find("--fps"), std::string::npos) << st.message();
+}
+
+TEST(SynthTest, EachStreetHasItsOwnRoadSurface) {
+  SynthOptions o = Tiny();
+  o.width = 128;
+  o.height = 96;
+  o.moving_cars = 0;
+  synth::Scene a, other;
+  synth::BuildScene(SynthSceneSeed(0, 0), o, &a);
+  synth::BuildScene(SynthSceneSeed(0, 1), o, &other);
+  EXPECT_NE(a.road_seed, other.road_seed);
+  EXPECT_NE(a.dash_offset, other.dash_offset);
+  EXPECT_NE(a.stop_offset, other.stop_offset);
+  // Street a with the other street's road surface: the same geometry, an
+  // image that differs on the road ahead and nowhere far above it.
+  synth::Scene b = a;
+  b.road_seed = other.road_seed;
+  b.dash_offset = other.dash_offset;
+  b.stop_offset = other.stop_offset;
+  cv::Mat rgb_a, depth_a, rgb_b, depth_b;
+  synth::RenderFrame(a, 3, &rgb_a, &depth_a);
+  synth::RenderFrame(b, 3, &rgb_b, &depth_b);
+  EXPECT_EQ(cv::norm(depth_a, depth_b, cv::NORM_INF), 0.0);
+  const cv::Rect road_ahead(o.width / 4, o.height - 16, o.width / 2, 16);
+  EXPECT_GT(cv::norm(rgb_a(road_ahead), rgb_b(road_ahead), cv::NORM_L1) / road_ahead.area(), 3.0);
+  const cv::Rect top(0, 0, o.width, 8);
+  EXPECT_EQ(cv::norm(rgb_a(top), rgb_b(top), cv::NORM_INF), 0.0);
 }
 
 TEST(SynthTest, DepthHasRoadNearAndSkyFar) {
