@@ -16,6 +16,9 @@ add_library(fleetcal_common STATIC
   log_message.cc
   credit_message.cc
   ack_message.cc
+  welcome_message.cc
+  worker_cancel_message.cc
+  error_message.cc
   segment_list.cc
   curve.cc
   trajectory_alignment.cc
@@ -30,7 +33,7 @@ fleetcal_add_test(common_test
 
 # The wire codec and the segment list.
 fleetcal_add_test(common_protocol_test
-  SOURCES protocol_test.cc worker_messages_test.cc segment_list_test.cc
+  SOURCES protocol_test.cc worker_messages_test.cc control_messages_test.cc segment_list_test.cc
   LIBS fleetcal_common)
 
 fleetcal_add_test(geometry_test SOURCES geometry_test.cc trajectory_alignment_test.cc

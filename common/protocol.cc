@@ -9,11 +9,13 @@
 #include "common/assign_message.h"
 #include "common/chunk_message.h"
 #include "common/credit_message.h"
+#include "common/error_message.h"
 #include "common/heartbeat_message.h"
 #include "common/hello_message.h"
 #include "common/log_message.h"
 #include "common/protocol_fields.h"
 #include "common/result_message.h"
+#include "common/welcome_message.h"
 
 namespace fleetcal::protocol {
 namespace {
@@ -167,8 +169,7 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
       return f.May("after", Kind::kInt);
     case Type::kError:
-      RETURN_IF_ERROR(f.Need("code", Kind::kString));
-      return f.Need("message", Kind::kString);
+      return ErrorMessage::Decode(m).status();
     default:
       return InvalidArgument(where + ": " + TypeName(m.type) +
                              " is not a message the scheduler accepts");
@@ -180,8 +181,7 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
   Fields f(b, where);
   switch (m.type) {
     case Type::kWelcome:
-      RETURN_IF_ERROR(f.May("heartbeat_ms", Kind::kInt));
-      return f.May("lease_ms", Kind::kInt);
+      return WelcomeMessage::Decode(m).status();
     case Type::kHeartbeat:
     case Type::kSubmit:
     case Type::kStatus:
@@ -195,6 +195,8 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
     case Type::kAssign:
       return AssignMessage::Decode(m).status();
     case Type::kCancel:
+      // Two forms, to a worker (WorkerCancelMessage, which the worker decodes)
+      // and to a client ({id, cancelled}): only what both allow.
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
       RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
       RETURN_IF_ERROR(f.May("cancelled", Kind::kInt));
@@ -204,10 +206,7 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
     case Type::kCredit:
       return CreditMessage::Decode(m).status();
     case Type::kError:
-      RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.Need("code", Kind::kString));
-      RETURN_IF_ERROR(f.May("beat", Kind::kInt));  // hello_required: the refused beat
-      return f.Need("message", Kind::kString);
+      return ErrorMessage::Decode(m).status();
     default:
       return InvalidArgument(where + ": " + TypeName(m.type) +
                              " is not a message the scheduler sends");
@@ -300,7 +299,7 @@ Message Make(Type type, nlohmann::json body, std::vector<std::string> frames) {
 }
 
 Message MakeError(const std::string& code, const std::string& message) {
-  return Make(Type::kError, {{"code", code}, {"message", message}});
+  return ErrorMessage{code, message}.Encode();
 }
 
 Status SendMessage(zmq::socket_t& socket, const Message& message, bool with_identity) {

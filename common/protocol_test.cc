@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "common/assign_message.h"
+#include "common/error_message.h"
 
 namespace fleetcal::protocol {
 namespace {
@@ -257,7 +258,7 @@ TEST(ProtocolTest, RandomFrameSequencesNeverCrash) {
 }
 
 TEST(ProtocolTest, EncodeReplacesInvalidUtf8InsteadOfThrowing) {
-  Message m = MakeError("bad", std::string("bytes \xff\xfe here"));
+  Message m = ErrorMessage{"bad", std::string("bytes \xff\xfe here")}.Encode();
   auto frames = Encode(m, false);
   auto back = Decode(frames, false, Direction::kFromScheduler);
   ASSERT_TRUE(back.ok()) << back.status();

@@ -9,6 +9,7 @@
 #include "common/heartbeat_message.h"
 #include "common/hello_message.h"
 #include "common/log_message.h"
+#include "common/message_test_support.h"
 #include "common/protocol.h"
 #include "common/result_message.h"
 
@@ -16,33 +17,6 @@ namespace fleetcal::protocol {
 namespace {
 
 using nlohmann::json;
-
-// Through the wire and back, as its receiver gets it.
-Message OverTheWire(const Message& m, Direction direction = Direction::kToScheduler) {
-  auto wire = Decode(Encode(m, false), false, direction);
-  EXPECT_TRUE(wire.ok()) << wire.status();
-  return wire.ok() ? *wire : Message{};
-}
-
-// Each bad body is refused by the codec and by T::Decode with one message,
-// which contains `error`.
-template <typename T>
-void ExpectRefusedNamingTheField(const char* type, const std::string& body, const std::string& error,
-                                 std::vector<std::string> frames = {},
-                                 Direction direction = Direction::kToScheduler) {
-  std::vector<std::string> wire = {kProtocol, type, body};
-  for (const auto& f : frames) wire.push_back(f);
-  auto codec = Decode(wire, false, direction);
-  ASSERT_FALSE(codec.ok()) << body;
-  EXPECT_NE(codec.status().message().find(error), std::string::npos) << codec.status();
-  Message m;
-  m.type = *ParseType(type);
-  m.body = json::parse(body);
-  m.frames = std::move(frames);
-  auto decoded = T::Decode(m);
-  ASSERT_FALSE(decoded.ok()) << body;
-  EXPECT_EQ(decoded.status().message(), codec.status().message());
-}
 
 const std::string kSha(64, 'a');
 

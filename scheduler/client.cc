@@ -6,6 +6,8 @@
 
 #include <zmq.hpp>
 
+#include "common/error_message.h"
+
 namespace fleetcal::scheduler {
 
 struct Client::Sock {
@@ -109,8 +111,9 @@ StatusOr<protocol::Message> Client::Request(const protocol::Message& request) {
       return m.status();
     }
     if (m->type == protocol::Type::kError) {
-      std::string code = m->body["code"].get<std::string>();
-      std::string msg = m->body["message"].get<std::string>();
+      ASSIGN_OR_RETURN(protocol::ErrorMessage error, protocol::ErrorMessage::Decode(*m));
+      const std::string& code = error.code;
+      const std::string& msg = error.message;
       if (code == "rate_limited" && std::chrono::steady_clock::now() +
                                             std::chrono::milliseconds(backoff_ms) < deadline) {
         std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));

@@ -8,9 +8,12 @@
 #include <spdlog/spdlog.h>
 
 #include "common/assign_message.h"
+#include "common/error_message.h"
 #include "common/heartbeat_message.h"
 #include "common/hello_message.h"
 #include "common/log_message.h"
+#include "common/welcome_message.h"
+#include "common/worker_cancel_message.h"
 #include "common/fs.h"
 #include "scheduler/scheduler_impl.h"
 
@@ -211,7 +214,7 @@ void Scheduler::Impl::ReceiveMessages() {
       if (m.status().code() == StatusCode::kNotFound) break;
       spdlog::warn("scheduler: malformed message from peer: {}", m.status().message());
       if (!identity.empty()) {
-        Message err = protocol::MakeError("bad_request", m.status().message());
+        Message err = protocol::ErrorMessage{"bad_request", m.status().message()}.Encode();
         err.identity = identity;
         SendNow(err);
       }
@@ -379,10 +382,12 @@ void Scheduler::Impl::Handle(Message& m) {
     case Type::kRetry: return HandleRetry(m);
     case Type::kPromote: return HandlePromote(m);
     case Type::kAdapters: return HandleAdapters(m);
-    case Type::kError:
-      spdlog::warn("scheduler: peer {} reports {}: {}", m.identity,
-                   m.body["code"].get<std::string>(), m.body["message"].get<std::string>());
+    case Type::kError: {
+      auto error = protocol::ErrorMessage::Decode(m);
+      if (!error.ok()) return ReplyError(m, "bad_request", error.status().message());
+      spdlog::warn("scheduler: peer {} reports {}: {}", m.identity, error->code, error->message);
       return;
+    }
     default:
       return ReplyError(m, "bad_request", "unexpected message type");
   }
@@ -408,8 +413,7 @@ void Scheduler::Impl::HandleHello(const Message& m) {
   table.Hello(w, hello->running, hello->assigned_seq);
   spdlog::info("scheduler: worker {} {} (host {}, device {}, {} slots)", w.id,
                known ? "reconnected" : "joined", w.host, w.device, w.slots);
-  Reply(m, protocol::Make(Type::kWelcome, {{"heartbeat_ms", options.heartbeat_ms},
-                                           {"lease_ms", options.lease_ms}}));
+  Reply(m, protocol::WelcomeMessage{options.heartbeat_ms, options.lease_ms}.Encode());
 }
 
 void Scheduler::Impl::HandleHeartbeat(const Message& m) {
@@ -424,9 +428,8 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
     // ask it to introduce itself again.
     // The refused beat's number lets the worker ignore refusals of beats it
     // sent before its latest HELLO (see Worker::Impl::hello_after_beat).
-    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
-    if (beat_in->beat) e.body["beat"] = *beat_in->beat;
-    return Reply(m, std::move(e));
+    return Reply(m, protocol::ErrorMessage{"hello_required", "unknown worker; send HELLO", beat_in->beat}
+                        .Encode());
   }
   // At once, not after the iteration's writes: a heartbeat reply states
   // nothing durable, and a worker must not lose the scheduler (and
@@ -450,7 +453,7 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
   // attempt of the same job on this worker running.
   for (const auto& e : entries) {
     if (!table.IsCurrent(m.identity, e.job, e.attempt)) {
-      Reply(m, protocol::Make(Type::kCancel, {{"job", e.job}, {"attempt", e.attempt}}));
+      Reply(m, protocol::WorkerCancelMessage{e.job, e.attempt}.Encode());
     }
   }
 }
@@ -525,7 +528,7 @@ void Scheduler::Impl::Reply(const Message& request, Message reply) {
 
 void Scheduler::Impl::ReplyError(const Message& request, const std::string& code,
                                  const std::string& message) {
-  Reply(request, protocol::MakeError(code, message));
+  Reply(request, protocol::ErrorMessage{code, message}.Encode());
 }
 
 }  // namespace fleetcal::scheduler

@@ -13,6 +13,7 @@
 
 #include "common/ids.h"
 #include "common/sha256.h"
+#include "common/worker_cancel_message.h"
 #include "scheduler/run_graph.h"
 #include "scheduler/scheduler_impl.h"
 #include "scheduler/submit_parts.h"
@@ -304,7 +305,7 @@ void Scheduler::Impl::HandleCancel(const Message& m) {
     return ReplyError(m, ErrorCodeFor(n.status()), n.status().message());
   }
   for (const auto& [worker, job] : tell) {
-    Message c = protocol::Make(Type::kCancel, {{"job", job}});
+    Message c = protocol::WorkerCancelMessage{job}.Encode();
     c.identity = worker;
     Send(std::move(c));
   }

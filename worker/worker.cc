@@ -5,9 +5,12 @@
 #include "common/ack_message.h"
 #include "common/assign_message.h"
 #include "common/credit_message.h"
+#include "common/error_message.h"
 #include "common/heartbeat_message.h"
 #include "common/hello_message.h"
 #include "common/log_message.h"
+#include "common/welcome_message.h"
+#include "common/worker_cancel_message.h"
 #include "worker/worker_impl.h"
 
 namespace fleetcal::worker {
@@ -149,19 +152,31 @@ void Worker::Impl::SendHeartbeat() {
 
 void Worker::Impl::HandleMessage(const Message& m) {
   switch (m.type) {
-    case Type::kWelcome:
+    case Type::kWelcome: {
+      // Any message from the scheduler resets the liveness timer; the
+      // worker keeps its own timing.
+      auto welcome = protocol::WelcomeMessage::Decode(m);
+      if (!welcome.ok()) spdlog::warn("worker {}: {}", options.id, welcome.status().message());
+      return;
+    }
     case Type::kHeartbeat:
       return;
     case Type::kAssign:
       return StartJob(m);
     case Type::kCancel: {
+      auto cancel = protocol::WorkerCancelMessage::Decode(m);
+      if (!cancel.ok()) {
+        spdlog::warn("worker {}: {}", options.id, cancel.status().message());
+        return;
+      }
       // With an attempt: only that (stale) attempt; without: every attempt.
-      std::string job = m.body.value("job", "");
-      int attempt = m.body.value("attempt", -1);
       std::lock_guard<std::mutex> l(mu);
       for (auto& [key, s] : slots) {
-        if (s.spec.job != job || (attempt >= 0 && s.spec.attempt != attempt) || s.dropped) continue;
-        spdlog::info("worker {}: job {} attempt {} cancelled by the scheduler", options.id, job,
+        if (s.spec.job != cancel->job || (cancel->attempt && s.spec.attempt != *cancel->attempt) ||
+            s.dropped) {
+          continue;
+        }
+        spdlog::info("worker {}: job {} attempt {} cancelled by the scheduler", options.id, cancel->job,
                      s.spec.attempt);
         s.ctx->Cancel();
         s.dropped = true;
@@ -190,17 +205,20 @@ void Worker::Impl::HandleMessage(const Message& m) {
       if (finished) SendChunks(it->second, *credit);
       return;
     }
-    case Type::kError:
-      if (m.body["code"] == "hello_required") {
-        // Without a beat (an older scheduler) every refusal is answered.
-        if (m.body.value("beat", int64_t{-1}) > hello_after_beat || !m.body.contains("beat")) {
-          SendHello();
-        }
+    case Type::kError: {
+      auto error = protocol::ErrorMessage::Decode(m);
+      if (!error.ok()) {
+        spdlog::warn("worker {}: {}", options.id, error.status().message());
         return;
       }
-      spdlog::warn("worker {}: scheduler says {}: {}", options.id, m.body["code"].get<std::string>(),
-                   m.body["message"].get<std::string>());
+      if (error->code == "hello_required") {
+        // Without a beat (an older scheduler) every refusal is answered.
+        if (!error->beat || *error->beat > hello_after_beat) SendHello();
+        return;
+      }
+      spdlog::warn("worker {}: scheduler says {}: {}", options.id, error->code, error->message);
       return;
+    }
     default:
       return;
   }

@@ -9,6 +9,7 @@
 #include <zmq.hpp>
 
 #include "common/clock.h"
+#include "common/error_message.h"
 #include "common/ids.h"
 #include "common/protocol.h"
 #include "worker/worker.h"
@@ -92,9 +93,9 @@ class HandshakeTest : public ::testing::Test {
     return out;
   }
   void Refuse(int64_t beat) {
-    Message e = protocol::MakeError("hello_required", "unknown worker; send HELLO");
-    e.body["beat"] = beat;
-    ASSERT_TRUE(scheduler_.Send(e).ok());
+    ASSERT_TRUE(scheduler_.Send(protocol::ErrorMessage{"hello_required", "unknown worker; send HELLO", beat}
+                                    .Encode())
+                    .ok());
   }
   static int Hellos(const std::vector<Message>& ms) {
     int n = 0;
@@ -146,7 +147,8 @@ TEST_F(HandshakeTest, ARefusalWithoutABeatIsAlwaysAnswered) {
   // An older scheduler does not echo the beat: every refusal gets a HELLO.
   ASSERT_TRUE(NextOf(Type::kHeartbeat));
   for (int i = 0; i < 2; ++i) {
-    ASSERT_TRUE(scheduler_.Send(protocol::MakeError("hello_required", "unknown worker; send HELLO")).ok());
+    Message refusal = protocol::ErrorMessage{"hello_required", "unknown worker; send HELLO"}.Encode();
+    ASSERT_TRUE(scheduler_.Send(refusal).ok());
   }
   EXPECT_EQ(Hellos(During(500)), 2);
 }

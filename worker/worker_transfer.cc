@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include "common/chunk_message.h"
+#include "common/error_message.h"
 #include "common/result_message.h"
 #include "worker/worker_impl.h"
 
@@ -72,14 +73,15 @@ StatusOr<std::string> Worker::Impl::Fetch(const json& input) {
       ASSIGN_OR_RETURN(Message reply,
                        protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler));
       if (reply.type == Type::kError) {
-        if (reply.body.value("code", "") == "rate_limited" && waited_ms < 120'000) {
+        ASSIGN_OR_RETURN(protocol::ErrorMessage error, protocol::ErrorMessage::Decode(reply));
+        if (error.code == "rate_limited" && waited_ms < 120'000) {
           std::this_thread::sleep_for(std::chrono::milliseconds(backoff_ms));
           waited_ms += backoff_ms;
           backoff_ms = std::min<int64_t>(backoff_ms * 2, 1000);
           continue;
         }
         return Unavailable("fetching artifact " + input["artifact"].dump() + ": " +
-                           reply.body["message"].get<std::string>());
+                           error.message);
       }
       if (reply.type != Type::kPull || reply.frames.size() != 1) {
         return Unavailable("unexpected reply while fetching an artifact");
