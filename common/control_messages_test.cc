@@ -55,7 +55,7 @@ TEST(WorkerCancelMessageTest, EncodeThenDecodeGivesBackEveryFieldAndTheCodecAcce
   EXPECT_FALSE(all->attempt);
 }
 
-TEST(WorkerCancelMessageTest, DecodingNamesTheField) {
+TEST(WorkerCancelMessageTest, DecodingIsTheValidationAndNamesTheField) {
   // The codec lets a CANCEL from the scheduler through in either of its
   // forms (to a worker, or a client's reply); the worker's decoding is what
   // refuses one that is not the worker's form.
@@ -66,11 +66,7 @@ TEST(WorkerCancelMessageTest, DecodingNamesTheField) {
       {R"({"job":"j","attempt":"2"})", "CANCEL: field 'attempt' must be an integer"},
   };
   for (const auto& [body, error] : bad) {
-    Message m = Make(Type::kCancel, json::parse(body));
-    auto decoded = WorkerCancelMessage::Decode(m);
-    ASSERT_FALSE(decoded.ok()) << body;
-    EXPECT_EQ(decoded.status().code(), StatusCode::kInvalidArgument);
-    EXPECT_NE(decoded.status().message().find(error), std::string::npos) << decoded.status();
+    ExpectRefusedNamingTheField<WorkerCancelMessage>("CANCEL", body, error, {}, Direction::kFromScheduler);
   }
   Message framed = Make(Type::kCancel, {{"job", "j"}}, {"x"});
   auto decoded = WorkerCancelMessage::Decode(framed);

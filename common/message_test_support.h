@@ -19,8 +19,9 @@ inline Message OverTheWire(const Message& m, Direction direction = Direction::kT
   return wire.ok() ? *wire : Message{};
 }
 
-// Each bad body is refused by the codec and by T::Decode with one message,
-// which contains `error`.
+// Each bad body passes the codec, which leaves it to its receiver, and is
+// refused by the receiver's T::Decode with an InvalidArgument containing
+// `error`.
 template <typename T>
 void ExpectRefusedNamingTheField(const char* type, const std::string& body, const std::string& error,
                                  std::vector<std::string> frames = {},
@@ -28,15 +29,11 @@ void ExpectRefusedNamingTheField(const char* type, const std::string& body, cons
   std::vector<std::string> wire = {kProtocol, type, body};
   for (const auto& f : frames) wire.push_back(f);
   auto codec = Decode(wire, false, direction);
-  ASSERT_FALSE(codec.ok()) << body;
-  EXPECT_NE(codec.status().message().find(error), std::string::npos) << codec.status();
-  Message m;
-  m.type = *ParseType(type);
-  m.body = nlohmann::json::parse(body);
-  m.frames = std::move(frames);
-  auto decoded = T::Decode(m);
+  ASSERT_TRUE(codec.ok()) << body << ": " << codec.status();
+  auto decoded = T::Decode(*codec);
   ASSERT_FALSE(decoded.ok()) << body;
-  EXPECT_EQ(decoded.status().message(), codec.status().message());
+  EXPECT_EQ(decoded.status().code(), StatusCode::kInvalidArgument) << decoded.status();
+  EXPECT_NE(decoded.status().message().find(error), std::string::npos) << decoded.status();
 }
 
 }  // namespace fleetcal::protocol

@@ -5,17 +5,8 @@
 
 #include <zmq.hpp>
 
-#include "common/ack_message.h"
-#include "common/assign_message.h"
-#include "common/chunk_message.h"
-#include "common/credit_message.h"
 #include "common/error_message.h"
-#include "common/heartbeat_message.h"
-#include "common/hello_message.h"
-#include "common/log_message.h"
 #include "common/protocol_fields.h"
-#include "common/result_message.h"
-#include "common/welcome_message.h"
 
 namespace fleetcal::protocol {
 namespace {
@@ -59,16 +50,15 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
   const json& b = m.body;
   Fields f(b, where);
   switch (m.type) {
+    // A type with a message struct: the scheduler's handler decodes the body
+    // (HelloMessage::Decode, ...), which is its validation, once.
     case Type::kHello:
-      return HelloMessage::Decode(m).status();
     case Type::kHeartbeat:
-      return HeartbeatMessage::Decode(m).status();
     case Type::kResult:
-      return ResultMessage::Decode(m).status();
     case Type::kChunk:
-      return ChunkMessage::Decode(m).status();
     case Type::kLog:
-      return LogMessage::Decode(m).status();
+    case Type::kError:
+      return Status::Ok();
     case Type::kBye:
       return ExpectFrames(m, 0, 0, where);
     case Type::kSubmit:
@@ -168,8 +158,6 @@ Status ValidateToScheduler(const Message& m, const std::string& where) {
       RETURN_IF_ERROR(f.Need("job", Kind::kString));
       RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
       return f.May("after", Kind::kInt);
-    case Type::kError:
-      return ErrorMessage::Decode(m).status();
     default:
       return InvalidArgument(where + ": " + TypeName(m.type) +
                              " is not a message the scheduler accepts");
@@ -180,8 +168,14 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
   const json& b = m.body;
   Fields f(b, where);
   switch (m.type) {
+    // A type with a message struct: its receiver decodes the body
+    // (AssignMessage::Decode, ...), which is its validation, once.
     case Type::kWelcome:
-      return WelcomeMessage::Decode(m).status();
+    case Type::kAssign:
+    case Type::kAck:
+    case Type::kCredit:
+    case Type::kError:
+      return Status::Ok();
     case Type::kHeartbeat:
     case Type::kSubmit:
     case Type::kStatus:
@@ -192,21 +186,12 @@ Status ValidateFromScheduler(const Message& m, const std::string& where) {
       return ExpectFrames(m, 0, 0, where);
     case Type::kPull:
       return ExpectFrames(m, 0, 1, where);
-    case Type::kAssign:
-      return AssignMessage::Decode(m).status();
     case Type::kCancel:
-      // Two forms, to a worker (WorkerCancelMessage, which the worker decodes)
-      // and to a client ({id, cancelled}): only what both allow.
+      // Two forms: to a worker, which decodes its own (WorkerCancelMessage),
+      // and the client's reply {id, cancelled}, checked here.
       RETURN_IF_ERROR(ExpectFrames(m, 0, 0, where));
-      RETURN_IF_ERROR(f.May("attempt", Kind::kInt));
-      RETURN_IF_ERROR(f.May("cancelled", Kind::kInt));
-      return f.May("job", Kind::kString);
-    case Type::kAck:
-      return AckMessage::Decode(m).status();
-    case Type::kCredit:
-      return CreditMessage::Decode(m).status();
-    case Type::kError:
-      return ErrorMessage::Decode(m).status();
+      RETURN_IF_ERROR(f.May("id", Kind::kString));
+      return f.May("cancelled", Kind::kInt);
     default:
       return InvalidArgument(where + ": " + TypeName(m.type) +
                              " is not a message the scheduler sends");

@@ -5,7 +5,10 @@
 #include <gtest/gtest.h>
 
 #include "common/assign_message.h"
+#include "common/decode_with_its_struct.h"
 #include "common/error_message.h"
+#include "common/hello_message.h"
+#include "common/result_message.h"
 
 namespace fleetcal::protocol {
 namespace {
@@ -97,11 +100,17 @@ TEST(ProtocolTest, WrongTypesAreErrors) {
       R"({"worker":"w","slots":1,"gpu_mem_mb":"80G"})",
       R"({"worker":"w","slots":1,"build":7})",
   };
+  // The codec leaves a HELLO's body to the scheduler's handler, whose
+  // decoding refuses these.
   for (const char* body : bad) {
-    EXPECT_FALSE(Decode(Frames("HELLO", body), true, Direction::kToScheduler).ok()) << body;
+    auto m = Decode(Frames("HELLO", body), true, Direction::kToScheduler);
+    ASSERT_TRUE(m.ok()) << body << ": " << m.status();
+    EXPECT_FALSE(HelloMessage::Decode(*m).ok()) << body;
   }
-  EXPECT_TRUE(Decode(Frames("HELLO", R"({"worker":"w","slots":2,"device":"cpu"})"), true,
-                     Direction::kToScheduler).ok());
+  auto good = Decode(Frames("HELLO", R"({"worker":"w","slots":2,"device":"cpu"})"), true,
+                     Direction::kToScheduler);
+  ASSERT_TRUE(good.ok()) << good.status();
+  EXPECT_TRUE(HelloMessage::Decode(*good).ok());
 }
 
 TEST(AssignMessageTest, EncodeThenDecodeGivesBackEveryFieldAndTheCodecAcceptsIt) {
@@ -121,7 +130,8 @@ TEST(AssignMessageTest, EncodeThenDecodeGivesBackEveryFieldAndTheCodecAcceptsIt)
 }
 
 TEST(AssignMessageTest, DecodingIsTheValidationAndNamesTheField) {
-  // What the codec says of a bad ASSIGN is what decoding it says.
+  // The codec lets a bad ASSIGN through to the worker, whose decoding
+  // refuses it naming the field.
   const std::pair<const char*, const char*> bad[] = {
       {R"({"attempt":1,"kind":"k","spec":{}})", "missing field 'job'"},
       {R"({"job":"j","attempt":"1","kind":"k","spec":{}})", "field 'attempt' must be an integer"},
@@ -131,14 +141,10 @@ TEST(AssignMessageTest, DecodingIsTheValidationAndNamesTheField) {
   };
   for (const auto& [body, error] : bad) {
     auto wire = Decode({kProtocol, "ASSIGN", body}, false, Direction::kFromScheduler);
-    ASSERT_FALSE(wire.ok()) << body;
-    EXPECT_NE(wire.status().message().find(error), std::string::npos) << wire.status();
-    Message m;
-    m.type = Type::kAssign;
-    m.body = json::parse(body);
-    auto decoded = AssignMessage::Decode(m);
+    ASSERT_TRUE(wire.ok()) << body << ": " << wire.status();
+    auto decoded = AssignMessage::Decode(*wire);
     ASSERT_FALSE(decoded.ok()) << body;
-    EXPECT_EQ(decoded.status().message(), wire.status().message());
+    EXPECT_NE(decoded.status().message().find(error), std::string::npos) << decoded.status();
   }
   // Absent seq and scenes read as 0 and none.
   Message m;
@@ -150,27 +156,31 @@ TEST(AssignMessageTest, DecodingIsTheValidationAndNamesTheField) {
   EXPECT_TRUE(minimal->scenes.empty());
 }
 
+// A RESULT through the codec and the scheduler's decoding of it.
+Status ReceiveResult(const std::string& body, std::vector<std::string> frames = {}) {
+  ASSIGN_OR_RETURN(Message m, Decode(Frames("RESULT", body, std::move(frames)), true,
+                                     Direction::kToScheduler));
+  return ResultMessage::Decode(m).status();
+}
+
 TEST(ProtocolTest, ResultFramesMustMatchArtifacts) {
   std::string body = GoodResult().dump();
-  EXPECT_TRUE(Decode(Frames("RESULT", body, {"abc"}), true, Direction::kToScheduler).ok());
-  EXPECT_FALSE(Decode(Frames("RESULT", body), true, Direction::kToScheduler).ok());
-  EXPECT_FALSE(Decode(Frames("RESULT", body, {"abc", "d"}), true, Direction::kToScheduler).ok());
-  EXPECT_FALSE(Decode(Frames("RESULT", body, {"abcd"}), true, Direction::kToScheduler).ok());
+  EXPECT_TRUE(ReceiveResult(body, {"abc"}).ok());
+  EXPECT_FALSE(ReceiveResult(body).ok());
+  EXPECT_FALSE(ReceiveResult(body, {"abc", "d"}).ok());
+  EXPECT_FALSE(ReceiveResult(body, {"abcd"}).ok());
   json chunked = GoodResult();
   chunked["artifacts"][0]["inline"] = false;
-  EXPECT_TRUE(Decode(Frames("RESULT", chunked.dump()), true, Direction::kToScheduler).ok());
+  EXPECT_TRUE(ReceiveResult(chunked.dump()).ok());
   json bad_sha = GoodResult();
   bad_sha["artifacts"][0]["sha256"] = "XYZ";
-  EXPECT_FALSE(Decode(Frames("RESULT", bad_sha.dump(), {"abc"}), true,
-                      Direction::kToScheduler).ok());
+  EXPECT_FALSE(ReceiveResult(bad_sha.dump(), {"abc"}).ok());
   json bad_name = GoodResult();
   bad_name["artifacts"][0]["name"] = "../../etc/passwd";
-  EXPECT_FALSE(Decode(Frames("RESULT", bad_name.dump(), {"abc"}), true,
-                      Direction::kToScheduler).ok());
+  EXPECT_FALSE(ReceiveResult(bad_name.dump(), {"abc"}).ok());
   json bad_metric = GoodResult();
   bad_metric["metrics"][0]["value"] = "high";
-  EXPECT_FALSE(Decode(Frames("RESULT", bad_metric.dump(), {"abc"}), true,
-                      Direction::kToScheduler).ok());
+  EXPECT_FALSE(ReceiveResult(bad_metric.dump(), {"abc"}).ok());
 }
 
 TEST(ProtocolTest, OversizeIsAnError) {
@@ -234,8 +244,8 @@ TEST(ProtocolTest, AliasRequestsAreCheckedNamingTheField) {
   EXPECT_NE(base.status().message().find("'base'"), std::string::npos) << base.status();
 }
 
-// Fuzz: random frame sequences built from plausible pieces never crash and
-// never decode unless they are well formed.
+// Fuzz: random frame sequences built from plausible pieces never crash, in
+// the codec or in their receiver's decoding of the body, and some decode.
 TEST(ProtocolTest, RandomFrameSequencesNeverCrash) {
   std::mt19937 rng(7);
   const std::vector<std::string> pieces = {
@@ -247,11 +257,12 @@ TEST(ProtocolTest, RandomFrameSequencesNeverCrash) {
     std::vector<std::string> f;
     int n = static_cast<int>(rng() % 7);
     for (int i = 0; i < n; ++i) f.push_back(pieces[rng() % pieces.size()]);
-    auto r = Decode(f, rng() % 2 == 0, rng() % 2 == 0 ? Direction::kToScheduler
-                                                        : Direction::kFromScheduler);
+    const bool with_identity = rng() % 2 == 0;
+    const Direction direction = rng() % 2 == 0 ? Direction::kToScheduler : Direction::kFromScheduler;
+    auto r = Decode(f, with_identity, direction);
     if (r.ok()) {
-      ++decoded;
       EXPECT_TRUE(r->body.is_object());
+      decoded += DecodeWithItsStruct(*r, direction).ok();
     }
   }
   EXPECT_GT(decoded, 0);  // the generator does produce valid messages too

@@ -1,6 +1,6 @@
 // The message structs of the worker's upload path (HELLO, HEARTBEAT, RESULT,
-// CHUNK, LOG; ACK and CREDIT back): each encodes what it decodes, and what the
-// codec says of a bad body is what decoding it says, naming the field.
+// CHUNK, LOG; ACK and CREDIT back): each encodes what it decodes, and its
+// receiver's decoding refuses a bad body naming the field.
 #include <gtest/gtest.h>
 
 #include "common/ack_message.h"

@@ -1,10 +1,13 @@
 // Fuzzes the wire codec: the input is split into frames at "\n--\n"; every frame
 // sequence decodes to a valid message or an error, in both directions, with and
 // without an identity frame, and a decoded message survives Encode -> Decode.
+// The body of a type with a message struct is decoded with it too, as its
+// receiver does (the codec leaves that body to the receiver).
 #include <cstdint>
 #include <string>
 #include <vector>
 
+#include "common/decode_with_its_struct.h"
 #include "common/protocol.h"
 
 namespace p = fleetcal::protocol;
@@ -26,6 +29,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     for (auto dir : {p::Direction::kToScheduler, p::Direction::kFromScheduler}) {
       auto m = p::Decode(frames, with_identity, dir);
       if (!m.ok()) continue;
+      (void)p::DecodeWithItsStruct(*m, dir);
       auto again = p::Decode(p::Encode(*m, with_identity), with_identity, dir);
       if (!again.ok() || again->type != m->type || again->body != m->body ||
           again->frames != m->frames)

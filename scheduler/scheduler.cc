@@ -394,8 +394,9 @@ void Scheduler::Impl::Handle(Message& m) {
 }
 
 void Scheduler::Impl::HandleHello(const Message& m) {
+  // Decoding is the validation (the codec leaves the body to its handler):
+  // a malformed HELLO is refused before anything changes.
   auto hello = protocol::HelloMessage::Decode(m);
-  // RecvMessage decoded it once already: this does not fail.
   if (!hello.ok()) return ReplyError(m, "bad_request", hello.status().message());
   WorkerInfo w;
   w.id = m.identity;  // the routing id is the worker's name on this socket
@@ -418,7 +419,6 @@ void Scheduler::Impl::HandleHello(const Message& m) {
 
 void Scheduler::Impl::HandleHeartbeat(const Message& m) {
   auto beat_in = protocol::HeartbeatMessage::Decode(m);
-  // RecvMessage decoded it once already: this does not fail.
   if (!beat_in.ok()) return ReplyError(m, "bad_request", beat_in.status().message());
   std::vector<std::string> stale;
   const std::vector<HeartbeatEntry>& entries = beat_in->running;
@@ -460,7 +460,7 @@ void Scheduler::Impl::HandleHeartbeat(const Message& m) {
 
 void Scheduler::Impl::HandleLog(const Message& m) {
   auto log = protocol::LogMessage::Decode(m);
-  if (!log.ok()) return;  // RecvMessage decoded it once already
+  if (!log.ok()) return ReplyError(m, "bad_request", log.status().message());
   Status st = store->AppendLogs(log->job, log->attempt, log->lines);
   if (!st.ok()) spdlog::warn("scheduler: logs of {}: {}", log->job, st.ToString());
 }
@@ -528,6 +528,12 @@ void Scheduler::Impl::Reply(const Message& request, Message reply) {
 
 void Scheduler::Impl::ReplyError(const Message& request, const std::string& code,
                                  const std::string& message) {
+  // Said here too: a message refused by its handler's decoding (a malformed
+  // body) is logged like one the codec refused.
+  if (code == "bad_request") {
+    spdlog::warn("scheduler: refused {} from {}: {}", protocol::TypeName(request.type), request.identity,
+                 message);
+  }
   Reply(request, protocol::ErrorMessage{code, message}.Encode());
 }
 

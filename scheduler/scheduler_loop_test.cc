@@ -73,14 +73,22 @@ TEST_F(LoopTest, MalformedTrafficIsAnsweredAndChangesNothing) {
   zmq::socket_t s(ctx, zmq::socket_type::dealer);
   s.set(zmq::sockopt::linger, 0);
   s.connect(scheduler_->endpoint());
-  const std::vector<std::vector<std::string>> bad = {
-      {"garbage"},
-      {"fleetcal/9", "HELLO", "{}"},
-      {"fleetcal/1", "HELLO", "{not json"},
-      {"fleetcal/1", "RESULT", R"({"job":1})"},
-      {"fleetcal/1", "NOPE", "{}"},
+  // Each with what the ERROR reply must say: the codec's refusal, or for a
+  // type with a message struct its handler's decoding, which names the field.
+  const std::vector<std::pair<std::vector<std::string>, std::string>> bad = {
+      {{"garbage"}, "needs protocol, type and body"},
+      {{"fleetcal/9", "HELLO", "{}"}, "wrong protocol version"},
+      {{"fleetcal/1", "HELLO", "{not json"}, "not valid JSON"},
+      {{"fleetcal/1", "NOPE", "{}"}, "unknown message type"},
+      {{"fleetcal/1", "RESULT", R"({"job":1})"}, "RESULT: field 'job' must be a string"},
+      {{"fleetcal/1", "HELLO", R"({"worker":"w","slots":"2"})"}, "HELLO: field 'slots' must be an integer"},
+      {{"fleetcal/1", "HEARTBEAT", R"({"running":[{"job":"j"}]})"}, "running[0]: missing field 'attempt'"},
+      {{"fleetcal/1", "LOG", R"({"job":"j","attempt":1})"}, "LOG: missing field 'lines'"},
+      {{"fleetcal/1", "CHUNK", R"({"job":"j","attempt":1,"name":"a","offset":-1})", "x"},
+       "CHUNK: field 'offset' must not be negative"},
+      {{"fleetcal/1", "ERROR", R"({"code":"c"})"}, "ERROR: missing field 'message'"},
   };
-  for (const auto& frames : bad) {
+  for (const auto& [frames, error] : bad) {
     for (size_t i = 0; i < frames.size(); ++i) {
       s.send(zmq::buffer(frames[i]),
              i + 1 < frames.size() ? zmq::send_flags::sndmore : zmq::send_flags::none);
@@ -89,12 +97,17 @@ TEST_F(LoopTest, MalformedTrafficIsAnsweredAndChangesNothing) {
     ASSERT_EQ(zmq::poll(&item, 1, std::chrono::milliseconds(3000)), 1);
     auto reply = protocol::RecvMessage(s, false, protocol::Direction::kFromScheduler);
     ASSERT_TRUE(reply.ok()) << reply.status();
-    EXPECT_EQ(reply->type, protocol::Type::kError);
+    ASSERT_EQ(reply->type, protocol::Type::kError) << frames[0];
+    EXPECT_EQ(reply->body["code"], "bad_request") << reply->body.dump();
+    EXPECT_NE(reply->body["message"].get<std::string>().find(error), std::string::npos)
+        << reply->body.dump();
   }
-  // Still serving, and nothing was stored.
+  // Still serving, and nothing was stored; the malformed HELLO registered
+  // no worker.
   auto st = Ask(protocol::Type::kStatus, json::object());
   ASSERT_TRUE(st.ok()) << st.status();
   EXPECT_TRUE(st->body["runs"].empty());
+  EXPECT_TRUE(st->body["workers"].empty()) << st->body.dump();
   EXPECT_FALSE(Ask(protocol::Type::kStatus, {{"run", "run-none"}}).ok());
 }
 

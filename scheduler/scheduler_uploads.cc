@@ -15,8 +15,9 @@ namespace fleetcal::scheduler {
 using protocol::Message;
 
 void Scheduler::Impl::HandleResult(Message& m) {
+  // Decoding is the validation (the codec leaves the body to its handler):
+  // a malformed RESULT is refused before anything changes.
   auto decoded = protocol::ResultMessage::Decode(m);
-  // RecvMessage decoded it once already: this does not fail.
   if (!decoded.ok()) return ReplyError(m, "bad_request", decoded.status().message());
   protocol::ResultMessage& r = *decoded;
   const std::string& job = r.job;
@@ -152,7 +153,7 @@ void Scheduler::Impl::GrantCredit(PendingResult& p) {
 
 void Scheduler::Impl::HandleChunk(Message& m) {
   auto chunk = protocol::ChunkMessage::Decode(m);
-  if (!chunk.ok()) return;  // RecvMessage decoded it once already
+  if (!chunk.ok()) return ReplyError(m, "bad_request", chunk.status().message());
   const std::string job = chunk->job;
   auto it = uploads.find(job);
   if (it == uploads.end() || it->second.attempt != chunk->attempt || it->second.worker != m.identity) {

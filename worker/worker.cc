@@ -151,6 +151,9 @@ void Worker::Impl::SendHeartbeat() {
 }
 
 void Worker::Impl::HandleMessage(const Message& m) {
+  // Each case decodes its body with its message struct: that is the body's
+  // one check (the codec checked the framing), so a malformed one is logged
+  // and dropped here.
   switch (m.type) {
     case Type::kWelcome: {
       // Any message from the scheduler resets the liveness timer; the
@@ -186,7 +189,10 @@ void Worker::Impl::HandleMessage(const Message& m) {
     }
     case Type::kAck: {
       auto ack = protocol::AckMessage::Decode(m);
-      if (!ack.ok()) return;  // RecvMessage decoded it once already
+      if (!ack.ok()) {
+        spdlog::warn("worker {}: {}", options.id, ack.status().message());
+        return;
+      }
       std::lock_guard<std::mutex> l(mu);
       auto it = slots.find(Key(ack->job, ack->attempt));
       if (it != slots.end()) it->second.dropped = true;  // done: nothing more to send
@@ -194,7 +200,10 @@ void Worker::Impl::HandleMessage(const Message& m) {
     }
     case Type::kCredit: {
       auto credit = protocol::CreditMessage::Decode(m);
-      if (!credit.ok()) return;  // RecvMessage decoded it once already
+      if (!credit.ok()) {
+        spdlog::warn("worker {}: {}", options.id, credit.status().message());
+        return;
+      }
       auto it = slots.find(Key(credit->job, credit->attempt));  // I/O thread owns the map
       if (it == slots.end()) return;
       bool finished;
@@ -226,7 +235,7 @@ void Worker::Impl::HandleMessage(const Message& m) {
 
 void Worker::Impl::StartJob(const Message& m) {
   auto assign = protocol::AssignMessage::Decode(m);
-  if (!assign.ok()) {  // RecvMessage decoded it once already
+  if (!assign.ok()) {
     spdlog::warn("worker {}: {}", options.id, assign.status().message());
     return;
   }
