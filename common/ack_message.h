@@ -1,7 +1,7 @@
-// ACK (scheduler -> worker): the scheduler is done with this attempt's
-// RESULT, so the worker stops resending it and cleans up (docs/PROTOCOL.md).
-// The body's one typed form: the scheduler encodes it, the codec validates by
-// decoding it, and the worker reads the decoded fields.
+// ACK (scheduler -> worker): the scheduler is done with this attempt's RESULT,
+// so the worker stops resending it and cleans up (docs/PROTOCOL.md). The body's
+// one typed form: the scheduler encodes it, the worker decodes it, which is its
+// one check (the codec leaves the body to it), and reads the decoded fields.
 #pragma once
 
 #include <string>

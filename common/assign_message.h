@@ -1,6 +1,7 @@
 // ASSIGN (scheduler -> worker): run this attempt of a job in a slot
 // (docs/PROTOCOL.md). The body's one typed form: the scheduler encodes it, the
-// codec validates by decoding it, and the worker reads the decoded fields.
+// worker decodes it, which is its one check (the codec leaves the body to it),
+// and reads the decoded fields.
 #pragma once
 
 #include <cstdint>

@@ -1,7 +1,8 @@
 // CHUNK (worker -> scheduler): one slice of a chunked artifact, sent under
 // CREDIT (docs/PROTOCOL.md). The body's one typed form: the worker encodes it,
-// the codec validates by decoding it, and the scheduler reads the decoded
-// fields. The bytes stay the message's one binary frame.
+// the scheduler decodes it, which is its one check (the codec leaves the body
+// to it), and reads the decoded fields. The bytes stay the message's one binary
+// frame.
 #pragma once
 
 #include <cstdint>

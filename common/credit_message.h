@@ -1,7 +1,7 @@
 // CREDIT (scheduler -> worker): leave to send `chunks` more CHUNKs of one
 // artifact from `offset` (docs/PROTOCOL.md, upload flow control). The body's
-// one typed form: the scheduler encodes it, the codec validates by decoding
-// it, and the worker reads the decoded fields.
+// one typed form: the scheduler encodes it, the worker decodes it, which is its
+// one check (the codec leaves the body to it), and reads the decoded fields.
 #pragma once
 
 #include <cstdint>

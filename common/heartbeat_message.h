@@ -1,7 +1,8 @@
 // HEARTBEAT (worker -> scheduler): the jobs a worker holds, every heartbeat
 // period (docs/PROTOCOL.md). The body's one typed form: the worker encodes it,
-// the codec validates by decoding it, and the scheduler reads the decoded
-// fields. The scheduler's HEARTBEAT back is an empty echo, with no struct.
+// the scheduler decodes it, which is its one check (the codec leaves the body
+// to it), and reads the decoded fields. The scheduler's HEARTBEAT back is an
+// empty echo, with no struct.
 #pragma once
 
 #include <cstdint>

@@ -1,7 +1,7 @@
 // HELLO (worker -> scheduler): a worker introduces itself, on connect, after
 // each reconnect and when asked (docs/PROTOCOL.md). The body's one typed form:
-// the worker encodes it, the codec validates by decoding it, and the scheduler
-// reads the decoded fields.
+// the worker encodes it, the scheduler decodes it, which is its one check (the
+// codec leaves the body to it), and reads the decoded fields.
 #pragma once
 
 #include <cstdint>

@@ -1,7 +1,7 @@
 // LOG (worker -> scheduler): a running attempt's new handler lines, sent on
 // every loop turn before its RESULT (docs/PROTOCOL.md). The body's one typed
-// form: the worker encodes it, the codec validates by decoding it, and the
-// scheduler reads the decoded fields.
+// form: the worker encodes it, the scheduler decodes it, which is its one check
+// (the codec leaves the body to it), and reads the decoded fields.
 #pragma once
 
 #include <string>

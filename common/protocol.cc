@@ -5,7 +5,6 @@
 
 #include <zmq.hpp>
 
-#include "common/error_message.h"
 #include "common/protocol_fields.h"
 
 namespace fleetcal::protocol {
@@ -281,10 +280,6 @@ Message Make(Type type, nlohmann::json body, std::vector<std::string> frames) {
   m.body = std::move(body);
   m.frames = std::move(frames);
   return m;
-}
-
-Message MakeError(const std::string& code, const std::string& message) {
-  return ErrorMessage{code, message}.Encode();
 }
 
 Status SendMessage(zmq::socket_t& socket, const Message& message, bool with_identity) {

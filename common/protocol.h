@@ -3,7 +3,9 @@
 // The identity frame exists only on the ROUTER side. Decoding is strict: every
 // frame sequence that is not a well-formed message of a known type yields a
 // Status, never an exception or a crash, because the scheduler must survive any
-// peer (DESIGN.md: malformed messages are answered with ERROR).
+// peer (DESIGN.md: malformed messages are answered with ERROR). The body of a
+// type with a message struct (HelloMessage, ...) is left to its receiver, whose
+// decoding with that struct is the body's one check.
 //
 // The codec works on plain byte strings so that it is testable without sockets;
 // SendMessage/RecvMessage adapt it to a ZeroMQ socket.
@@ -80,8 +82,9 @@ struct Message {
 // the scheduler is an empty echo).
 enum class Direction { kToScheduler, kFromScheduler };
 
-// Checks the body (and the binary frame count) of `message` against the schema
-// of its type for `direction`.
+// Checks that `message` is a type `direction` carries, within the size limits,
+// and for a type without a message struct its body and binary frame count
+// against the type's schema.
 Status Validate(const Message& message, Direction direction);
 
 // frames: what arrived on the socket. with_identity: the first frame is the
@@ -93,8 +96,6 @@ std::vector<std::string> Encode(const Message& message, bool with_identity);
 
 Message Make(Type type, nlohmann::json body = nlohmann::json::object(),
              std::vector<std::string> frames = {});
-// An ERROR reply: code is a short machine word ("bad_request", "not_found", ...).
-Message MakeError(const std::string& code, const std::string& message);
 
 // --- sockets -----------------------------------------------------------------
 // Sends every frame; Unavailable when the peer cannot be routed (ROUTER_MANDATORY)

@@ -1,7 +1,7 @@
 // WELCOME (scheduler -> worker): the reply to HELLO, with the scheduler's
 // timing (docs/PROTOCOL.md). The body's one typed form: the scheduler encodes
-// it, the codec validates by decoding it, and the worker reads the decoded
-// fields.
+// it, the worker decodes it, which is its one check (the codec leaves the body
+// to it), and reads the decoded fields.
 #pragma once
 
 #include <cstdint>
