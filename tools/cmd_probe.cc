@@ -33,7 +33,6 @@
 #include <torch/torch.h>
 
 #include "common/segment_list.h"
-#include "jobs/align/init.h"
 #include "jobs/data/segment.h"
 #include "jobs/eval/metrics.h"
 #include "jobs/handlers/pipeline.h"
@@ -74,9 +73,9 @@ struct TrajectoryProbe {
 
 // How far each pair's own prediction puts camera j from camera i, against
 // the truth, as a relative error averaged per gap (j - i) of the edges
-// (tools/pair_distance.h measures each pair's motion length).
+// (tools/pair_distance.h measures each pair's motion length and the error).
 std::map<int, double> PairStepErrors(const jobs::ViewSet& views, const align::AlignProblem& problem) {
-  std::map<int, std::pair<double, int>> sums;
+  std::map<int, std::pair<std::vector<double>, std::vector<double>>> lengths;  // gap: predicted, true
   for (const auto& e : problem.edges) {
     std::vector<float> gt_i, gt_j;
     std::vector<uint8_t> valid_i, valid_j;
@@ -91,14 +90,16 @@ std::map<int, double> PairStepErrors(const jobs::ViewSet& views, const align::Al
     const Eigen::Matrix3d i_from_j = wi.topLeftCorner<3, 3>().transpose() * wj.topLeftCorner<3, 3>();
     const double truth = (wj.topRightCorner<3, 1>() - wi.topRightCorner<3, 1>()).norm();
     const double predicted = PredictedMotionLength(maps, i_from_j, views.gt_focal[e.j]);
-    if (!(truth > 0) || !std::isfinite(predicted)) continue;
-    auto& [sum, n] = sums[e.j - e.i];
-    sum += std::abs(predicted / truth - 1);
-    ++n;
+    auto& [p, t] = lengths[e.j - e.i];
+    p.push_back(predicted);
+    t.push_back(truth);
     spdlog::debug("probe: edge {}-{}: predicted step {:.2f} m, true {:.2f} m", e.i, e.j, predicted, truth);
   }
   std::map<int, double> out;
-  for (const auto& [gap, s] : sums) out[gap] = s.first / s.second;
+  for (const auto& [gap, pt] : lengths) {
+    const MotionLengthSkill skill = MeasureMotionLengthSkill(pt.first, pt.second);
+    if (skill.pairs > 0) out[gap] = skill.error;
+  }
   return out;
 }
 
@@ -181,7 +182,8 @@ int RunProbe(const ProbeOptions& o) {
   json out = {{"model", base->weights_path}, {"model_sha256", base->sha256}};
 
   if (!o.pairs_list.empty()) {
-    auto segs = LoadCompactList(o.pairs_list, std::max(mc.img_size_w, mc.img_size_h), mc.patch_size, o.window, o.threads);
+    auto segs =
+        LoadCompactList(o.pairs_list, std::max(mc.img_size_w, mc.img_size_h), mc.patch_size, o.window, o.threads);
     if (!segs.ok()) {
       std::cerr << "probe: " << segs.status().message() << "\n";
       return kExitUsage;
@@ -195,8 +197,8 @@ int RunProbe(const ProbeOptions& o) {
     json rows = json::array();
     if (!o.json)
       std::printf("pairs of %s (%zu segments, frames from %d)\n%5s %6s %8s %8s %14s %8s %10s %10s %6s\n",
-                  o.pairs_list.c_str(), segs->size(), o.window.first, "gap", "pairs", "view 1", "view 2", "view 2 blind", "ratio", "length err", "guess err",
-                  "corr");
+                  o.pairs_list.c_str(), segs->size(), o.window.first, "gap", "pairs", "view 1", "view 2",
+                  "view 2 blind", "ratio", "length err", "guess err", "corr");
     for (const auto& g : per_gap) {
       const double ratio = g.view2_no_motion > 0 ? g.view2 / g.view2_no_motion : NAN;
       rows.push_back({{"gap", g.gap},

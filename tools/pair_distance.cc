@@ -7,17 +7,9 @@
 #include <Eigen/Dense>
 
 #include "jobs/align/init.h"
+#include "jobs/eval/metrics.h"
 
 namespace fleetcal::tools {
-
-namespace {
-
-double Median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
-
-}  // namespace
 
 double PredictedMotionLength(const PairMaps& maps, const Eigen::Matrix3d& i_from_j, double focal) {
   const size_t n = static_cast<size_t>(maps.width) * maps.height;
@@ -34,7 +26,7 @@ double PredictedMotionLength(const PairMaps& maps, const Eigen::Matrix3d& i_from
   if (ratios.empty() || !any) return std::numeric_limits<double>::quiet_NaN();
   const std::vector<double> points(maps.pts_j, maps.pts_j + 3 * n);
   const Eigen::Vector3d centre = align::CentreOfRays(i_from_j, focal, maps.width, maps.height, points, weights);
-  return Median(std::move(ratios)) * centre.norm();
+  return eval::Median(std::move(ratios)) * centre.norm();
 }
 
 MotionLengthSkill MeasureMotionLengthSkill(const std::vector<double>& predicted, const std::vector<double>& truth) {
@@ -50,7 +42,7 @@ MotionLengthSkill MeasureMotionLengthSkill(const std::vector<double>& predicted,
     s.error = s.guess_error = s.correlation = std::numeric_limits<double>::quiet_NaN();
     return s;
   }
-  const double guess = Median(t);
+  const double guess = eval::Median(t);
   double mp = 0, mt = 0;
   for (size_t k = 0; k < p.size(); ++k) {
     s.error += std::abs(p[k] / t[k] - 1);

@@ -17,13 +17,13 @@ bool Finite(const std::vector<Eigen::Vector3d>& v) {
   return true;
 }
 
+}  // namespace
+
 double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
   std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
   return v[v.size() / 2];
 }
-
-}  // namespace
 
 double MedianOfFinite(std::vector<double> v) {
   v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());

@@ -45,6 +45,10 @@ StatusOr<AteResult> ComputeAteFromPoses(const std::vector<Eigen::Matrix4d>& est_
 // estimate near it has recovered no motion at all. NaN for no poses.
 double CollapsedAte(const std::vector<Eigen::Vector3d>& gt_centres);
 
+// The middle value of `v` (the upper of the middle two for an even count; a
+// value of `v`, not a mean), 0 when empty.
+double Median(std::vector<double> v);
+
 // The median of the finite values of `v` (the mean of the middle two for an
 // even count), NaN when none is finite: how the study and the probe summarize
 // per-segment figures, some of which are missing.
